@@ -1,0 +1,34 @@
+# Two commands: `make demo` runs the main job, `make test` runs the tests.
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+
+.PHONY: demo test lint bench sample-logs clean
+
+$(BIN)/python:
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+
+$(STAMP): $(BIN)/python pyproject.toml
+	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	touch $(STAMP)
+
+demo: $(STAMP)
+	$(BIN)/sanav demo --out out/demo
+
+test: $(STAMP)
+	$(BIN)/python -m pytest -q -n 2 -m "not slow"
+
+lint: $(STAMP)
+	$(BIN)/ruff check sanav_replay recorder analysis tests benchmarks
+	$(BIN)/mypy sanav_replay recorder analysis
+
+bench: $(STAMP)
+	$(BIN)/python -m benchmarks.run_all
+
+sample-logs: $(STAMP)
+	$(BIN)/python scripts/make_sample_logs.py
+
+clean:
+	rm -rf $(VENV) out .pytest_cache

@@ -1,0 +1,3 @@
+"""sanav-replay: record, replay, view and analyse shape-aware navigation runs."""
+
+__version__ = "0.1.0"

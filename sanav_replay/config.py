@@ -1,0 +1,287 @@
+"""The one parameter tree of the pipeline: frozen dataclasses, addressed by dotted names.
+
+Every default here is the single owner of that fact (the chapter's values, SPEC's fixes).
+The tree is written into each log's ``sanav.config`` metadata and read back by replay;
+``--set planner.margin_m=0.08`` overrides a leaf through :func:`with_overrides`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import types
+import typing
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field, fields, is_dataclass, replace
+from typing import Any, Literal, TypeVar
+
+from sanav_replay.errors import ConfigError
+
+T = TypeVar("T")
+
+
+@dataclass(frozen=True)
+class RobotParams:
+    """The differential-drive robot (chapter 5.2; SPEC facts)."""
+
+    length_m: float = 0.30
+    """Body length L along the heading."""
+    breadth_m: float = 0.30
+    """Body breadth B across the heading."""
+    axle_length_m: float = 0.175
+    """Wheel separation (the L of the kinematic equations)."""
+    wheel_diameter_m: float = 0.102
+    """Driven wheel diameter (0.102 m is the value behind the chapter's velocity figures)."""
+    speed_units: int = 300
+    """Dynamixel EX-106 wheel-mode speed value used for driving (of 0..1023 per direction)."""
+    rpm_per_unit: float = 0.111
+    """Dynamixel EX-106 wheel-mode speed resolution, rpm per speed unit."""
+    max_speed_units: int = 1023
+    """Motor limit per direction in Dynamixel speed units."""
+
+    @property
+    def footprint_m(self) -> float:
+        """M = max(L, B), the size that decides whether a gap is passable."""
+        return max(self.length_m, self.breadth_m)
+
+    @property
+    def circumradius_m(self) -> float:
+        """Radius of the circle swept when turning in place: sqrt(L^2 + B^2) / 2."""
+        return math.hypot(self.length_m, self.breadth_m) / 2.0
+
+    @property
+    def wheel_radius_m(self) -> float:
+        return self.wheel_diameter_m / 2.0
+
+
+@dataclass(frozen=True)
+class CameraParams:
+    """How frames are stored (the camera's geometry lives in the calibration)."""
+
+    width_px: int = 640
+    height_px: int = 480
+    fps_nominal: float = 30.0
+    jpeg_quality: int = 80
+    """JPEG quality used when frames are encoded at capture (0-100)."""
+
+
+@dataclass(frozen=True)
+class DetectionParams:
+    """Obstacle detection (chapter 5.5): gray, global binary threshold, erosion, clustering."""
+
+    threshold: int = 200
+    """Global binary threshold on the gray image (0-255); pixels above it are obstacle."""
+    erode_kernel_px: int = 3
+    """Side of the square (rectangular) erosion kernel in pixels."""
+    cluster_distance_px: float = 25.0
+    """White pixels closer than this (Euclidean, px) belong to one obstacle."""
+    min_area_px: int = 30
+    """Clusters with fewer white pixels than this are noise, not obstacles."""
+    success_tolerance: float = 0.10
+    """A detection is correct when position and size errors are within this fraction."""
+    redetect_every_frames: int = 0
+    """Re-run obstacle detection every N frames (0 = once at start, as in the chapter)."""
+
+
+@dataclass(frozen=True)
+class PlannerParams:
+    """Grid and A* / shape-aware planning (steps 1 and 3)."""
+
+    cell_size_m: float = 0.12
+    """Grid resolution; the chapter uses 0.12 m and 0.15 m."""
+    margin_m: float = 0.05
+    """Safety margin: a gap d is passable iff d > M + margin; clearance margin/2 each side."""
+    turn_cost_per_45deg: float = 0.05
+    """Extra cost (in cell lengths) per 45 degrees of heading change in the shape-aware search."""
+    shape_aware: bool = True
+    """Re-plan with the robot's shape when the plain plan is infeasible for the body."""
+
+
+@dataclass(frozen=True)
+class SmoothingParams:
+    """Corner smoothing (step 4)."""
+
+    sample_spacing_m: float = 0.02
+    """Maximum distance between consecutive samples of the smoothed path."""
+    corner_cut_m: float = 0.12
+    """How far before and after a corner the spline starts and ends (at most half a segment)."""
+
+
+@dataclass(frozen=True)
+class ControllerParams:
+    """Path following (step 5)."""
+
+    lookahead_m: float = 0.20
+    """Pure-pursuit look-ahead distance along the smoothed path."""
+    goal_tolerance_m: float = 0.05
+    """The goal is reached when the robot centre is this close to it."""
+    heading_gain: float = 2.0
+    """Proportional gain on heading error when turning in place (1/s)."""
+    turn_in_place_deg: float = 60.0
+    """Heading errors larger than this are removed by turning in place first."""
+
+
+@dataclass(frozen=True)
+class TrackerParams:
+    """Viola-Jones detection, KLT tracking and Kalman filtering (steps 6 and 7)."""
+
+    cascade: str = ""
+    """Path of the cascade XML; empty = the cascade shipped with the package."""
+    vj_scale_factor: float = 1.1
+    vj_min_neighbors: int = 3
+    vj_search_crop_px: int = 160
+    """Side of the square crop around the predicted position searched by Viola-Jones."""
+    klt_max_corners: int = 40
+    klt_quality_level: float = 0.01
+    klt_min_distance_px: int = 3
+    klt_window_px: int = 15
+    klt_pyramid_levels: int = 2
+    klt_crop_px: int = 128
+    """Side of the square crop around the robot on which optical flow runs."""
+    klt_fb_max_error_px: float = 1.0
+    """Forward-backward round-trip error above which a KLT point is dropped."""
+    klt_min_points: int = 6
+    """Re-detect with Viola-Jones when fewer KLT points survive."""
+    redetect_every_frames: int = 30
+    """Re-detect with Viola-Jones every N frames even when KLT is healthy."""
+    kalman_model: Literal["cv", "unicycle"] = "cv"
+    """'cv' = constant velocity (KalmanFilter); 'unicycle' = prediction from wheel commands (EKF)."""
+    kalman_process_noise: float = 0.5
+    """Process noise spectral density (m^2/s^3 for 'cv')."""
+    kalman_measurement_noise_m: float = 0.01
+    """Standard deviation of the KLT position measurement, metres."""
+    rts_smoothing: bool = False
+    """Offline only: run a Rauch-Tung-Striebel smoother over the whole track."""
+
+
+@dataclass(frozen=True)
+class PipelineConfig:
+    """Every parameter of the pipeline, as one tree."""
+
+    robot: RobotParams = field(default_factory=RobotParams)
+    camera: CameraParams = field(default_factory=CameraParams)
+    detection: DetectionParams = field(default_factory=DetectionParams)
+    planner: PlannerParams = field(default_factory=PlannerParams)
+    smoothing: SmoothingParams = field(default_factory=SmoothingParams)
+    controller: ControllerParams = field(default_factory=ControllerParams)
+    tracker: TrackerParams = field(default_factory=TrackerParams)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), sort_keys=True)
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> PipelineConfig:
+        """Build from a (possibly partial) nested dict; unknown keys are an error."""
+        return _from_dict(cls, data, prefix="")
+
+    @classmethod
+    def from_json(cls, text: str) -> PipelineConfig:
+        return cls.from_dict(json.loads(text))
+
+    def with_overrides(self, assignments: Iterable[str]) -> PipelineConfig:
+        """Apply ``section.name=value`` assignments; raise ConfigError listing valid names."""
+        cfg = self
+        for assignment in assignments:
+            name, sep, raw = assignment.partition("=")
+            if not sep:
+                raise ConfigError(
+                    f"override {assignment!r} is not NAME=VALUE",
+                    hint="write e.g. --set detection.threshold=180",
+                )
+            cfg = _set_dotted(cfg, name.strip(), raw.strip())
+        return cfg
+
+
+def parameter_names() -> list[str]:
+    """Every dotted parameter name, e.g. ``detection.threshold``."""
+    names = []
+    for section in fields(PipelineConfig):
+        sub = _resolved_type(PipelineConfig, section.name)
+        for leaf in fields(sub):
+            names.append(f"{section.name}.{leaf.name}")
+    return names
+
+
+def _resolved_type(cls: type, name: str) -> Any:
+    return typing.get_type_hints(cls)[name]
+
+
+def _coerce(value: Any, target: Any, name: str) -> Any:
+    origin = typing.get_origin(target)
+    if origin is Literal:
+        allowed = typing.get_args(target)
+        if value not in allowed:
+            raise ConfigError(
+                f"{name}={value!r} is not allowed", hint=f"choose one of {', '.join(map(str, allowed))}"
+            )
+        return value
+    if origin in (types.UnionType, typing.Union):
+        args = typing.get_args(target)
+        if value is None and type(None) in args:
+            return None
+        target = next(a for a in args if a is not type(None))
+    try:
+        if target is bool:
+            if isinstance(value, bool):
+                return value
+            if isinstance(value, str) and value.lower() in ("true", "1", "yes", "on"):
+                return True
+            if isinstance(value, str) and value.lower() in ("false", "0", "no", "off"):
+                return False
+            raise ValueError(value)
+        if target is int:
+            if isinstance(value, bool):
+                raise ValueError(value)
+            if isinstance(value, float) and not value.is_integer():
+                raise ValueError(value)
+            return int(value)
+        if target is float:
+            if isinstance(value, bool):
+                raise ValueError(value)
+            result = float(value)
+            if not math.isfinite(result):
+                raise ValueError(value)
+            return result
+        if target is str:
+            return str(value)
+    except (TypeError, ValueError):
+        raise ConfigError(
+            f"{name}={value!r} is not a valid {getattr(target, '__name__', target)}",
+            hint="give a value of that type",
+        ) from None
+    return value
+
+
+def _from_dict(cls: type[T], data: Mapping[str, Any], prefix: str) -> T:
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"parameter section {prefix or '<root>'} is not a mapping")
+    known = {f.name: f for f in fields(cls)}  # type: ignore[arg-type]
+    kwargs: dict[str, Any] = {}
+    for key, value in data.items():
+        if key not in known:
+            raise ConfigError(
+                f"unknown parameter {prefix}{key}",
+                hint=f"valid names: {', '.join(parameter_names())}",
+            )
+        target = _resolved_type(cls, key)
+        if is_dataclass(target):
+            kwargs[key] = _from_dict(target, value, prefix=f"{prefix}{key}.")  # type: ignore[arg-type]
+        else:
+            kwargs[key] = _coerce(value, target, f"{prefix}{key}")
+    return cls(**kwargs)
+
+
+def _set_dotted(cfg: PipelineConfig, name: str, raw: str) -> PipelineConfig:
+    section, dot, leaf = name.partition(".")
+    if not dot or name not in parameter_names():
+        raise ConfigError(
+            f"unknown parameter {name!r}", hint=f"valid names: {', '.join(parameter_names())}"
+        )
+    sub = getattr(cfg, section)
+    target = _resolved_type(type(sub), leaf)
+    value = _coerce(raw, target, name)
+    return replace(cfg, **{section: replace(sub, **{leaf: value})})
