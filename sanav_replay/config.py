@@ -78,6 +78,9 @@ class DetectionParams:
     """White pixels closer than this (Euclidean, px) belong to one obstacle."""
     min_area_px: int = 30
     """Clusters with fewer white pixels than this are noise, not obstacles."""
+    restore_eroded: bool = True
+    """Dilate the eroded mask back with the same kernel (a morphological opening) before clustering
+    and measuring, so the erosion removes specks but does not shrink obstacles by a pixel per side."""
     success_tolerance: float = 0.10
     """A detection is correct when position and size errors are within this fraction."""
     redetect_every_frames: int = 0
@@ -132,6 +135,10 @@ class TrackerParams:
     vj_min_neighbors: int = 3
     vj_search_crop_px: int = 160
     """Side of the square crop around the predicted position searched by Viola-Jones."""
+    vj_size_tolerance: float = 0.2
+    """Window sides within +-this fraction of the expected one (from the calibration) are scanned."""
+    vj_full_frame_after_lost_frames: int = 1
+    """When lost for this many frames, search the whole frame instead of the predicted crop."""
     klt_max_corners: int = 40
     klt_quality_level: float = 0.01
     klt_min_distance_px: int = 3
@@ -151,6 +158,20 @@ class TrackerParams:
     """Process noise spectral density (m^2/s^3 for 'cv')."""
     kalman_measurement_noise_m: float = 0.01
     """Standard deviation of the KLT position measurement, metres."""
+    kalman_gate_sigma: float = 5.0
+    """Measurements farther than this many sigmas (Mahalanobis) from the prediction are rejected."""
+    kalman_initial_position_sigma_m: float = 0.05
+    """Initial position standard deviation (m) when a track starts."""
+    kalman_initial_speed_sigma_m_s: float = 0.3
+    """Initial velocity standard deviation (m/s) of the 'cv' filter."""
+    kalman_initial_heading_sigma_rad: float = 0.1
+    """Initial heading std (rad) when an initial pose is given (pi without one)."""
+    unicycle_wheel_noise: float = 0.06
+    """Relative std of each wheel's travel against its command (slip, speed error) in the EKF."""
+    unicycle_position_noise_m_s: float = 0.02
+    """Additive position random walk of the EKF, m per sqrt(s)."""
+    unicycle_heading_noise_rad_s: float = 0.05
+    """Additive heading random walk of the EKF, rad per sqrt(s)."""
     rts_smoothing: bool = False
     """Offline only: run a Rauch-Tung-Striebel smoother over the whole track."""
 

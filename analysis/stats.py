@@ -1,0 +1,723 @@
+"""Repeatability statistics over the trials of each scenario (pure: tables in, dataclasses out).
+
+What is computed, per scenario (``compute_stats``):
+
+- **Tracking error** (eq. 5.14, percent of sqrt(U V)) for KLT and KF:
+  *per node* -- over the trials that have that node (trials may have different node counts;
+  ``n`` says how many contributed); *overall* -- each trial's mean error over its nodes is one
+  sample, summarised over the trials (the trial is the independent unit, so the CI is a CI of the
+  trial-mean error). Summaries hold n, mean, std (ddof = 1), min, max and a two-sided 95 %
+  Student-t confidence interval of the mean: mean +- t(0.975, n - 1) * std / sqrt(n).
+  With one sample there is no std and no CI: the fields are None and the note says so.
+- **KF over KLT improvement**: differences d = e_KLT - e_KF over matched (trial, node) pairs
+  (positive = KF better). Both a paired t-test and a Wilcoxon signed-rank test (two-sided) are
+  computed; the **Wilcoxon test is the reported one** (``reported_test``), because node errors
+  are skewed and bounded below by 0, so normality of d is not assumed. Caveat (stated in the
+  reports): pairs from the same trial are not independent, so the p-values are optimistic.
+- **Plan repeatability**: the shape-aware plans (cell-centroid nodes) of all trials compared
+  exactly with the first trial's (same node count and bit-identical coordinates).
+- **Trajectory repeatability**: for each later trial, the cross-track deviation of every sample
+  of its executed (KF) trajectory = distance to the first trial's executed polyline, m;
+  summarised per trial and pooled per scenario (mean/std/min/max; no CI: samples along a path
+  are autocorrelated).
+- **Velocity vs frames**: per trial over its frames, and per scenario over the trial means, in
+  m/frame and m/s.
+
+Results are frozen dataclasses with ``to_dict`` / ``from_dict`` (JSON round trip); numbers that
+cannot be computed are ``None`` (never NaN, so the JSON stays standard).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, fields
+from enum import StrEnum
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from scipy import stats as sps
+
+from analysis.tables import (
+    AnalysisTables,
+    FramesCol,
+    HeadingsCol,
+    NodeErrorsCol,
+    PathKind,
+    PathsCol,
+    RunsCol,
+    TableName,
+    Tracker,
+    validate_table,
+)
+from sanav_replay.errors import BadInputError
+
+CONFIDENCE = 0.95
+"""Two-sided confidence level of every CI here (the field names say CI95)."""
+
+REPORTED_TEST = "wilcoxon"
+"""The paired test whose p-value is reported: Wilcoxon signed-rank (the t-test is kept alongside)."""
+
+
+class Statistic(StrEnum):
+    """Names of the summary statistics (also the column names of the statistics tables)."""
+
+    N = "n"
+    MEAN = "mean"
+    STD = "std"
+    MIN = "min"
+    MAX = "max"
+    CI95_LOW = "ci95_low"
+    CI95_HIGH = "ci95_high"
+
+
+def _num(x: Any) -> float | None:
+    """A finite float, or None for NaN / inf / None."""
+    if x is None:
+        return None
+    v = float(x)
+    return v if math.isfinite(v) else None
+
+
+@dataclass(frozen=True)
+class Summary:
+    """n, mean, sample std (ddof = 1), min, max and 95 % t-CI of the mean of a set of samples.
+
+    Unavailable values are None: everything but n when n = 0; std and CI when n = 1;
+    the CI when the summary was made with ``ci=False``. ``note`` says why.
+    """
+
+    n: int
+    mean: float | None = None
+    std: float | None = None
+    min: float | None = None
+    max: float | None = None
+    ci95_low: float | None = None
+    ci95_high: float | None = None
+    note: str = ""
+
+    def get(self, stat: Statistic | str) -> float | int | None:
+        value: float | int | None = getattr(self, Statistic(stat).value)
+        return value
+
+    def to_dict(self) -> dict[str, Any]:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> Summary:
+        return cls(
+            n=int(data["n"]),
+            **{s.value: _num(data.get(s.value)) for s in Statistic if s is not Statistic.N},
+            note=str(data.get("note", "")),
+        )
+
+    def merge(self, other: Summary, *, ci: bool = True) -> Summary:
+        """The summary of the union of both sample sets (exact for n, mean, std, min, max).
+
+        Chan et al.'s parallel update of the sum of squared deviations M2 = (n - 1) std^2:
+        M2 = M2_a + M2_b + delta^2 n_a n_b / n, delta = mean_b - mean_a.
+        """
+        if other.n == 0:
+            return self
+        if self.n == 0:
+            return other
+        assert self.mean is not None and other.mean is not None
+        assert self.min is not None and other.min is not None
+        assert self.max is not None and other.max is not None
+        n = self.n + other.n
+        delta = other.mean - self.mean
+        mean = self.mean + delta * other.n / n
+        m2 = ((self.n - 1) * (self.std or 0.0) ** 2 + (other.n - 1) * (other.std or 0.0) ** 2
+              + delta**2 * self.n * other.n / n)
+        std = math.sqrt(m2 / (n - 1))
+        return _from_moments(n, mean, std, min(self.min, other.min), max(self.max, other.max), ci=ci)
+
+
+def _from_moments(n: int, mean: float, std: float | None, lo: float, hi: float, *, ci: bool,
+                  unit: str = "sample") -> Summary:
+    if n == 1:
+        return Summary(n=1, mean=mean, min=lo, max=hi,
+                       note=f"one {unit}: no standard deviation or confidence interval")
+    assert std is not None
+    if not ci:
+        return Summary(n=n, mean=mean, std=std, min=lo, max=hi)
+    # two-sided Student-t interval of the mean: mean +- t_{(1+c)/2, n-1} * s / sqrt(n)
+    half = float(sps.t.ppf(0.5 + CONFIDENCE / 2.0, n - 1)) * std / math.sqrt(n)
+    return Summary(n=n, mean=mean, std=std, min=lo, max=hi, ci95_low=mean - half, ci95_high=mean + half)
+
+
+def summarize(values: Iterable[float] | np.ndarray, *, ci: bool = True, unit: str = "sample") -> Summary:
+    """Summarise samples; NaN samples are dropped (and not counted in n).
+
+    ``unit`` names the sample in notes ('trial', 'frame', ...). ``ci=False`` leaves the CI None
+    (for autocorrelated samples where a CI of the mean would mislead).
+    """
+    x = np.asarray(list(values) if not isinstance(values, np.ndarray) else values, dtype=float).reshape(-1)
+    x = x[np.isfinite(x)]
+    if x.size == 0:
+        return Summary(n=0, note=f"no {unit}s with a value")
+    std = float(np.std(x, ddof=1)) if x.size > 1 else None
+    return _from_moments(int(x.size), float(np.mean(x)), std, float(x.min()), float(x.max()), ci=ci, unit=unit)
+
+
+# ---------------------------------------------------------------------------------------------
+# result records
+
+
+@dataclass(frozen=True)
+class ErrorStat:
+    """Error % (eq. 5.14) of one tracker in one scenario, at one node or overall (node None)."""
+
+    scenario: str
+    tracker: str
+    node: int | None
+    """0-based node index; None for the overall row (samples = per-trial mean over nodes)."""
+    summary: Summary
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"scenario": self.scenario, "tracker": self.tracker, "node": self.node,
+                "summary": self.summary.to_dict()}
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> ErrorStat:
+        return cls(str(d["scenario"]), str(d["tracker"]), None if d["node"] is None else int(d["node"]),
+                   Summary.from_dict(d["summary"]))
+
+
+@dataclass(frozen=True)
+class PairedComparison:
+    """KF against KLT over matched (trial, node) pairs of one scenario; d = e_KLT - e_KF, percent.
+
+    ``improvement`` summarises d (positive mean = KF better) with its 95 % t-CI.
+    ``relative_improvement_pct`` = 100 * mean(d) / mean(e_KLT). Tests are two-sided.
+    """
+
+    scenario: str
+    n_pairs: int
+    klt_mean_pct: float | None
+    kf_mean_pct: float | None
+    improvement: Summary
+    relative_improvement_pct: float | None
+    t_statistic: float | None
+    t_pvalue: float | None
+    wilcoxon_statistic: float | None
+    wilcoxon_pvalue: float | None
+    reported_test: str = REPORTED_TEST
+    note: str = ""
+
+    @property
+    def reported_pvalue(self) -> float | None:
+        return self.wilcoxon_pvalue if self.reported_test == "wilcoxon" else self.t_pvalue
+
+    def to_dict(self) -> dict[str, Any]:
+        d = {f.name: getattr(self, f.name) for f in fields(self)}
+        d["improvement"] = self.improvement.to_dict()
+        return d
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> PairedComparison:
+        return cls(
+            scenario=str(d["scenario"]), n_pairs=int(d["n_pairs"]),
+            klt_mean_pct=_num(d["klt_mean_pct"]), kf_mean_pct=_num(d["kf_mean_pct"]),
+            improvement=Summary.from_dict(d["improvement"]),
+            relative_improvement_pct=_num(d["relative_improvement_pct"]),
+            t_statistic=_num(d["t_statistic"]), t_pvalue=_num(d["t_pvalue"]),
+            wilcoxon_statistic=_num(d["wilcoxon_statistic"]), wilcoxon_pvalue=_num(d["wilcoxon_pvalue"]),
+            reported_test=str(d.get("reported_test", REPORTED_TEST)), note=str(d.get("note", "")),
+        )
+
+
+@dataclass(frozen=True)
+class PlanRepeatability:
+    """Whether the trials of a scenario planned bit-identical shape-aware paths.
+
+    ``identical`` is None when fewer than two trials have a shape-aware plan.
+    ``max_node_offset_m`` is the largest distance between same-index nodes of plans with equal
+    node counts (0 when identical; None when node counts differ or nothing to compare).
+    """
+
+    scenario: str
+    n_trials: int
+    reference_trial: int | None
+    identical: bool | None
+    differing_trials: tuple[int, ...] = ()
+    node_counts: tuple[int, ...] = ()
+    """Node count of each trial's plan, in trial order."""
+    max_node_offset_m: float | None = None
+    note: str = ""
+
+    def to_dict(self) -> dict[str, Any]:
+        d = {f.name: getattr(self, f.name) for f in fields(self)}
+        d["differing_trials"] = list(self.differing_trials)
+        d["node_counts"] = list(self.node_counts)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> PlanRepeatability:
+        return cls(
+            scenario=str(d["scenario"]), n_trials=int(d["n_trials"]),
+            reference_trial=None if d["reference_trial"] is None else int(d["reference_trial"]),
+            identical=None if d["identical"] is None else bool(d["identical"]),
+            differing_trials=tuple(int(t) for t in d.get("differing_trials", ())),
+            node_counts=tuple(int(t) for t in d.get("node_counts", ())),
+            max_node_offset_m=_num(d.get("max_node_offset_m")), note=str(d.get("note", "")),
+        )
+
+
+@dataclass(frozen=True)
+class TrajectoryDeviation:
+    """Cross-track deviation (m) of executed trajectories from the reference trial's.
+
+    ``trial`` None is the scenario row pooling all samples of all non-reference trials.
+    """
+
+    scenario: str
+    trial: int | None
+    reference_trial: int | None
+    summary: Summary
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"scenario": self.scenario, "trial": self.trial, "reference_trial": self.reference_trial,
+                "summary": self.summary.to_dict()}
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> TrajectoryDeviation:
+        return cls(str(d["scenario"]), None if d["trial"] is None else int(d["trial"]),
+                   None if d["reference_trial"] is None else int(d["reference_trial"]),
+                   Summary.from_dict(d["summary"]))
+
+
+class VelocityUnit(StrEnum):
+    M_PER_FRAME = "m_per_frame"
+    M_S = "m_s"
+
+
+@dataclass(frozen=True)
+class VelocityStat:
+    """Robot speed of one trial over its frames (no CI), or of a scenario over trial means (trial None)."""
+
+    scenario: str
+    trial: int | None
+    unit: str
+    summary: Summary
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"scenario": self.scenario, "trial": self.trial, "unit": self.unit,
+                "summary": self.summary.to_dict()}
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> VelocityStat:
+        return cls(str(d["scenario"]), None if d["trial"] is None else int(d["trial"]), str(d["unit"]),
+                   Summary.from_dict(d["summary"]))
+
+
+@dataclass(frozen=True)
+class ScenarioOverview:
+    """Trials of a scenario and how many reached the goal (None when the runs table lacks it)."""
+
+    scenario: str
+    trials: tuple[int, ...]
+    map_size_m: tuple[float, float]
+    n_reached_goal: int | None = None
+    notes: tuple[str, ...] = ()
+
+    @property
+    def n_trials(self) -> int:
+        return len(self.trials)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"scenario": self.scenario, "trials": list(self.trials), "map_size_m": list(self.map_size_m),
+                "n_reached_goal": self.n_reached_goal, "notes": list(self.notes)}
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> ScenarioOverview:
+        u, v = d["map_size_m"]
+        return cls(str(d["scenario"]), tuple(int(t) for t in d["trials"]), (float(u), float(v)),
+                   None if d.get("n_reached_goal") is None else int(d["n_reached_goal"]),
+                   tuple(str(n) for n in d.get("notes", ())))
+
+
+@dataclass(frozen=True)
+class AnalysisStats:
+    """Every statistic of an analysis. JSON round trip: ``from_json(s.to_json()) == s``."""
+
+    overview: tuple[ScenarioOverview, ...] = ()
+    errors: tuple[ErrorStat, ...] = ()
+    paired: tuple[PairedComparison, ...] = ()
+    plans: tuple[PlanRepeatability, ...] = ()
+    trajectories: tuple[TrajectoryDeviation, ...] = ()
+    velocities: tuple[VelocityStat, ...] = ()
+    confidence: float = CONFIDENCE
+    reported_test: str = REPORTED_TEST
+
+    @property
+    def scenarios(self) -> tuple[str, ...]:
+        return tuple(o.scenario for o in self.overview)
+
+    def scenario_overview(self, scenario: str) -> ScenarioOverview:
+        for o in self.overview:
+            if o.scenario == scenario:
+                return o
+        raise BadInputError(f"no statistics for scenario {scenario!r}",
+                            hint=f"known scenarios: {', '.join(self.scenarios)}")
+
+    def error(self, scenario: str, tracker: Tracker | str, node: int | None = None) -> ErrorStat:
+        """The error row of a scenario and tracker at ``node`` (None = overall)."""
+        for e in self.errors:
+            if e.scenario == scenario and e.tracker == Tracker(tracker) and e.node == node:
+                return e
+        raise BadInputError(f"no {tracker} error statistics for scenario {scenario!r} node {node}")
+
+    def paired_for(self, scenario: str) -> PairedComparison:
+        return next(p for p in self.paired if p.scenario == scenario)
+
+    def plan_for(self, scenario: str) -> PlanRepeatability:
+        return next(p for p in self.plans if p.scenario == scenario)
+
+    def trajectory_for(self, scenario: str, trial: int | None = None) -> TrajectoryDeviation:
+        return next(t for t in self.trajectories if t.scenario == scenario and t.trial == trial)
+
+    def velocity_for(self, scenario: str, unit: VelocityUnit | str, trial: int | None = None) -> VelocityStat:
+        return next(v for v in self.velocities
+                    if v.scenario == scenario and v.unit == VelocityUnit(unit) and v.trial == trial)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "confidence": self.confidence,
+            "reported_test": self.reported_test,
+            "overview": [o.to_dict() for o in self.overview],
+            "errors": [e.to_dict() for e in self.errors],
+            "paired": [p.to_dict() for p in self.paired],
+            "plans": [p.to_dict() for p in self.plans],
+            "trajectories": [t.to_dict() for t in self.trajectories],
+            "velocities": [v.to_dict() for v in self.velocities],
+        }
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> AnalysisStats:
+        try:
+            return cls(
+                overview=tuple(ScenarioOverview.from_dict(x) for x in d.get("overview", ())),
+                errors=tuple(ErrorStat.from_dict(x) for x in d.get("errors", ())),
+                paired=tuple(PairedComparison.from_dict(x) for x in d.get("paired", ())),
+                plans=tuple(PlanRepeatability.from_dict(x) for x in d.get("plans", ())),
+                trajectories=tuple(TrajectoryDeviation.from_dict(x) for x in d.get("trajectories", ())),
+                velocities=tuple(VelocityStat.from_dict(x) for x in d.get("velocities", ())),
+                confidence=float(d.get("confidence", CONFIDENCE)),
+                reported_test=str(d.get("reported_test", REPORTED_TEST)),
+            )
+        except (KeyError, TypeError, ValueError) as exc:
+            raise BadInputError(f"statistics record is invalid ({type(exc).__name__}: {exc})",
+                                hint="write it with AnalysisStats.to_json") from None
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), indent=1, allow_nan=False)
+
+    @classmethod
+    def from_json(cls, text: str) -> AnalysisStats:
+        try:
+            data = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise BadInputError(f"statistics JSON is not valid ({exc})") from None
+        return cls.from_dict(data)
+
+    def merge(self, *others: AnalysisStats) -> AnalysisStats:
+        """Combine the statistics of batches that cover DIFFERENT scenarios (e.g. one batch per case).
+
+        Paired tests and path comparisons cannot be combined from summaries, so batches sharing a
+        scenario are refused: concatenate their tables (``AnalysisTables.concat``) and recompute.
+        """
+        seen = set(self.scenarios)
+        for other in others:
+            overlap = seen & set(other.scenarios)
+            if overlap:
+                raise BadInputError(
+                    f"cannot merge statistics: scenarios {', '.join(sorted(overlap))} are in two batches",
+                    hint="concatenate the batches' tables with AnalysisTables.concat and call compute_stats",
+                )
+            seen |= set(other.scenarios)
+        out = self
+        for other in others:
+            out = AnalysisStats(
+                overview=out.overview + other.overview, errors=out.errors + other.errors,
+                paired=out.paired + other.paired, plans=out.plans + other.plans,
+                trajectories=out.trajectories + other.trajectories,
+                velocities=out.velocities + other.velocities,
+                confidence=out.confidence, reported_test=out.reported_test,
+            )
+        return out
+
+    def notes(self) -> tuple[str, ...]:
+        """Every note, prefixed with where it applies (for reports)."""
+        out: list[str] = []
+        for o in self.overview:
+            out += [f"{o.scenario}: {n}" for n in o.notes]
+        for p in self.paired:
+            if p.note:
+                out.append(f"{p.scenario} KF vs KLT: {p.note}")
+        for q in self.plans:
+            if q.note:
+                out.append(f"{q.scenario} plans: {q.note}")
+        for t in self.trajectories:
+            if t.trial is None and t.summary.note:
+                out.append(f"{t.scenario} trajectories: {t.summary.note}")
+        return tuple(out)
+
+    def to_frames(self) -> dict[str, pd.DataFrame]:
+        """The statistics as flat tables (one per result kind) for CSV / Parquet / printing."""
+        def summ(s: Summary) -> dict[str, Any]:
+            return {st.value: s.get(st) for st in Statistic} | {"note": s.note}
+
+        def frame(rows: list[dict[str, Any]], int_cols: Sequence[str] = ()) -> pd.DataFrame:
+            df = pd.DataFrame(rows)
+            for c in int_cols:
+                if c in df.columns:
+                    df[c] = df[c].astype("Int64")
+            for c in df.columns:
+                if df[c].dtype == object and all(v is None or isinstance(v, float | int) and not isinstance(v, bool)
+                                                 for v in df[c]):
+                    df[c] = df[c].astype(float)
+            return df
+
+        return {
+            "overview": frame([{"scenario": o.scenario, "n_trials": o.n_trials,
+                                "trials": ",".join(map(str, o.trials)),
+                                "map_u_m": o.map_size_m[0], "map_v_m": o.map_size_m[1],
+                                "n_reached_goal": o.n_reached_goal, "notes": "; ".join(o.notes)}
+                               for o in self.overview], ["n_reached_goal"]),
+            "error_stats": frame([{"scenario": e.scenario, "tracker": e.tracker,
+                                   "scope": "overall" if e.node is None else "node", "node": e.node}
+                                  | summ(e.summary) for e in self.errors], ["node", "n"]),
+            "paired_tests": frame([{"scenario": p.scenario, "n_pairs": p.n_pairs,
+                                    "klt_mean_pct": p.klt_mean_pct, "kf_mean_pct": p.kf_mean_pct,
+                                    "improvement_mean_pct": p.improvement.mean,
+                                    "improvement_std_pct": p.improvement.std,
+                                    "improvement_ci95_low_pct": p.improvement.ci95_low,
+                                    "improvement_ci95_high_pct": p.improvement.ci95_high,
+                                    "relative_improvement_pct": p.relative_improvement_pct,
+                                    "t_statistic": p.t_statistic, "t_pvalue": p.t_pvalue,
+                                    "wilcoxon_statistic": p.wilcoxon_statistic,
+                                    "wilcoxon_pvalue": p.wilcoxon_pvalue,
+                                    "reported_test": p.reported_test, "reported_pvalue": p.reported_pvalue,
+                                    "note": p.note} for p in self.paired]),
+            "plan_repeatability": frame([{"scenario": q.scenario, "n_trials": q.n_trials,
+                                          "reference_trial": q.reference_trial,
+                                          "identical": q.identical,
+                                          "differing_trials": ",".join(map(str, q.differing_trials)),
+                                          "node_counts": ",".join(map(str, q.node_counts)),
+                                          "max_node_offset_m": q.max_node_offset_m, "note": q.note}
+                                         for q in self.plans], ["reference_trial"]),
+            "trajectory_repeatability": frame([{"scenario": t.scenario, "trial": t.trial,
+                                                "reference_trial": t.reference_trial}
+                                               | summ(t.summary) for t in self.trajectories],
+                                              ["trial", "reference_trial", "n"]),
+            "velocity_stats": frame([{"scenario": v.scenario, "trial": v.trial, "unit": v.unit}
+                                     | summ(v.summary) for v in self.velocities], ["trial", "n"]),
+        }
+
+
+# ---------------------------------------------------------------------------------------------
+# computations
+
+
+def error_stats(node_errors: pd.DataFrame, scenario: str) -> tuple[ErrorStat, ...]:
+    """Per-node and overall error summaries of one scenario, KLT then KF (nodes ascending)."""
+    ne = validate_table(node_errors, TableName.NODE_ERRORS)
+    ne = ne[ne[NodeErrorsCol.SCENARIO] == scenario]
+    out: list[ErrorStat] = []
+    for tracker in Tracker:
+        rows = ne[ne[NodeErrorsCol.TRACKER] == tracker.value]
+        for node, grp in rows.groupby(NodeErrorsCol.NODE.value, sort=True):
+            out.append(ErrorStat(scenario, tracker.value, int(node),  # type: ignore[call-overload]
+                                 summarize(grp[NodeErrorsCol.ERROR_PCT], unit="trial")))
+        # overall: one sample per trial = that trial's mean over its nodes
+        trial_means = rows.groupby(NodeErrorsCol.TRIAL.value, sort=True)[NodeErrorsCol.ERROR_PCT.value].mean()
+        out.append(ErrorStat(scenario, tracker.value, None, summarize(trial_means.to_numpy(), unit="trial")))
+    return tuple(out)
+
+
+def paired_comparison(node_errors: pd.DataFrame, scenario: str) -> PairedComparison:
+    """KF against KLT over the scenario's (trial, node) pairs that have both errors (see module doc)."""
+    ne = validate_table(node_errors, TableName.NODE_ERRORS)
+    ne = ne[ne[NodeErrorsCol.SCENARIO] == scenario]
+    keys = [NodeErrorsCol.RUN_ID.value, NodeErrorsCol.TRIAL.value, NodeErrorsCol.NODE.value]
+    klt = ne[ne[NodeErrorsCol.TRACKER] == Tracker.KLT.value][[*keys, NodeErrorsCol.ERROR_PCT.value]]
+    kf = ne[ne[NodeErrorsCol.TRACKER] == Tracker.KF.value][[*keys, NodeErrorsCol.ERROR_PCT.value]]
+    pairs = klt.merge(kf, on=keys, suffixes=("_klt", "_kf")).dropna()
+    e_klt = pairs["error_pct_klt"].to_numpy(dtype=float)
+    e_kf = pairs["error_pct_kf"].to_numpy(dtype=float)
+    d = e_klt - e_kf
+    n = int(d.size)
+    notes: list[str] = []
+    t_stat = t_p = w_stat = w_p = None
+    if n < 2:
+        notes.append(f"{n} matched (trial, node) pair(s): no paired test")
+    else:
+        if np.all(d == d[0]):
+            notes.append("all differences equal: the t statistic is undefined")
+        else:
+            t = sps.ttest_rel(e_klt, e_kf)
+            t_stat, t_p = _num(t.statistic), _num(t.pvalue)
+        if np.all(d == 0.0):
+            notes.append("all differences zero: no Wilcoxon test")
+        else:
+            w = sps.wilcoxon(e_klt, e_kf, zero_method="wilcox", alternative="two-sided")
+            w_stat, w_p = _num(w.statistic), _num(w.pvalue)
+    klt_mean = _num(e_klt.mean()) if n else None
+    improvement = summarize(d, unit="pair")
+    rel = (None if klt_mean is None or klt_mean == 0.0 or improvement.mean is None
+           else 100.0 * improvement.mean / klt_mean)
+    return PairedComparison(
+        scenario=scenario, n_pairs=n, klt_mean_pct=klt_mean, kf_mean_pct=_num(e_kf.mean()) if n else None,
+        improvement=improvement, relative_improvement_pct=rel, t_statistic=t_stat, t_pvalue=t_p,
+        wilcoxon_statistic=w_stat, wilcoxon_pvalue=w_p, note="; ".join(notes),
+    )
+
+
+def _path_xy(paths: pd.DataFrame, scenario: str, kind: PathKind) -> dict[int, np.ndarray]:
+    """trial -> (N, 2) path of ``kind`` in sample order, floor metres."""
+    p = paths[(paths[PathsCol.SCENARIO] == scenario) & (paths[PathsCol.KIND] == kind.value)]
+    out: dict[int, np.ndarray] = {}
+    for trial, grp in p.groupby(PathsCol.TRIAL.value, sort=True):
+        grp = grp.sort_values(PathsCol.SEQ.value)
+        out[int(trial)] = grp[[PathsCol.X_M.value, PathsCol.Y_M.value]].to_numpy(dtype=float)  # type: ignore[call-overload]
+    return out
+
+
+def plan_repeatability(paths: pd.DataFrame, scenario: str, trials: Sequence[int]) -> PlanRepeatability:
+    """Compare every trial's shape-aware plan exactly with the first trial's (see module doc)."""
+    plans = _path_xy(validate_table(paths, TableName.PATHS), scenario, PathKind.SHAPE_AWARE)
+    missing = [t for t in trials if t not in plans]
+    notes = [f"trials {', '.join(map(str, missing))} have no shape-aware plan"] if missing else []
+    have = [t for t in trials if t in plans]
+    counts = tuple(len(plans[t]) for t in have)
+    if len(have) < 2:
+        notes.append(f"{len(have)} trial(s) with a plan: nothing to compare")
+        return PlanRepeatability(scenario, len(trials), have[0] if have else None, None, (), counts,
+                                 None, "; ".join(notes))
+    ref = plans[have[0]]
+    differing = tuple(t for t in have[1:] if not np.array_equal(plans[t], ref))
+    same_len = all(len(plans[t]) == len(ref) for t in have)
+    offset = (max(float(np.max(np.linalg.norm(plans[t] - ref, axis=1), initial=0.0)) for t in have)
+              if same_len else None)
+    return PlanRepeatability(scenario, len(trials), have[0], not differing, differing, counts,
+                             offset, "; ".join(notes))
+
+
+def distance_to_polyline_m(points_xy_m: np.ndarray, polyline_xy_m: np.ndarray, *,
+                           chunk: int = 1024) -> np.ndarray:
+    """Distance (m) of each point (N, 2) to the polyline (M, 2), M >= 1: min over its segments.
+
+    For segment a -> b: t = clip(((p - a) . (b - a)) / |b - a|^2, 0, 1), distance |p - a - t (b - a)|.
+    """
+    p = np.asarray(points_xy_m, dtype=float).reshape(-1, 2)
+    q = np.asarray(polyline_xy_m, dtype=float).reshape(-1, 2)
+    if q.shape[0] == 0:
+        raise BadInputError("distance to an empty polyline", hint="the reference path needs >= 1 sample")
+    if q.shape[0] == 1:
+        return np.asarray(np.linalg.norm(p - q[0], axis=1))
+    a, ab = q[:-1], q[1:] - q[:-1]
+    ab2 = np.einsum("ij,ij->i", ab, ab)
+    safe = np.where(ab2 > 0.0, ab2, 1.0)
+    out = np.empty(p.shape[0])
+    for s in range(0, p.shape[0], chunk):
+        ap = p[s:s + chunk, None, :] - a[None, :, :]                      # (n, M-1, 2)
+        t = np.clip(np.einsum("nmj,mj->nm", ap, ab) / safe, 0.0, 1.0) * (ab2 > 0.0)
+        diff = ap - t[..., None] * ab[None, :, :]
+        out[s:s + chunk] = np.sqrt(np.min(np.einsum("nmj,nmj->nm", diff, diff), axis=1))
+    return out
+
+
+def trajectory_repeatability(paths: pd.DataFrame, scenario: str,
+                             kind: PathKind = PathKind.EXECUTED_KF) -> tuple[TrajectoryDeviation, ...]:
+    """Cross-track deviation of each later trial's executed path from the first trial's (m)."""
+    tracks = _path_xy(validate_table(paths, TableName.PATHS), scenario, kind)
+    tracks = {t: xy for t, xy in tracks.items() if len(xy)}
+    if len(tracks) < 2:
+        ref_trial = next(iter(tracks), None)
+        note = f"{len(tracks)} trial(s) with an executed path: no deviation to measure"
+        return (TrajectoryDeviation(scenario, None, ref_trial, Summary(n=0, note=note)),)
+    ref_trial, *later = sorted(tracks)
+    per_trial: list[TrajectoryDeviation] = []
+    pooled: list[np.ndarray] = []
+    for t in later:
+        dev = distance_to_polyline_m(tracks[t], tracks[ref_trial])
+        pooled.append(dev)
+        per_trial.append(TrajectoryDeviation(scenario, t, ref_trial, summarize(dev, ci=False, unit="sample")))
+    scenario_row = TrajectoryDeviation(scenario, None, ref_trial,
+                                       summarize(np.concatenate(pooled), ci=False, unit="sample"))
+    return (scenario_row, *per_trial)
+
+
+def velocity_stats(frames: pd.DataFrame, scenario: str) -> tuple[VelocityStat, ...]:
+    """Speed per trial over its frames, and per scenario over trial means, in m/frame and m/s."""
+    fr = validate_table(frames, TableName.FRAMES)
+    fr = fr[fr[FramesCol.SCENARIO] == scenario]
+    out: list[VelocityStat] = []
+    for unit, col in ((VelocityUnit.M_PER_FRAME, FramesCol.VELOCITY_M_PER_FRAME),
+                      (VelocityUnit.M_S, FramesCol.VELOCITY_M_S)):
+        means: list[float] = []
+        per_trial: list[VelocityStat] = []
+        for trial, grp in fr.groupby(FramesCol.TRIAL.value, sort=True):
+            s = summarize(grp[col.value], ci=False, unit="frame")
+            per_trial.append(VelocityStat(scenario, int(trial), unit.value, s))  # type: ignore[call-overload]
+            if s.mean is not None:
+                means.append(s.mean)
+        out.append(VelocityStat(scenario, None, unit.value, summarize(means, unit="trial")))
+        out.extend(per_trial)
+    return tuple(out)
+
+
+def _overview(tables: AnalysisTables, scenario: str) -> ScenarioOverview:
+    trials = tables.trials(scenario)
+    runs = tables.runs[tables.runs[RunsCol.SCENARIO] == scenario]
+    reached = (int(runs[RunsCol.REACHED_GOAL].sum()) if RunsCol.REACHED_GOAL.value in runs.columns else None)
+    notes: list[str] = []
+    if len(trials) == 1:
+        notes.append("1 trial: no standard deviation or confidence interval across trials")
+    ne = tables.node_errors[tables.node_errors[NodeErrorsCol.SCENARIO] == scenario]
+    counts = ne[ne[NodeErrorsCol.TRACKER] == Tracker.KF.value].groupby(NodeErrorsCol.TRIAL.value).size()
+    if counts.nunique() > 1:
+        per = ", ".join(f"trial {t}: {c}" for t, c in counts.items())
+        notes.append(f"trials have different node counts ({per}); per-node n says how many contributed")
+    no_errors = [t for t in trials if t not in set(ne[NodeErrorsCol.TRIAL])]
+    if no_errors:
+        notes.append(f"trials {', '.join(map(str, no_errors))} have no node errors")
+    return ScenarioOverview(scenario, trials, tables.map_size_m(scenario), reached, tuple(notes))
+
+
+def compute_stats(tables: AnalysisTables) -> AnalysisStats:
+    """All statistics of every scenario in ``tables`` (scenarios in the runs table's order)."""
+    overview: list[ScenarioOverview] = []
+    errors: list[ErrorStat] = []
+    paired: list[PairedComparison] = []
+    plans: list[PlanRepeatability] = []
+    trajs: list[TrajectoryDeviation] = []
+    vels: list[VelocityStat] = []
+    for scenario in tables.scenarios():
+        overview.append(_overview(tables, scenario))
+        errors.extend(error_stats(tables.node_errors, scenario))
+        paired.append(paired_comparison(tables.node_errors, scenario))
+        plans.append(plan_repeatability(tables.paths, scenario, tables.trials(scenario)))
+        trajs.extend(trajectory_repeatability(tables.paths, scenario))
+        vels.extend(velocity_stats(tables.frames, scenario))
+    return AnalysisStats(tuple(overview), tuple(errors), tuple(paired), tuple(plans), tuple(trajs), tuple(vels))
+
+
+def heading_table(headings: pd.DataFrame) -> pd.DataFrame:
+    """Table 5.1 layout: one row per scenario, one column per node ('Node k', 0-based), labels as cells.
+
+    Nodes a scenario lacks are empty strings.
+    """
+    h = validate_table(headings, TableName.HEADINGS)
+    if h.empty:
+        return pd.DataFrame(index=pd.Index([], name="scenario"))
+    wide = h.pivot_table(index=HeadingsCol.SCENARIO.value, columns=HeadingsCol.NODE.value,
+                         values=HeadingsCol.LABEL.value, aggfunc="first", sort=False)
+    wide = wide.reindex(columns=sorted(wide.columns)).fillna("")
+    wide.columns = [f"Node {int(c)}" for c in wide.columns]
+    wide.index.name = "scenario"
+    order = list(dict.fromkeys(h[HeadingsCol.SCENARIO]))
+    return wide.loc[order]

@@ -1,0 +1,1 @@
+"""Computer vision on overhead frames: obstacle detection."""
