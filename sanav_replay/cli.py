@@ -17,6 +17,8 @@ from sanav_replay.errors import EXIT_USAGE, SanavError
 COMMANDS: dict[str, str] = {
     # name: module under sanav_replay.commands (each adds one line here)
     "info": "info",
+    "recover": "recover",
+    "calibrate": "calibrate",
 }
 
 

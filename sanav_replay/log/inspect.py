@@ -1,0 +1,214 @@
+"""What is in a log: the facts behind ``sanav info`` (works on any MCAP file).
+
+Frame intervals are measured on the image topics (sensor_msgs CompressedImage / Image)
+from the message publish time — the capture stamp in sanav logs — or the log time when a
+file has no publish times. Dropped frames are estimated against the nominal frame interval
+1 / fps (``camera.fps_nominal`` of ``sanav.config``, else the median interval): an interval
+of k nominal periods (rounded) means k - 1 frames were lost.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import os
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+from sanav_replay.log import topics as t
+from sanav_replay.log.reader import AttachmentInfo, LogReader, open_log
+
+IMAGE_TYPES = frozenset({
+    "sensor_msgs/msg/CompressedImage", "sensor_msgs/msg/Image",
+    "sensor_msgs/CompressedImage", "sensor_msgs/Image",
+})
+
+
+@dataclass(frozen=True)
+class TopicSummary:
+    name: str
+    msgtype: str
+    message_encoding: str
+    count: int
+    rate_hz: float | None
+    """(count - 1) / time span of the topic; None for fewer than 2 messages."""
+    known: bool
+    first_log_time_ns: int | None
+    last_log_time_ns: int | None
+
+
+@dataclass(frozen=True)
+class FrameStats:
+    topic: str
+    frames: int
+    mean_interval_s: float | None
+    min_interval_s: float | None
+    max_interval_s: float | None
+    nominal_fps: float | None
+    nominal_from: str
+    """"metadata" (camera.fps_nominal) or "median" (of the intervals)."""
+    dropped_frames_est: int
+    time_basis: str
+    """"publish" (capture stamps) or "log"."""
+
+
+@dataclass(frozen=True)
+class LogSummary:
+    path: str
+    file_size: int
+    complete: bool
+    intact: bool
+    bytes_readable: int
+    problems: tuple[str, ...]
+    profile: str
+    library: str
+    message_count: int
+    start_ns: int | None
+    end_ns: int | None
+    duration_s: float | None
+    topics: tuple[TopicSummary, ...]
+    frames: tuple[FrameStats, ...]
+    metadata: dict[str, dict[str, str]]
+    attachments: tuple[AttachmentInfo, ...]
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def summarize_log(path: str | os.PathLike[str]) -> LogSummary:
+    """Read (and verify) a log and summarise it. Raises the log errors of LogReader."""
+    with open_log(path, verify=True) as reader:
+        return summarize_reader(reader)
+
+
+def summarize_reader(reader: LogReader) -> LogSummary:
+    reader.verify()
+    ranges = reader.topic_time_ranges_ns()
+    topics = []
+    for info in reader.topics():
+        lo, hi = ranges.get(info.name, (None, None))
+        rate = None
+        if info.count >= 2 and lo is not None and hi is not None and hi > lo:
+            rate = (info.count - 1) / ((hi - lo) / 1e9)
+        topics.append(TopicSummary(info.name, info.msgtype, info.message_encoding, info.count,
+                                   rate, info.known, lo, hi))
+    metadata = reader.metadata()
+    fps_text = metadata.get(t.METADATA_CONFIG, {}).get("camera.fps_nominal")
+    try:
+        fps_meta = float(fps_text) if fps_text else None
+    except ValueError:
+        fps_meta = None
+    frames = tuple(
+        _frame_stats(reader, info.name, fps_meta)
+        for info in reader.topics() if info.msgtype in IMAGE_TYPES and info.count
+    )
+    status = reader.status
+    span = reader.time_range_ns()
+    return LogSummary(
+        path=str(reader.path), file_size=status.file_size, complete=status.complete,
+        intact=status.intact, bytes_readable=status.bytes_readable, problems=status.problems,
+        profile=reader.profile, library=reader.library, message_count=status.message_count,
+        start_ns=span[0] if span else None, end_ns=span[1] if span else None,
+        duration_s=(span[1] - span[0]) / 1e9 if span else None,
+        topics=tuple(topics), frames=frames, metadata=metadata, attachments=reader.attachments(),
+    )
+
+
+def _frame_stats(reader: LogReader, topic: str, fps_meta: float | None) -> FrameStats:
+    pub, log = [], []
+    for raw in reader.raw_messages([topic]):
+        pub.append(raw.publish_time_ns)
+        log.append(raw.log_time_ns)
+    use_pub = any(pub) and pub != log
+    times = np.sort(np.asarray(pub if use_pub else log, dtype=np.int64))
+    basis = "publish" if use_pub else "log"
+    intervals_s = np.diff(times) / 1e9
+    if len(intervals_s) == 0:
+        return FrameStats(topic, len(times), None, None, None, fps_meta,
+                          "metadata" if fps_meta else "median", 0, basis)
+    median = float(np.median(intervals_s))
+    nominal: float | None
+    if fps_meta:
+        nominal, source = fps_meta, "metadata"
+    else:
+        nominal, source = (1.0 / median if median > 0 else None), "median"
+    dropped = 0
+    if nominal:
+        periods = np.rint(intervals_s * nominal)
+        dropped = int(np.clip(periods - 1, 0, None).sum())
+    return FrameStats(topic, len(times), float(intervals_s.mean()), float(intervals_s.min()),
+                      float(intervals_s.max()), nominal, source, dropped, basis)
+
+
+def _when(ns: int | None) -> str:
+    if ns is None:
+        return "-"
+    stamp = dt.datetime.fromtimestamp(ns / 1e9, tz=dt.UTC)
+    return f"{stamp.isoformat(timespec='milliseconds').replace('+00:00', 'Z')}  ({ns / 1e9:.3f} s)"
+
+
+def _size(n: int) -> str:
+    for unit in ("B", "KiB", "MiB", "GiB"):
+        if n < 1024 or unit == "GiB":
+            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
+        n /= 1024  # type: ignore[assignment]
+    return f"{n} B"
+
+
+def status_line(s: LogSummary) -> str:
+    """One line: complete / truncated / damaged, and how much is readable."""
+    if s.intact:
+        return "complete"
+    pct = 100.0 * s.bytes_readable / s.file_size if s.file_size else 0.0
+    state = "complete but DAMAGED" if s.complete else "TRUNCATED (no summary: killed recording?)"
+    last = f"{s.end_ns / 1e9:.3f} s" if s.end_ns is not None else "-"
+    return (f"{state}; {s.message_count} messages readable, last at log time {last}; "
+            f"{_size(s.bytes_readable)} of {_size(s.file_size)} readable ({pct:.1f} %)")
+
+
+def format_summary(s: LogSummary) -> str:
+    """The human table of ``sanav info``."""
+    lines = [
+        f"log         {s.path}  ({_size(s.file_size)})",
+        f"status      {status_line(s)}",
+        f"writer      {s.library or '-'}  profile {s.profile or '-'}",
+        f"start       {_when(s.start_ns)}",
+        f"end         {_when(s.end_ns)}",
+        f"duration    {s.duration_s:.3f} s" if s.duration_s is not None else "duration    -",
+        f"messages    {s.message_count}",
+        "",
+    ]
+    w = max([len("topic")] + [len(tp.name) for tp in s.topics])
+    wt = max([len("type")] + [len(tp.msgtype) for tp in s.topics])
+    lines.append(f"{'topic':<{w}}  {'type':<{wt}}  {'count':>7}  {'rate Hz':>8}  schema")
+    for tp in s.topics:
+        rate = f"{tp.rate_hz:8.2f}" if tp.rate_hz is not None else f"{'-':>8}"
+        lines.append(f"{tp.name:<{w}}  {tp.msgtype:<{wt}}  {tp.count:>7}  {rate}  "
+                     f"{'sanav' if tp.known else 'foreign'}")
+    for f in s.frames:
+        lines.append("")
+        if f.mean_interval_s is None:
+            lines.append(f"frames {f.topic}: {f.frames} frame(s), no intervals")
+            continue
+        assert f.min_interval_s is not None and f.max_interval_s is not None
+        nominal = f"{f.nominal_fps:.2f} fps ({f.nominal_from})" if f.nominal_fps else "-"
+        lines.append(
+            f"frames {f.topic}: {f.frames} frames; interval mean {1e3 * f.mean_interval_s:.1f} ms "
+            f"(min {1e3 * f.min_interval_s:.1f}, max {1e3 * f.max_interval_s:.1f}) on {f.time_basis} "
+            f"time; nominal {nominal}; ~{f.dropped_frames_est} dropped")
+    if s.metadata:
+        lines += ["", "metadata"]
+        for name, values in s.metadata.items():
+            if name == t.METADATA_CONFIG:
+                lines.append(f"  {name}: {len(values)} parameters")
+            else:
+                lines.append(f"  {name}: " + ", ".join(f"{k}={v}" for k, v in values.items()))
+    if s.attachments:
+        lines += ["", "attachments"]
+        for a in s.attachments:
+            lines.append(f"  {a.name}  {a.media_type}  {_size(a.size_bytes)}")
+    if s.problems:
+        lines += ["", "problems"]
+        lines += [f"  - {p}" for p in s.problems]
+    return "\n".join(lines)

@@ -1,0 +1,782 @@
+"""LogReader: read any MCAP file, and sanav logs as typed messages — also killed or damaged ones.
+
+A complete file (valid footer and summary) is indexed from its summary. A file without a
+valid summary (a killed recording) is read by streaming its data section: every complete,
+intact chunk is kept, the partial chunk at the end is dropped and :attr:`LogReader.status`
+says where the data ends. A chunk whose bytes are damaged (CRC mismatch, undecompressable)
+is skipped and reported; the rest of the file is still read. Errors are one line:
+:class:`NotMcapError`, :class:`TruncatedLogError` (nothing readable) or
+:class:`CorruptLogError` (nothing intact), each with what to do.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import heapq
+import mmap
+import os
+import struct
+import zlib
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+import lz4.frame
+import zstandard
+
+from sanav_replay.config import PipelineConfig
+from sanav_replay.errors import (
+    BadInputError,
+    ConfigError,
+    CorruptLogError,
+    NotMcapError,
+    SanavError,
+    TruncatedLogError,
+)
+from sanav_replay.log import topics as t
+from sanav_replay.log.codec import TopicCodec
+from sanav_replay.log.writer import MAGIC, unflatten_config
+
+OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 1, 2, 3, 4, 5, 6
+OP_MESSAGE_INDEX, OP_CHUNK_INDEX, OP_ATTACHMENT, OP_ATTACHMENT_INDEX = 7, 8, 9, 10
+OP_STATISTICS, OP_METADATA, OP_METADATA_INDEX, OP_SUMMARY_OFFSET, OP_DATA_END = 11, 12, 13, 14, 15
+
+_REC = struct.Struct("<BQ")
+_U16, _U32, _U64 = struct.Struct("<H"), struct.Struct("<I"), struct.Struct("<Q")
+_MSG = struct.Struct("<HIQQ")
+_CHUNK = struct.Struct("<QQQI")
+_FOOTER_LEN = 9 + 20
+RECOVER_HINT = "run `sanav recover {path} FIXED.mcap` to rewrite what is readable"
+
+
+class _Damaged(Exception):
+    """Internal: a record could not be parsed or verified."""
+
+
+@dataclass(frozen=True)
+class TopicInfo:
+    """One channel of the log."""
+
+    name: str
+    msgtype: str
+    """Schema name (``pkg/msg/Type`` for ROS 2); empty if the channel has no schema."""
+    schema_encoding: str
+    message_encoding: str
+    count: int
+    """Readable messages (all messages for a complete, intact file)."""
+    known: bool
+    """True if this is a sanav topic with its sanav type: messages decode to dataclasses."""
+
+
+@dataclass(frozen=True)
+class AttachmentInfo:
+    name: str
+    media_type: str
+    log_time_ns: int
+    create_time_ns: int
+    size_bytes: int
+
+
+@dataclass(frozen=True)
+class LogMessage:
+    """One message: ``msg`` is the topic's dataclass (or a ForeignMessage)."""
+
+    topic: str
+    log_time_ns: int
+    msg: Any
+    publish_time_ns: int = 0
+
+
+@dataclass(frozen=True)
+class ForeignMessage:
+    """A message of a topic this project does not know: undecoded bytes."""
+
+    msgtype: str
+    message_encoding: str
+    data: bytes
+
+
+@dataclass(frozen=True)
+class RawMessage:
+    channel_id: int
+    topic: str
+    log_time_ns: int
+    publish_time_ns: int
+    sequence: int
+    data: bytes
+
+
+@dataclass(frozen=True)
+class LogStatus:
+    """What of the file is readable."""
+
+    complete: bool
+    """The file has a valid footer and summary (it was closed properly)."""
+    message_count: int
+    """Readable messages."""
+    first_log_time_ns: int | None
+    last_log_time_ns: int | None
+    bytes_readable: int
+    """Offset where the readable data section ends (== data end for a complete file)."""
+    file_size: int
+    problems: tuple[str, ...]
+    """Damage found (skipped chunks, bad records); empty for an intact file."""
+    verified: bool
+    """Every chunk was decompressed and its CRC checked."""
+
+    @property
+    def intact(self) -> bool:
+        return self.complete and not self.problems
+
+
+@dataclass
+class _Schema:
+    id: int
+    name: str
+    encoding: str
+    data: bytes
+
+
+@dataclass
+class _Channel:
+    id: int
+    schema_id: int
+    topic: str
+    message_encoding: str
+    metadata: dict[str, str]
+
+
+@dataclass
+class _Chunk:
+    offset: int
+    end: int
+    start_ns: int
+    end_ns: int
+    compression: str
+    uncompressed_size: int
+    crc: int
+    data_start: int
+    data_len: int
+    counts: dict[int, int] | None = None
+    """Messages per channel from the chunk's MessageIndex records (None if absent)."""
+    bad: str | None = None
+    """Why the chunk is unreadable (set once verified)."""
+
+
+@dataclass
+class _Loose:
+    """A message record outside any chunk."""
+
+    offset: int
+    end: int
+    start_ns: int
+    end_ns: int
+
+
+@dataclass
+class _Attachment:
+    info: AttachmentInfo
+    offset: int
+    record_end: int
+    data_start: int
+
+
+@dataclass
+class _Summary:
+    schemas: list[_Schema] = field(default_factory=list)
+    channels: list[_Channel] = field(default_factory=list)
+    chunk_offsets: list[int] = field(default_factory=list)
+    counts: dict[int, int] | None = None
+    message_count: int = 0
+    start_ns: int = 0
+    end_ns: int = 0
+    data_end: int = 0
+
+
+class LogReader:
+    """Open an MCAP file for reading (context manager).
+
+    Args:
+        path: the .mcap file.
+        verify: decompress and CRC-check every chunk at open (always done for a file
+            without a valid summary); problems are reported in :attr:`status`.
+    """
+
+    def __init__(self, path: str | os.PathLike[str], *, verify: bool = False) -> None:
+        self.path = Path(path)
+        try:
+            self._file = open(self.path, "rb")  # noqa: SIM115 - closed in close()
+        except OSError as err:
+            raise BadInputError(f"cannot open {self.path}: {err.strerror}",
+                                hint="check the path") from None
+        try:
+            self._open(verify)
+        except BaseException:
+            self.close()
+            raise
+
+    # --- opening ----------------------------------------------------------------------------
+    def _open(self, verify: bool) -> None:
+        self.file_size = os.fstat(self._file.fileno()).st_size
+        self._hint = RECOVER_HINT.format(path=self.path)
+        if self.file_size == 0:
+            raise TruncatedLogError(f"{self.path} is empty (0 bytes): nothing was recorded",
+                                    hint="record again; the recorder died before writing anything")
+        self._mm: Any = mmap.mmap(self._file.fileno(), 0, access=mmap.ACCESS_READ)
+        head = bytes(self._mm[:8])
+        if head != MAGIC:
+            if self.file_size < 8 and MAGIC.startswith(head):
+                raise TruncatedLogError(f"{self.path} ends after {self.file_size} bytes, inside the MCAP magic",
+                                        hint="nothing is readable; record again")
+            raise NotMcapError(f"{self.path} is not an MCAP file (it starts with {head[:8]!r})",
+                               hint="give a .mcap log written by `sanav record` or another MCAP writer")
+        self._schemas: dict[int, _Schema] = {}
+        self._channels: dict[int, _Channel] = {}
+        self._blocks: list[_Chunk | _Loose] = []
+        self._metadata: list[tuple[str, dict[str, str]]] = []
+        self._attachments: list[_Attachment] = []
+        self._problems: list[str] = []
+        self._codecs: dict[int, TopicCodec | None] = {}
+        self.profile = ""
+        self.library = ""
+        summary = self._read_summary()
+        self.complete = summary is not None
+        limit = summary.data_end if summary is not None else self.file_size
+        self._bytes_readable = self._scan(8, limit, summary)
+        if summary is not None:
+            for s in summary.schemas:
+                self._schemas.setdefault(s.id, s)
+            for c in summary.channels:
+                self._channels.setdefault(c.id, c)
+        self._verified = False
+        self._ranges: dict[int, tuple[int, int]] = {}
+        self._counts: dict[int, int] = {}
+        self._first_ns: int | None = None
+        self._last_ns: int | None = None
+        if summary is not None and summary.counts is not None and not verify and not self._problems:
+            self._counts = dict(summary.counts)
+            if summary.message_count:
+                self._first_ns, self._last_ns = summary.start_ns, summary.end_ns
+        else:
+            self._verify()
+        if not self.complete and self.message_count == 0 and not self._metadata and not self._attachments:
+            if self._problems and any(isinstance(b, _Chunk) for b in self._blocks):
+                raise CorruptLogError(f"{self.path}: every chunk is damaged ({self._problems[0]})",
+                                      hint="nothing is readable; the file cannot be recovered")
+            raise TruncatedLogError(
+                f"{self.path} ends after {self.file_size} bytes with no complete chunk: "
+                "nothing is readable (killed recording?)",
+                hint="record again; nothing was flushed before the recorder died")
+
+    def _read_summary(self) -> _Summary | None:
+        mm, size = self._mm, self.file_size
+        if size < 8 + _FOOTER_LEN + 8 or bytes(mm[size - 8:]) != MAGIC:
+            return None
+        fpos = size - 8 - _FOOTER_LEN
+        op, length = _REC.unpack_from(mm, fpos)
+        if op != OP_FOOTER or length != 20:
+            self._problems.append(f"footer at byte {fpos} is damaged")
+            return None
+        summary_start, offset_start, crc = struct.unpack_from("<QQI", mm, fpos + 9)
+        if summary_start == 0 or not 8 <= summary_start <= fpos:
+            return None  # no summary section: stream the file
+        if crc:
+            got = zlib.crc32(mm[summary_start:fpos + 9 + 16])
+            if got != crc:
+                self._problems.append("summary section is damaged (CRC mismatch); data section was streamed")
+                return None
+        out = _Summary()
+        try:
+            pos = summary_start
+            while pos < fpos:
+                op, length = _REC.unpack_from(mm, pos)
+                body, end = pos + 9, pos + 9 + length
+                if end > fpos:
+                    raise _Damaged("summary record runs past the footer")
+                if op == OP_SCHEMA:
+                    out.schemas.append(_parse_schema(mm, body))
+                elif op == OP_CHANNEL:
+                    out.channels.append(_parse_channel(mm, body))
+                elif op == OP_STATISTICS:
+                    (out.message_count,) = _U64.unpack_from(mm, body)
+                    out.start_ns, out.end_ns = struct.unpack_from("<QQ", mm, body + 8 + 2 + 4 * 4)
+                    out.counts = _parse_u16_u64_map(mm, body + 8 + 2 + 16 + 16)
+                elif op == OP_CHUNK_INDEX:
+                    (chunk_offset,) = _U64.unpack_from(mm, body + 16)
+                    out.chunk_offsets.append(chunk_offset)
+                pos = end
+        except (_Damaged, struct.error, UnicodeDecodeError) as err:
+            self._problems.append(f"summary section is damaged ({err}); data section was streamed")
+            return None
+        # the data section ends with a DataEnd record (13 bytes) right before the summary
+        out.data_end = summary_start
+        if summary_start >= 13 and mm[summary_start - 13] == OP_DATA_END:
+            out.data_end = summary_start - 13
+        return out
+
+    def _scan(self, pos: int, limit: int, summary: _Summary | None) -> int:
+        """Walk the data section's records; returns where the readable data ends."""
+        mm = self._mm
+        last_chunk: _Chunk | None = None
+        good_end = pos
+        while pos < limit:
+            if pos + 9 > limit:
+                break
+            op, length = _REC.unpack_from(mm, pos)
+            end = pos + 9 + length
+            if op == 0 or op > 0x7F or end > limit:
+                nxt = self._resync(pos, limit, summary)
+                if nxt is None:
+                    if summary is not None or op == 0 or op > 0x7F:
+                        self._problems.append(f"bytes {pos}..{limit} are not readable MCAP records")
+                    break
+                self._problems.append(f"bytes {pos}..{nxt} are damaged and were skipped")
+                pos = nxt
+                continue
+            body = pos + 9
+            try:
+                if op == OP_CHUNK:
+                    last_chunk = _parse_chunk(mm, pos, body, end)
+                    self._blocks.append(last_chunk)
+                elif op == OP_MESSAGE_INDEX:
+                    if last_chunk is not None:
+                        (cid,) = _U16.unpack_from(mm, body)
+                        (nbytes,) = _U32.unpack_from(mm, body + 2)
+                        if last_chunk.counts is None:
+                            last_chunk.counts = {}
+                        last_chunk.counts[cid] = last_chunk.counts.get(cid, 0) + nbytes // 16
+                elif op == OP_MESSAGE:
+                    _cid, _seq, log_ns, _pub = _MSG.unpack_from(mm, body)
+                    self._blocks.append(_Loose(pos, end, log_ns, log_ns))
+                elif op == OP_SCHEMA:
+                    s = _parse_schema(mm, body)
+                    self._schemas.setdefault(s.id, s)
+                elif op == OP_CHANNEL:
+                    c = _parse_channel(mm, body)
+                    self._channels.setdefault(c.id, c)
+                elif op == OP_METADATA:
+                    self._metadata.append(_parse_metadata(mm, body))
+                elif op == OP_ATTACHMENT:
+                    self._attachments.append(_parse_attachment(mm, pos, body, end))
+                elif op == OP_HEADER:
+                    self.profile, p = _string(mm, body)
+                    self.library, _ = _string(mm, p)
+                elif op in (OP_DATA_END, OP_FOOTER):
+                    good_end = pos
+                    break
+            except (_Damaged, struct.error, UnicodeDecodeError) as err:
+                self._problems.append(f"record (opcode {op}) at byte {pos} is damaged: {err}")
+            pos = end
+            good_end = end
+        return good_end
+
+    def _resync(self, pos: int, limit: int, summary: _Summary | None) -> int | None:
+        """The offset of the next plausible chunk after a damaged record, if any."""
+        if summary is not None:
+            later = [o for o in summary.chunk_offsets if o > pos]
+            return min(later) if later else None
+        best: int | None = None
+        for comp in (b"lz4", b"zstd", b""):
+            if not comp:
+                continue
+            needle = _U32.pack(len(comp)) + comp
+            hit = self._mm.find(needle, pos + 1, limit)
+            while hit != -1:
+                start = hit - 37  # opcode+len (9), start, end, size (24), crc (4)
+                if start > pos and _plausible_chunk(self._mm, start, limit):
+                    best = start if best is None else min(best, start)
+                    break
+                hit = self._mm.find(needle, hit + 1, limit)
+        return best
+
+    def _verify(self) -> None:
+        """Decompress every chunk: exact counts, time range, bad chunks, channels in chunks."""
+        counts: dict[int, int] = {}
+        ranges: dict[int, tuple[int, int]] = {}
+        first: int | None = None
+        last: int | None = None
+        good_end = 8
+        for block in self._blocks:
+            try:
+                msgs = list(self._block_messages(block, None, record_defs=True))
+            except _Damaged:
+                continue
+            good_end = max(good_end, block.end)
+            for cid, log_ns, *_ in msgs:
+                counts[cid] = counts.get(cid, 0) + 1
+                lo, hi = ranges.get(cid, (log_ns, log_ns))
+                ranges[cid] = (min(lo, log_ns), max(hi, log_ns))
+                first = log_ns if first is None else min(first, log_ns)
+                last = log_ns if last is None else max(last, log_ns)
+        self._counts, self._first_ns, self._last_ns = counts, first, last
+        self._ranges = ranges
+        if not self.complete:
+            # a killed file: data ends after the last intact block (or the last metadata)
+            tail = [a.record_end for a in self._attachments]
+            self._bytes_readable = max([good_end, *tail]) if self._blocks else self._bytes_readable
+        self._verified = True
+
+    # --- block decoding ---------------------------------------------------------------------
+    def _chunk_records(self, chunk: _Chunk) -> bytes:
+        if chunk.bad:
+            raise _Damaged(chunk.bad)
+        raw = self._mm[chunk.data_start:chunk.data_start + chunk.data_len]
+        try:
+            if chunk.compression == "":
+                records = raw
+            elif chunk.compression == "lz4":
+                records = lz4.frame.decompress(raw)
+            elif chunk.compression == "zstd":
+                records = zstandard.ZstdDecompressor().decompress(
+                    raw, max_output_size=chunk.uncompressed_size)
+            else:
+                raise _Damaged(f"unsupported compression {chunk.compression!r}")
+        except _Damaged as err:
+            self._mark_bad(chunk, str(err))
+            raise
+        except Exception as err:  # noqa: BLE001 - any decompressor failure means damage
+            self._mark_bad(chunk, f"cannot decompress ({type(err).__name__})")
+            raise _Damaged(chunk.bad) from None
+        if len(records) != chunk.uncompressed_size:
+            self._mark_bad(chunk, "wrong uncompressed size")
+            raise _Damaged(chunk.bad)
+        if chunk.crc and zlib.crc32(records) != chunk.crc:
+            self._mark_bad(chunk, "CRC mismatch")
+            raise _Damaged(chunk.bad)
+        return records
+
+    def _mark_bad(self, chunk: _Chunk, reason: str) -> None:
+        chunk.bad = reason
+        lost = ""
+        if chunk.counts:
+            per_topic = ", ".join(
+                f"{n} on {self._channels[c].topic if c in self._channels else f'channel {c}'}"
+                for c, n in chunk.counts.items())
+            lost = f"; lost {per_topic}"
+        self._problems.append(
+            f"chunk at byte {chunk.offset} (log time {chunk.start_ns}..{chunk.end_ns} ns) "
+            f"is damaged ({reason}) and was skipped{lost}")
+
+    def _block_messages(self, block: _Chunk | _Loose, channel_ids: set[int] | None,
+                        record_defs: bool = False) -> Iterator[tuple[int, int, int, int, bytes]]:
+        """(channel id, log ns, publish ns, sequence, data) of one block, in file order."""
+        if isinstance(block, _Loose):
+            body = block.offset + 9
+            cid, seq, log_ns, pub = _MSG.unpack_from(self._mm, body)
+            if channel_ids is None or cid in channel_ids:
+                yield cid, log_ns, pub, seq, bytes(self._mm[body + 22:block.end])
+            return
+        records = self._chunk_records(block)
+        parsed: list[tuple[int, int, int, int, bytes]] = []
+        pos, n = 0, len(records)
+        try:
+            while pos + 9 <= n:
+                op, length = _REC.unpack_from(records, pos)
+                end = pos + 9 + length
+                if end > n:
+                    raise _Damaged("record runs past the end of the chunk")
+                if op == OP_MESSAGE:
+                    cid, seq, log_ns, pub = _MSG.unpack_from(records, pos + 9)
+                    if channel_ids is None or cid in channel_ids:
+                        parsed.append((cid, log_ns, pub, seq, records[pos + 31:end]))
+                elif record_defs and op == OP_SCHEMA:
+                    s = _parse_schema(records, pos + 9)
+                    self._schemas.setdefault(s.id, s)
+                elif record_defs and op == OP_CHANNEL:
+                    c = _parse_channel(records, pos + 9)
+                    self._channels.setdefault(c.id, c)
+                pos = end
+        except (struct.error, UnicodeDecodeError) as err:
+            self._mark_bad(block, f"unparsable records ({err})")
+            raise _Damaged(block.bad) from None
+        except _Damaged as err:
+            self._mark_bad(block, str(err))
+            raise
+        yield from parsed
+
+    # --- public: facts ----------------------------------------------------------------------
+    @property
+    def status(self) -> LogStatus:
+        return LogStatus(
+            complete=self.complete, message_count=self.message_count,
+            first_log_time_ns=self._first_ns, last_log_time_ns=self._last_ns,
+            bytes_readable=self._bytes_readable, file_size=self.file_size,
+            problems=tuple(self._problems), verified=self._verified)
+
+    def verify(self) -> LogStatus:
+        """Decompress and CRC-check every chunk now; returns the updated status."""
+        if not self._verified:
+            self._verify()
+        return self.status
+
+    @property
+    def message_count(self) -> int:
+        return sum(self._counts.values())
+
+    def counts(self) -> dict[str, int]:
+        """Readable messages per topic (topics with several channels are summed)."""
+        out: dict[str, int] = {}
+        for cid, ch in sorted(self._channels.items()):
+            out[ch.topic] = out.get(ch.topic, 0) + self._counts.get(cid, 0)
+        return out
+
+    def topics(self) -> tuple[TopicInfo, ...]:
+        infos: dict[str, TopicInfo] = {}
+        for cid, ch in sorted(self._channels.items()):
+            schema = self._schemas.get(ch.schema_id)
+            name = schema.name if schema else ""
+            enc = schema.encoding if schema else ""
+            prev = infos.get(ch.topic)
+            count = self._counts.get(cid, 0) + (prev.count if prev else 0)
+            infos[ch.topic] = TopicInfo(ch.topic, name, enc, ch.message_encoding, count,
+                                        self._codec(cid) is not None)
+        return tuple(infos.values())
+
+    def topic_time_ranges_ns(self) -> dict[str, tuple[int, int]]:
+        """(first, last) log time per topic; computed by :meth:`verify` (called if needed)."""
+        if not self._verified:
+            self._verify()
+        out: dict[str, tuple[int, int]] = {}
+        for cid, (lo, hi) in self._ranges.items():
+            topic = self._channels[cid].topic if cid in self._channels else f"channel {cid}"
+            a, b = out.get(topic, (lo, hi))
+            out[topic] = (min(a, lo), max(b, hi))
+        return out
+
+    def time_range_ns(self) -> tuple[int, int] | None:
+        """(first, last) log time of the readable messages, None if there are none."""
+        if self._first_ns is None or self._last_ns is None:
+            return None
+        return (self._first_ns, self._last_ns)
+
+    def metadata(self) -> dict[str, dict[str, str]]:
+        """Metadata records by name (a repeated name: the last one wins)."""
+        return {name: dict(values) for name, values in self._metadata}
+
+    def metadata_records(self) -> list[tuple[str, dict[str, str]]]:
+        return [(name, dict(values)) for name, values in self._metadata]
+
+    def attachments(self) -> tuple[AttachmentInfo, ...]:
+        return tuple(a.info for a in self._attachments)
+
+    def attachment(self, name: str) -> bytes | None:
+        """The bytes of the (last) attachment called ``name``; CorruptLogError if damaged."""
+        for att in reversed(self._attachments):
+            if att.info.name == name:
+                return self._attachment_data(att)
+        return None
+
+    def _attachment_data(self, att: _Attachment) -> bytes:
+        data = bytes(self._mm[att.data_start:att.data_start + att.info.size_bytes])
+        (crc,) = _U32.unpack_from(self._mm, att.record_end - 4)
+        if crc and zlib.crc32(self._mm[att.offset + 9:att.record_end - 4]) != crc:
+            raise CorruptLogError(f"attachment {att.info.name} in {self.path} is damaged (CRC mismatch)",
+                                  hint="re-attach it from its source")
+        return data
+
+    def run_info(self) -> dict[str, str]:
+        """The ``sanav.run`` metadata (empty if the log has none)."""
+        return self.metadata().get(t.METADATA_RUN, {})
+
+    def config(self) -> PipelineConfig:
+        """The PipelineConfig recorded in ``sanav.config``."""
+        flat = self.metadata().get(t.METADATA_CONFIG)
+        if flat is None:
+            raise BadInputError(f"{self.path} has no {t.METADATA_CONFIG} metadata",
+                                hint="it was not written by sanav; give parameters with --set")
+        try:
+            return unflatten_config(flat)
+        except ConfigError as err:
+            raise BadInputError(f"{t.METADATA_CONFIG} in {self.path}: {err.what}",
+                                hint="the log was written by another version of sanav-replay") from None
+
+    def calibration_bytes(self) -> bytes | None:
+        """The ``calibration.json`` attachment (Calibration.to_json() bytes), None if absent."""
+        return self.attachment(t.ATTACHMENT_CALIBRATION)
+
+    def schema_of(self, topic: str) -> tuple[str, str, bytes, str] | None:
+        """(schema name, schema encoding, schema data, message encoding) of a topic."""
+        for ch in self._channels.values():
+            if ch.topic == topic:
+                s = self._schemas.get(ch.schema_id)
+                return (s.name, s.encoding, s.data, ch.message_encoding) if s else ("", "", b"", ch.message_encoding)
+        return None
+
+    def channel_metadata(self, topic: str) -> dict[str, str]:
+        for ch in self._channels.values():
+            if ch.topic == topic:
+                return dict(ch.metadata)
+        return {}
+
+    # --- public: messages -------------------------------------------------------------------
+    def raw_messages(self, topics: Iterable[str] | None = None, start_ns: int | None = None,
+                     end_ns: int | None = None) -> Iterator[RawMessage]:
+        """Undecoded messages in log-time order; ``start_ns <= log_time < end_ns``.
+
+        Damaged chunks met on the way are skipped and added to ``status.problems``.
+        """
+        wanted = None if topics is None else set(topics)
+        ids = None if wanted is None else {c for c, ch in self._channels.items() if ch.topic in wanted}
+        blocks = [b for b in self._blocks
+                  if (start_ns is None or b.end_ns >= start_ns) and (end_ns is None or b.start_ns < end_ns)
+                  and not (isinstance(b, _Chunk) and ids is not None and b.counts is not None
+                           and not any(b.counts.get(c) for c in ids))]
+        blocks.sort(key=lambda b: (b.start_ns, b.offset))
+        heap: list[tuple[int, int, int, RawMessage]] = []
+        serial = 0
+        for block in blocks:
+            while heap and heap[0][0] < block.start_ns:
+                yield heapq.heappop(heap)[3]
+            try:
+                for cid, log_ns, pub, seq, data in self._block_messages(block, ids):
+                    if (start_ns is not None and log_ns < start_ns) or (end_ns is not None and log_ns >= end_ns):
+                        continue
+                    ch = self._channels.get(cid)
+                    if ch is None:
+                        continue
+                    serial += 1
+                    heapq.heappush(heap, (log_ns, block.offset, serial,
+                                          RawMessage(cid, ch.topic, log_ns, pub, seq, data)))
+            except _Damaged:
+                continue
+        while heap:
+            yield heapq.heappop(heap)[3]
+
+    def messages(self, topics: Iterable[str] | None = None, start_ns: int | None = None,
+                 end_ns: int | None = None) -> Iterator[LogMessage]:
+        """Typed messages in log-time order (sanav topics as dataclasses, others ForeignMessage)."""
+        for raw in self.raw_messages(topics, start_ns, end_ns):
+            codec = self._codec(raw.channel_id)
+            if codec is None:
+                ch = self._channels[raw.channel_id]
+                schema = self._schemas.get(ch.schema_id)
+                msg: Any = ForeignMessage(schema.name if schema else "", ch.message_encoding, raw.data)
+            else:
+                msg = codec.decode(raw.data, where=f" on {raw.topic} at log time {raw.log_time_ns}")
+            yield LogMessage(raw.topic, raw.log_time_ns, msg, raw.publish_time_ns)
+
+    def _codec(self, cid: int) -> TopicCodec | None:
+        if cid in self._codecs:
+            return self._codecs[cid]
+        codec = None
+        ch = self._channels.get(cid)
+        spec = t.TOPIC_BY_NAME.get(ch.topic) if ch else None
+        schema = self._schemas.get(ch.schema_id) if ch else None
+        if (ch and spec and schema and schema.name == spec.msgtype
+                and schema.encoding == t.SCHEMA_ENCODING and ch.message_encoding == t.MESSAGE_ENCODING):
+            try:
+                codec = TopicCodec(spec.dataclass, schema.name, schema.data.decode())
+            except (ValueError, UnicodeDecodeError):
+                codec = None
+        self._codecs[cid] = codec
+        return codec
+
+    # --- closing ----------------------------------------------------------------------------
+    def close(self) -> None:
+        mm = getattr(self, "_mm", None)
+        if mm is not None:
+            with contextlib.suppress(BufferError):  # views still alive: the GC closes it
+                mm.close()
+            self._mm = None
+        self._file.close()
+
+    def __enter__(self) -> LogReader:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.close()
+
+
+# --- record parsers ---------------------------------------------------------------------------
+def _string(buf: Any, pos: int) -> tuple[str, int]:
+    (n,) = _U32.unpack_from(buf, pos)
+    if pos + 4 + n > len(buf):
+        raise _Damaged("string runs past the end")
+    return bytes(buf[pos + 4:pos + 4 + n]).decode("utf-8"), pos + 4 + n
+
+
+def _parse_schema(buf: Any, pos: int) -> _Schema:
+    (sid,) = _U16.unpack_from(buf, pos)
+    name, p = _string(buf, pos + 2)
+    enc, p = _string(buf, p)
+    (n,) = _U32.unpack_from(buf, p)
+    return _Schema(sid, name, enc, bytes(buf[p + 4:p + 4 + n]))
+
+
+def _parse_channel(buf: Any, pos: int) -> _Channel:
+    cid, sid = struct.unpack_from("<HH", buf, pos)
+    topic, p = _string(buf, pos + 4)
+    enc, p = _string(buf, p)
+    meta, _ = _string_map(buf, p)
+    return _Channel(cid, sid, topic, enc, meta)
+
+
+def _string_map(buf: Any, pos: int) -> tuple[dict[str, str], int]:
+    (n,) = _U32.unpack_from(buf, pos)
+    p, end = pos + 4, pos + 4 + n
+    out: dict[str, str] = {}
+    while p < end:
+        k, p = _string(buf, p)
+        v, p = _string(buf, p)
+        out[k] = v
+    if p != end:
+        raise _Damaged("map length does not match its entries")
+    return out, end
+
+
+def _parse_u16_u64_map(buf: Any, pos: int) -> dict[int, int]:
+    (n,) = _U32.unpack_from(buf, pos)
+    out = {}
+    for i in range(n // 10):
+        k, v = struct.unpack_from("<HQ", buf, pos + 4 + 10 * i)
+        out[k] = v
+    return out
+
+
+def _parse_metadata(buf: Any, pos: int) -> tuple[str, dict[str, str]]:
+    name, p = _string(buf, pos)
+    meta, _ = _string_map(buf, p)
+    return name, meta
+
+
+def _parse_attachment(buf: Any, offset: int, pos: int, end: int) -> _Attachment:
+    log_ns, create_ns = struct.unpack_from("<QQ", buf, pos)
+    name, p = _string(buf, pos + 16)
+    media, p = _string(buf, p)
+    (n,) = _U64.unpack_from(buf, p)
+    if p + 8 + n + 4 != end:
+        raise _Damaged("attachment length does not match its record")
+    return _Attachment(AttachmentInfo(name, media, log_ns, create_ns, n), offset, end, p + 8)
+
+
+def _parse_chunk(buf: Any, offset: int, pos: int, end: int) -> _Chunk:
+    start_ns, end_ns, size, crc = _CHUNK.unpack_from(buf, pos)
+    comp, p = _string(buf, pos + 28)
+    (n,) = _U64.unpack_from(buf, p)
+    if p + 8 + n != end:
+        raise _Damaged("chunk length does not match its records")
+    return _Chunk(offset, end, start_ns, end_ns, comp, size, crc, p + 8, n)
+
+
+def _plausible_chunk(buf: Any, start: int, limit: int) -> bool:
+    try:
+        op, length = _REC.unpack_from(buf, start)
+        if op != OP_CHUNK or start + 9 + length > limit:
+            return False
+        _parse_chunk(buf, start, start + 9, start + 9 + length)
+        return True
+    except (_Damaged, struct.error, UnicodeDecodeError):
+        return False
+
+
+def open_log(path: str | os.PathLike[str], *, verify: bool = False) -> LogReader:
+    """Open a log; every failure is a one-line SanavError."""
+    try:
+        return LogReader(path, verify=verify)
+    except SanavError:
+        raise
+    except (OSError, ValueError) as err:
+        raise BadInputError(f"cannot read {path}: {err}", hint="check the file") from None
