@@ -1,0 +1,112 @@
+"""Compare what a replay computed with what the log recorded (pure functions, no I/O).
+
+Obstacles are matched by intersection-over-union of their floor rectangles, plans by
+exact equality and by the symmetric Hausdorff distance (metres), commands and tracks by
+their largest and root-mean-square differences over the frames both have.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import cv2
+import numpy as np
+from scipy.spatial.distance import directed_hausdorff
+
+from sanav_replay.world import Obstacle
+
+
+@dataclass(frozen=True)
+class ObstacleComparison:
+    recorded_count: int
+    replayed_count: int
+    matched: int
+    mean_iou: float
+    """Mean IoU over matched pairs (1.0 = identical rectangles; NaN when none matched)."""
+    min_iou: float
+
+
+@dataclass(frozen=True)
+class PathComparison:
+    kind: str
+    recorded_nodes: int
+    replayed_nodes: int
+    identical: bool
+    hausdorff_m: float
+    """Symmetric Hausdorff distance; NaN when either side has no path."""
+
+
+@dataclass(frozen=True)
+class SeriesComparison:
+    name: str
+    frames_compared: int
+    max_abs_diff: float
+    rms_diff: float
+    unit: str
+
+
+def rectangle_iou(a: Obstacle, b: Obstacle) -> float:
+    """Intersection over union of two rotated rectangles in the floor frame."""
+    pa = a.corners_m().astype(np.float32)
+    pb = b.corners_m().astype(np.float32)
+    inter, _ = cv2.intersectConvexConvex(pa, pb)
+    area_a = a.size_xy_m[0] * a.size_xy_m[1]
+    area_b = b.size_xy_m[0] * b.size_xy_m[1]
+    union = area_a + area_b - float(inter)
+    return float(inter) / union if union > 0 else 0.0
+
+
+def compare_obstacles(
+    recorded: tuple[Obstacle, ...], replayed: tuple[Obstacle, ...], *, min_iou: float = 0.1
+) -> ObstacleComparison:
+    """Greedy one-to-one matching by IoU (best pairs first)."""
+    pairs = sorted(
+        ((rectangle_iou(r, p), i, j) for i, r in enumerate(recorded) for j, p in enumerate(replayed)),
+        reverse=True,
+    )
+    used_r: set[int] = set()
+    used_p: set[int] = set()
+    ious: list[float] = []
+    for iou, i, j in pairs:
+        if iou < min_iou or i in used_r or j in used_p:
+            continue
+        used_r.add(i)
+        used_p.add(j)
+        ious.append(iou)
+    return ObstacleComparison(
+        recorded_count=len(recorded),
+        replayed_count=len(replayed),
+        matched=len(ious),
+        mean_iou=float(np.mean(ious)) if ious else float("nan"),
+        min_iou=float(np.min(ious)) if ious else float("nan"),
+    )
+
+
+def compare_paths(kind: str, recorded: np.ndarray | None, replayed: np.ndarray | None) -> PathComparison:
+    """Compare two polylines (N,2) metres; either may be missing (no path)."""
+    n_rec = 0 if recorded is None else len(recorded)
+    n_rep = 0 if replayed is None else len(replayed)
+    if recorded is None or replayed is None or n_rec == 0 or n_rep == 0:
+        return PathComparison(kind, n_rec, n_rep, n_rec == n_rep == 0, float("nan"))
+    identical = recorded.shape == replayed.shape and bool(np.array_equal(recorded, replayed))
+    h = max(directed_hausdorff(recorded, replayed)[0], directed_hausdorff(replayed, recorded)[0])
+    return PathComparison(kind, n_rec, n_rep, identical, float(h))
+
+
+def compare_series(name: str, recorded: np.ndarray, replayed: np.ndarray, *, unit: str) -> SeriesComparison:
+    """Compare two per-frame series (T,) or (T,D) over their common prefix, ignoring NaN rows."""
+    n = min(len(recorded), len(replayed))
+    if n == 0:
+        return SeriesComparison(name, 0, float("nan"), float("nan"), unit)
+    a = np.asarray(recorded[:n], dtype=float).reshape(n, -1)
+    b = np.asarray(replayed[:n], dtype=float).reshape(n, -1)
+    ok = ~(np.isnan(a).any(axis=1) | np.isnan(b).any(axis=1))
+    if not ok.any():
+        return SeriesComparison(name, 0, float("nan"), float("nan"), unit)
+    diff = np.linalg.norm(a[ok] - b[ok], axis=1)
+    return SeriesComparison(name, int(ok.sum()), float(diff.max()), float(np.sqrt(np.mean(diff**2))), unit)
+
+
+def as_dict(obj: Any) -> dict[str, Any]:
+    return asdict(obj)
