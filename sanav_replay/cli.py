@@ -19,6 +19,7 @@ COMMANDS: dict[str, str] = {
     "info": "info",
     "recover": "recover",
     "calibrate": "calibrate",
+    "train-detector": "train_detector",
 }
 
 

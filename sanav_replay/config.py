@@ -154,10 +154,14 @@ class TrackerParams:
     """Re-detect with Viola-Jones every N frames even when KLT is healthy."""
     kalman_model: Literal["cv", "unicycle"] = "cv"
     """'cv' = constant velocity (KalmanFilter); 'unicycle' = prediction from wheel commands (EKF)."""
-    kalman_process_noise: float = 0.5
+    kalman_process_noise: float = 0.05
     """Process noise spectral density (m^2/s^3 for 'cv')."""
     kalman_measurement_noise_m: float = 0.01
     """Standard deviation of the KLT position measurement, metres."""
+    kalman_detection_noise_m: float = 0.006
+    """Standard deviation of a re-detected (Viola-Jones window centre) position, metres."""
+    kalman_klt_displacement_noise_px: float = 0.2
+    """Std of one frame's median KLT displacement (px); the 'cv' filter takes it as a velocity."""
     kalman_gate_sigma: float = 5.0
     """Measurements farther than this many sigmas (Mahalanobis) from the prediction are rejected."""
     kalman_initial_position_sigma_m: float = 0.05

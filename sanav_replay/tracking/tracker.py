@@ -1,0 +1,210 @@
+"""RobotTracker: Viola-Jones detection + KLT tracking + Kalman filtering, one call per frame.
+
+Per frame (``step``):
+
+1. predict both filters to the frame's stamp (dt from the timestamps): the constant-velocity
+   filter and the unicycle EKF driven by the wheel commands sent on the previous step;
+2. KLT: forward-backward LK of the previous frame's marker features on a crop around the
+   previous position; the measurement is the previous centre + median displacement;
+3. re-detect with the cascade when fewer than ``klt_min_points`` survive, every
+   ``redetect_every_frames`` frames, and every frame while lost (in a crop around the
+   prediction, the whole frame once lost for ``vj_full_frame_after_lost_frames``); a
+   detection's window centre replaces the KLT measurement and new features are selected;
+4. gate the measurement (Mahalanobis distance to the published filter's prediction at most
+   ``kalman_gate_sigma``) and update both filters with it, in floor metres
+   (``Calibration.floor_from_pixel``). No accepted measurement: status ``lost`` and the
+   filters coast (their covariance grows).
+
+Status: ``redetected`` (the cascade found the robot this frame), ``ok`` (KLT alone),
+``lost`` (no measurement). ``pose_estimate`` is always the unicycle EKF (the controller's
+pose, heading observable from the motion); ``kf_*`` is the filter named by
+``kalman_model``. Before the first detection without an initial pose, positions are NaN.
+Deterministic: no clock, no randomness; the same frames give the same steps bit for bit.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from sanav_replay.calibration import Calibration
+from sanav_replay.config import RobotParams, TrackerParams
+from sanav_replay.tracking.detector import Detection, RobotDetector
+from sanav_replay.tracking.kalman import CvKalman, FilterStep, UnicycleEkf
+from sanav_replay.tracking.klt import select_features, track_points
+from sanav_replay.tracking.training_data import MARKER_DISC_DIAMETER_M
+from sanav_replay.world import Pose2D
+
+_NAN2 = np.array([math.nan, math.nan])
+
+
+@dataclass(frozen=True, eq=False)
+class TrackStep:
+    """The tracker's output for one frame (pixels raw, metres floor frame)."""
+
+    status: str
+    """'ok' | 'lost' | 'redetected'."""
+    detection_bbox_px: tuple[int, int, int, int] | None
+    detection_score: float
+    """Neighbour count of the accepted detection (0 when none)."""
+    klt_points_px: np.ndarray
+    """(N, 2) float32 surviving / newly selected KLT features in this frame."""
+    klt_xy_px: tuple[float, float] | None
+    """The raw measurement (KLT estimate or re-detected centre), pixels; None when lost."""
+    klt_xy_m: np.ndarray | None
+    """The same in floor metres (2,)."""
+    kf_xy_m: np.ndarray
+    kf_cov_xy: np.ndarray
+    kf_velocity_xy_m_s: np.ndarray
+    pose_estimate: Pose2D
+    pose_cov: np.ndarray
+    """(3, 3) covariance of (x, y, theta) of the unicycle EKF."""
+
+
+class RobotTracker:
+    """Stateful tracker; build one per run and call :meth:`step` for every frame in order."""
+
+    def __init__(self, params: TrackerParams, calibration: Calibration, robot: RobotParams,
+                 detector: RobotDetector, initial_pose: Pose2D | None = None) -> None:
+        self.params = params
+        self.calibration = calibration
+        self.robot = robot
+        self.detector = detector
+        self._cv: CvKalman | None = None
+        self._ekf: UnicycleEkf | None = None
+        self._heading_known = initial_pose is not None
+        if initial_pose is not None:
+            self._start_filters(np.array(initial_pose.xy_m), initial_pose.theta_rad,
+                                params.kalman_initial_heading_sigma_rad)
+        self._prev_gray: np.ndarray | None = None
+        self._points = np.zeros((0, 2), dtype=np.float32)
+        self._center_px: tuple[float, float] | None = None
+        self._last_stamp_ns: int | None = None
+        self._since_detection = 0
+        self._lost_frames = 0
+        self.history_cv: list[FilterStep] = []
+        self.history_ekf: list[FilterStep] = []
+
+    # -- filters ------------------------------------------------------------------------------
+    def _start_filters(self, xy_m: np.ndarray, theta_rad: float, heading_sigma: float) -> None:
+        self._cv = CvKalman(self.params, xy_m)
+        self._ekf = UnicycleEkf(self.params, self.robot, Pose2D(float(xy_m[0]), float(xy_m[1]), theta_rad),
+                                heading_sigma)
+
+    def _gate_ok(self, z_m: np.ndarray) -> bool:
+        f = self._published()
+        if f is None:
+            return True
+        return f.mahalanobis2(z_m) <= self.params.kalman_gate_sigma**2
+
+    def _published(self) -> CvKalman | UnicycleEkf | None:
+        return self._ekf if self.params.kalman_model == "unicycle" else self._cv
+
+    def _marker_diameter_px(self, uv: tuple[float, float]) -> float:
+        return MARKER_DISC_DIAMETER_M / self.calibration.metres_per_pixel_at(uv)
+
+    # -- the step -------------------------------------------------------------------------------
+    def step(self, gray: np.ndarray, stamp_ns: int,
+             wheel_rates_rad_s: tuple[float, float] | None) -> TrackStep:
+        """Track the robot in one gray (H, W) uint8 frame captured at ``stamp_ns``."""
+        if gray.ndim != 2 or gray.dtype != np.uint8:
+            raise ValueError(f"step expects a (H, W) uint8 gray frame, got {gray.shape} {gray.dtype}")
+        p = self.params
+        dt = 0.0 if self._last_stamp_ns is None else max(0.0, (int(stamp_ns) - self._last_stamp_ns) * 1e-9)
+        self._last_stamp_ns = int(stamp_ns)
+        if self._cv is not None and self._ekf is not None:
+            self._cv.predict(dt)
+            self._ekf.predict(dt, wheel_rates_rad_s)
+        predicted_px: tuple[float, float] | None = None
+        pub = self._published()
+        if pub is not None:
+            uv = self.calibration.pixel_from_floor(pub.xy_m)[0]
+            h, w = gray.shape
+            if -w < uv[0] < 2 * w and -h < uv[1] < 2 * h:
+                predicted_px = (float(uv[0]), float(uv[1]))
+
+        # KLT from the previous frame
+        klt_px: tuple[float, float] | None = None
+        klt_velocity_m_s: np.ndarray | None = None
+        klt_points = np.zeros((0, 2), dtype=np.float32)
+        if self._prev_gray is not None and self._center_px is not None and len(self._points):
+            tr = track_points(self._prev_gray, gray, self._points, self._center_px, p)
+            if len(tr.points_px) >= p.klt_min_points and tr.center_px is not None:
+                klt_px, klt_points = tr.center_px, tr.points_px
+                if dt > 0.0:
+                    a, b = self.calibration.floor_from_pixel([self._center_px, klt_px])
+                    klt_velocity_m_s = (b - a) / dt
+        self._since_detection += 1
+
+        # Viola-Jones when KLT is short of points, periodically, and while lost
+        detection: Detection | None = None
+        if klt_px is None or self._since_detection >= p.redetect_every_frames:
+            near = klt_px or (predicted_px if self._lost_frames < p.vj_full_frame_after_lost_frames else None)
+            if near is None and self._lost_frames < p.vj_full_frame_after_lost_frames:
+                near = self._center_px
+            ref = near or (gray.shape[1] / 2.0, gray.shape[0] / 2.0)
+            for det in self.detector.detect(gray, self._marker_diameter_px(ref), center_px=near):
+                if self._gate_ok(self.calibration.floor_from_pixel(det.center_px)[0]):
+                    detection = det
+                    break
+
+        meas_px: tuple[float, float] | None = None
+        status = "lost"
+        if detection is not None:
+            meas_px, status = detection.center_px, "redetected"
+            klt_points = select_features(gray, detection.bbox_px, p)
+            self._since_detection = 0
+        elif klt_px is not None:
+            z_try = self.calibration.floor_from_pixel(klt_px)[0]
+            if self._gate_ok(z_try):
+                meas_px, status = klt_px, "ok"
+        z_m: np.ndarray | None = None
+        if meas_px is not None:
+            z_m = self.calibration.floor_from_pixel(meas_px)[0]
+            if self._cv is None or self._ekf is None:
+                self._start_filters(z_m, 0.0, math.pi)
+            else:
+                # KLT is precise frame to frame (-> velocity of the 'cv' filter), a detection is
+                # an absolute position with its own error (see kalman.py)
+                if klt_velocity_m_s is not None:
+                    mpp = self.calibration.metres_per_pixel_at(meas_px)
+                    self._cv.update_velocity(klt_velocity_m_s, p.kalman_klt_displacement_noise_px * mpp / dt)
+                if detection is not None:
+                    self._cv.update(z_m, p.kalman_detection_noise_m)
+                    self._ekf.update(z_m, p.kalman_detection_noise_m)
+                else:
+                    self._ekf.update(z_m)
+            self._points = klt_points
+            self._center_px = meas_px
+            self._lost_frames = 0
+        else:
+            self._points = np.zeros((0, 2), dtype=np.float32)
+            klt_points = self._points
+            self._lost_frames += 1
+        self._prev_gray = gray.copy()
+        return self._output(status, detection, klt_points, meas_px, z_m)
+
+    def _output(self, status: str, detection: Detection | None, points: np.ndarray,
+                meas_px: tuple[float, float] | None, z_m: np.ndarray | None) -> TrackStep:
+        if self._cv is None or self._ekf is None:
+            nan3 = np.full((3, 3), math.inf)
+            return TrackStep(status, None, 0.0, points, meas_px, z_m, _NAN2.copy(), np.full((2, 2), math.inf),
+                             _NAN2.copy(), Pose2D(math.nan, math.nan, math.nan), nan3)
+        self.history_cv.append(self._cv.record())
+        self.history_ekf.append(self._ekf.record())
+        if self.params.kalman_model == "unicycle":
+            xy, cov, vel = self._ekf.xy_m, self._ekf.cov[:2, :2].copy(), self._ekf.velocity_m_s
+        else:
+            xy, cov, vel = self._cv.xy_m, self._cv.cov_xy, self._cv.velocity_m_s
+        return TrackStep(
+            status=status,
+            detection_bbox_px=None if detection is None else detection.bbox_px,
+            detection_score=0.0 if detection is None else detection.score,
+            klt_points_px=points.astype(np.float32),
+            klt_xy_px=meas_px,
+            klt_xy_m=z_m,
+            kf_xy_m=xy, kf_cov_xy=cov, kf_velocity_xy_m_s=vel,
+            pose_estimate=self._ekf.pose, pose_cov=self._ekf.cov,
+        )

@@ -1,0 +1,87 @@
+"""Per-run tracking metrics: eq. 5.14, node matching, ground truth, velocity."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from analysis import metrics
+
+MAP = (3.6, 2.4)
+
+
+def test_eq_5_14_on_a_known_offset() -> None:
+    nodes = np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]])
+    xs = np.linspace(0, 2, 201)
+    track = np.column_stack([xs, np.full_like(xs, 0.03)])
+    e = metrics.path_node_errors(nodes, track, MAP)
+    assert np.allclose(e.error_m, 0.03)
+    assert np.allclose(e.error_pct, 100 * 0.03 / math.sqrt(3.6 * 2.4))
+    assert list(e.matched_frame) == [0, 100, 200]
+    assert np.allclose(metrics.node_errors_pct(nodes, track, MAP), e.error_pct)
+
+
+def test_matching_searches_forward_on_a_path_that_comes_back() -> None:
+    # out along x and back: node 2 (x=0.5 on the way back) must not match the outward pass
+    out = np.column_stack([np.linspace(0, 1, 101), np.zeros(101)])
+    back = np.column_stack([np.linspace(1, 0, 101), np.full(101, 0.1)])
+    track = np.vstack([out, back])
+    nodes = np.array([[0.5, 0.0], [1.0, 0.05], [0.5, 0.1]])
+    m = metrics.match_nodes_to_track(nodes, track)
+    assert m[0] == 50 and m[2] > 101 and np.all(np.diff(m) >= 0)
+    assert metrics.path_node_errors(nodes, track, MAP).error_m[2] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_nan_frames_are_skipped() -> None:
+    track = np.column_stack([np.linspace(0, 1, 11), np.zeros(11)])
+    track[5] = np.nan
+    m = metrics.match_nodes_to_track(np.array([[0.5, 0.0]]), track)
+    assert m[0] in (4, 6)
+    assert metrics.match_nodes_to_track(np.array([[0.5, 0.0]]), np.full((3, 2), np.nan))[0] == -1
+
+
+def test_truth_errors() -> None:
+    truth = np.column_stack([np.linspace(0, 1, 50), np.zeros(50)])
+    track = truth + [0.0, 0.02]
+    track[10] = np.nan
+    e = metrics.truth_error(track, truth, MAP)
+    assert e.rmse_m == pytest.approx(0.02) and e.frames_used == 49
+    assert e.rmse_pct == pytest.approx(100 * 0.02 / math.sqrt(3.6 * 2.4))
+    assert metrics.rmse_m(track, truth) == pytest.approx(0.02)
+    n = metrics.truth_node_errors(np.array([[0.5, 0.0]]), track, truth, MAP)
+    assert n.error_m[0] == pytest.approx(0.02)
+    with pytest.raises(ValueError, match="same shape"):
+        metrics.truth_error(track[:3], truth, MAP)
+
+
+@settings(max_examples=30, deadline=None)
+@given(speed=st.floats(0.01, 1.0), n=st.integers(3, 50))
+def test_velocity_profile_recovers_constant_speed(speed: float, n: int) -> None:
+    rng = np.random.default_rng(n)
+    t = np.cumsum(np.r_[0.0, rng.uniform(0.02, 0.05, n - 1)])
+    track = np.column_stack([speed * t, np.zeros(n)])
+    v = metrics.velocity_profile(track, t)
+    assert np.allclose(v.speed_m_s, speed) and np.allclose(v.step_m, speed * np.diff(t))
+    assert v.mean_speed_m_s == pytest.approx(speed)
+
+
+def test_shapes_are_validated() -> None:
+    with pytest.raises(ValueError, match=r"shape \(N, 2\)"):
+        metrics.path_node_errors(np.zeros(3), np.zeros((3, 2)), MAP)
+    with pytest.raises(ValueError, match="positive"):
+        metrics.map_scale_m((0.0, 1.0))
+
+
+def test_heading_changes_come_from_planning_when_present() -> None:
+    nodes = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [2.0, 1.0]])
+    out = metrics.node_heading_changes_deg(nodes)
+    try:
+        from sanav_replay.planning.smoothing import node_heading_changes_deg
+    except ImportError:
+        assert out is None
+    else:
+        assert np.array_equal(out, np.asarray(node_heading_changes_deg(nodes)))

@@ -1,0 +1,62 @@
+"""`sanav train-detector` on a reduced recipe: writes a loadable cascade + recipe, reproducibly."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import pytest
+
+from sanav_replay.commands import train_detector
+from sanav_replay.config import TrackerParams
+from sanav_replay.errors import BadInputError
+from sanav_replay.tracking.detector import RobotDetector
+from sanav_replay.tracking.training_data import TrainingRecipe
+
+TINY = {
+    "seed": 9,
+    "samples": {"cameras": 2, "positives": 200, "negative_frames_empty": 3, "negative_frames_with_robot": 3},
+    "boost": {"features_per_stage": 600, "num_stages": 3, "max_weak_per_stage": 6, "negatives_per_stage": 200,
+              "min_negatives": 5},
+}
+
+
+def _run(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser()
+    train_detector.add_arguments(parser)
+    return train_detector.run(parser.parse_args(argv))
+
+
+def test_train_detector_writes_a_reproducible_cascade(tmp_path) -> None:
+    recipe = tmp_path / "tiny.json"
+    recipe.write_text(json.dumps(TINY))
+    out_a, out_b = tmp_path / "a" / "c.xml", tmp_path / "b" / "c.xml"
+    out_a.parent.mkdir()
+    out_b.parent.mkdir()
+    assert _run(["--out", str(out_a), "--recipe", str(recipe), "--no-progress"]) == 0
+    assert _run(["--out", str(out_b), "--recipe", str(recipe), "--no-progress"]) == 0
+    assert out_a.read_text() == out_b.read_text()
+    written = TrainingRecipe.from_json((tmp_path / "a" / "c_recipe.json").read_text())
+    assert written.seed == 9 and written.boost.num_stages == 3
+    det = RobotDetector.from_params(TrackerParams(cascade=str(out_a)))
+    assert det.marker_fraction == pytest.approx(0.8)
+
+
+def test_missing_recipe_and_folders_fail_clearly(tmp_path) -> None:
+    with pytest.raises(BadInputError, match="does not exist"):
+        _run(["--out", str(tmp_path / "c.xml"), "--recipe", str(tmp_path / "none.json")])
+    recipe = tmp_path / "tiny.json"
+    recipe.write_text(json.dumps(TINY))
+    with pytest.raises(BadInputError, match="does not exist"):
+        _run(["--out", str(tmp_path / "c.xml"), "--recipe", str(recipe), "--negatives", str(tmp_path / "nope"),
+              "--no-progress"])
+
+
+@pytest.mark.slow
+def test_shipped_cascade_is_reproduced_by_its_recipe(tmp_path) -> None:
+    """The full training (~80 s on 2 cores) with the shipped recipe gives the shipped XML byte for byte."""
+    from sanav_replay.tracking.detector import shipped_cascade_text
+
+    out = tmp_path / "robot_cascade.xml"
+    assert _run(["--out", str(out), "--no-progress"]) == 0
+    assert out.read_text() == shipped_cascade_text()
