@@ -17,9 +17,16 @@ from sanav_replay.errors import EXIT_USAGE, SanavError
 COMMANDS: dict[str, str] = {
     # name: module under sanav_replay.commands (each adds one line here)
     "info": "info",
+    "plan": "plan",
     "recover": "recover",
     "calibrate": "calibrate",
     "train-detector": "train_detector",
+    "simulate": "simulate",
+    "record": "record",
+    "replay": "replay",
+    "check": "check",
+    "stats": "stats",
+    "demo": "demo",
 }
 
 

@@ -99,6 +99,8 @@ class PlannerParams:
     """Extra cost (in cell lengths) per 45 degrees of heading change in the shape-aware search."""
     shape_aware: bool = True
     """Re-plan with the robot's shape when the plain plan is infeasible for the body."""
+    gap_report_max_m: float = 1.0
+    """Gaps (obstacle-obstacle or obstacle-wall) up to this width, metres, are listed in plans."""
 
 
 @dataclass(frozen=True)
@@ -123,6 +125,8 @@ class ControllerParams:
     """Proportional gain on heading error when turning in place (1/s)."""
     turn_in_place_deg: float = 60.0
     """Heading errors larger than this are removed by turning in place first."""
+    turn_align_deg: float = 3.0
+    """A turn in place (at a sharp path corner or above turn_in_place_deg) ends within this heading error."""
 
 
 @dataclass(frozen=True)

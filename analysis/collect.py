@@ -1,0 +1,111 @@
+"""Logs -> the analysis tables: the recorded streams of each run, measured per run.
+
+Reads what a run recorded (the shape-aware plan, the KLT and Kalman tracks, ground truth
+when simulated) and computes the chapter's per-run metrics with :mod:`analysis.metrics`.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from analysis import metrics
+from analysis.figures import MapGeometry
+from analysis.tables import (
+    AnalysisTables,
+    FramesCol,
+    NodeErrorsCol,
+    PathKind,
+    PathsCol,
+    RunsCol,
+    TableName,
+    Tracker,
+    concat_tables,
+    empty_table,
+    headings_table,
+    make_table,
+)
+from sanav_replay.replay import RecordedRun, load_log
+
+
+def run_id_of(run: RecordedRun) -> str:
+    return f"{run.scenario}/trial{run.run.get('trial', '?')}/{Path(run.path).stem}"
+
+
+def tables_from_run(run: RecordedRun) -> AnalysisTables:
+    """The five tables of one recorded run."""
+    rid = run_id_of(run)
+    scenario = run.scenario
+    trial = int(run.run.get("trial", "0") or 0)
+    keys = {NodeErrorsCol.RUN_ID: rid, NodeErrorsCol.SCENARIO: scenario, NodeErrorsCol.TRIAL: trial}
+    stamps_s = np.array([(f.stamp_ns - run.frames[0].stamp_ns) / 1e9 for f in run.frames])
+    nodes = run.plans.get("shape_aware")
+
+    node_parts = []
+    if nodes is not None and len(nodes):
+        for tracker, track in ((Tracker.KLT, run.klt_xy_m), (Tracker.KF, run.kf_xy_m)):
+            ne = metrics.path_node_errors(nodes, track, run.task.map_size_m)
+            ok = ne.matched_frame >= 0
+            tx = np.where(ok, track[np.clip(ne.matched_frame, 0, None), 0], np.nan)
+            ty = np.where(ok, track[np.clip(ne.matched_frame, 0, None), 1], np.nan)
+            node_parts.append(make_table(TableName.NODE_ERRORS, {
+                **keys, NodeErrorsCol.TRACKER: str(tracker), NodeErrorsCol.NODE: np.arange(len(nodes)),
+                NodeErrorsCol.NODE_X_M: nodes[:, 0], NodeErrorsCol.NODE_Y_M: nodes[:, 1],
+                NodeErrorsCol.TRACK_X_M: tx, NodeErrorsCol.TRACK_Y_M: ty,
+                NodeErrorsCol.ERROR_PCT: ne.error_pct, NodeErrorsCol.ERROR_M: ne.error_m,
+            }))
+    node_errors = concat_tables(TableName.NODE_ERRORS, node_parts) if node_parts else empty_table(TableName.NODE_ERRORS)
+
+    vel = metrics.velocity_profile(run.kf_xy_m, stamps_s)
+    truth = run.truth if run.truth is not None else np.full((len(run.frames), 3), np.nan)
+    frames = make_table(TableName.FRAMES, {
+        **keys, FramesCol.FRAME: np.arange(len(run.frames)), FramesCol.T_S: stamps_s,
+        FramesCol.KLT_X_M: run.klt_xy_m[:, 0], FramesCol.KLT_Y_M: run.klt_xy_m[:, 1],
+        FramesCol.KF_X_M: run.kf_xy_m[:, 0], FramesCol.KF_Y_M: run.kf_xy_m[:, 1],
+        FramesCol.TRUTH_X_M: truth[:, 0], FramesCol.TRUTH_Y_M: truth[:, 1],
+        FramesCol.VELOCITY_M_PER_FRAME: np.concatenate([[np.nan], vel.step_m]),
+        FramesCol.VELOCITY_M_S: np.concatenate([[np.nan], vel.speed_m_s]),
+        FramesCol.STATUS: [s or "lost" for s in run.klt_status],
+    })
+
+    path_parts = []
+    for kind, xy in (
+        (PathKind.ASTAR, run.plans.get("astar")),
+        (PathKind.SHAPE_AWARE, nodes),
+        (PathKind.SMOOTHED, run.plans.get("smoothed")),
+        (PathKind.EXECUTED_KF, run.kf_xy_m[np.all(np.isfinite(run.kf_xy_m), axis=1)]),
+        (PathKind.TRUTH, truth[np.all(np.isfinite(truth[:, :2]), axis=1), :2]),
+    ):
+        if xy is not None and len(xy):
+            path_parts.append(make_table(TableName.PATHS, {
+                **keys, PathsCol.KIND: str(kind), PathsCol.SEQ: np.arange(len(xy)),
+                PathsCol.X_M: xy[:, 0], PathsCol.Y_M: xy[:, 1],
+            }))
+    paths = concat_tables(TableName.PATHS, path_parts) if path_parts else empty_table(TableName.PATHS)
+
+    headings = empty_table(TableName.HEADINGS)
+    if nodes is not None and len(nodes) >= 2:
+        changes = metrics.node_heading_changes_deg(nodes)
+        if changes is not None:
+            headings = headings_table(scenario, changes)
+
+    reached = any(e.kind == "goal_reached" for e in run.events)
+    runs = make_table(TableName.RUNS, {
+        RunsCol.RUN_ID: [rid], RunsCol.SCENARIO: [scenario], RunsCol.TRIAL: [trial],
+        RunsCol.SEED: [int(run.run.get("seed", "-1") or -1)],
+        RunsCol.MAP_U_M: [run.task.map_size_m[0]], RunsCol.MAP_V_M: [run.task.map_size_m[1]],
+        RunsCol.REACHED_GOAL: [reached], RunsCol.N_FRAMES: [len(run.frames)],
+        RunsCol.DURATION_S: [float(stamps_s[-1]) if len(stamps_s) else 0.0],
+    })
+    return AnalysisTables(node_errors=node_errors, frames=frames, paths=paths, headings=headings, runs=runs)
+
+
+def tables_from_log(path: str | Path) -> tuple[AnalysisTables, MapGeometry]:
+    """Tables of one log plus its map geometry (obstacles as recorded, truth when present)."""
+    run = load_log(path)
+    obstacles = run.obstacles_truth or run.obstacles or ()
+    geometry = MapGeometry(run.task.map_size_m, tuple(o.corners_m() for o in obstacles))
+    return tables_from_run(run), geometry
+
+

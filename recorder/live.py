@@ -1,0 +1,227 @@
+"""The live loop: source -> pipeline -> wheel sink, everything recorded.
+
+One run, one MCAP file. The loop encodes each frame to JPEG at capture, feeds the decoded
+JPEG to the pipeline (so replay sees exactly the pixels the live pipeline saw), sends the
+wheel commands to the sink, and submits every stream to the background recorder. SIGINT and
+SIGTERM end the run with a complete file; a disk error ends it with a readable one.
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import cv2
+
+from recorder.sources import FrameSource, NullWheelSink, SimulatorSource, WheelSink
+from recorder.writer import BackgroundRecorder
+from sanav_replay.calibration import Calibration
+from sanav_replay.config import PipelineConfig
+from sanav_replay.errors import BadInputError, RecorderError
+from sanav_replay.log import messages as m
+from sanav_replay.log import topics as t
+from sanav_replay.log.convert import messages_from_step
+from sanav_replay.pipeline import Pipeline, Task, gray_from_jpeg
+
+GOAL_LINGER_S = 1.0
+"""Keep recording this long after the goal is reached or planning gave up."""
+
+
+@dataclass(frozen=True)
+class RunInfo:
+    """The run facts written into ``sanav.run``."""
+
+    scenario: str
+    trial: int
+    seed: int
+    source: str
+    clock: str
+
+
+@dataclass(frozen=True)
+class LiveSummary:
+    path: Path
+    frames: int
+    duration_s: float
+    dropped: dict[str, int]
+    bytes_written: int
+    state: str
+    """Pipeline state at the end: done, no_path, following, waiting."""
+    stopped_by: str
+    """'end' (source exhausted / duration), 'goal', 'signal', or 'io_error'."""
+    error: str | None = None
+
+
+class _StopFlag:
+    def __init__(self) -> None:
+        self.reason: str | None = None
+
+    def set(self, reason: str) -> None:
+        self.reason = self.reason or reason
+
+
+@contextmanager
+def _signals(flag: _StopFlag) -> Iterator[None]:
+    """SIGINT/SIGTERM set the stop flag (main thread only); handlers restored afterwards."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+
+    def handler(signum: int, _frame: Any) -> None:
+        flag.set("signal")
+
+    for s in previous:
+        signal.signal(s, handler)
+    try:
+        yield
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)
+
+
+class Progress:
+    """Elapsed, frames, fps, drops, MB on one terminal line (or a line every 5 s when piped)."""
+
+    def __init__(self, stream: Any = None, *, enabled: bool = True) -> None:
+        self.stream = stream if stream is not None else sys.stderr
+        self.enabled = enabled
+        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
+        self._start = time.monotonic()
+        self._last = 0.0
+
+    def update(self, frames: int, drops: int, bytes_written: int, *, final: bool = False) -> None:
+        if not self.enabled:
+            return
+        now = time.monotonic()
+        period = 0.5 if self.tty else 5.0
+        if not final and now - self._last < period:
+            return
+        self._last = now
+        elapsed = now - self._start
+        fps = frames / elapsed if elapsed > 0 else 0.0
+        line = (f"recording  {elapsed:6.1f} s  {frames:6d} frames  {fps:5.1f} fps  "
+                f"{drops} dropped  {bytes_written / 1e6:7.2f} MB")
+        if self.tty:
+            self.stream.write("\r" + line + ("\n" if final else ""))
+        else:
+            self.stream.write(line + "\n")
+        self.stream.flush()
+
+
+def record_run(
+    source: FrameSource,
+    out_path: str | Path,
+    *,
+    config: PipelineConfig,
+    calibration: Calibration,
+    task: Task,
+    run: RunInfo,
+    sink: WheelSink | None = None,
+    duration_s: float | None = None,
+    progress: Progress | None = None,
+    recorder: BackgroundRecorder | None = None,
+    stop_check: Callable[[], bool] | None = None,
+) -> LiveSummary:
+    """Run the live loop until the source ends, the duration passes, the goal is reached
+    (plus :data:`GOAL_LINGER_S`), a signal arrives or writing fails."""
+    if sink is None:
+        sink = source if isinstance(source, WheelSink) else NullWheelSink()
+    simulated = run.clock == t.CLOCK_SIMULATED
+    rec = recorder if recorder is not None else BackgroundRecorder(out_path, deterministic=simulated)
+    pipeline = Pipeline(config, calibration, task)
+    quality = [int(cv2.IMWRITE_JPEG_QUALITY), config.camera.jpeg_quality]
+    flag = _StopFlag()
+    frames = 0
+    first_stamp: int | None = None
+    last_stamp = 0
+    finished_at: int | None = None
+    state_written = False
+    with _signals(flag):
+        try:
+            for frame in source.frames():
+                if first_stamp is None:
+                    first_stamp = frame.stamp_ns
+                    _write_header(rec, config, calibration, task, run, frame.stamp_ns, source)
+                    state_written = True
+                ok, buf = cv2.imencode(".jpg", frame.image_bgr, quality)
+                if not ok:
+                    raise BadInputError(f"frame {frame.index} cannot be JPEG-encoded",
+                                        hint="check the source delivers 8-bit BGR images")
+                jpeg = buf.tobytes()
+                receive_ns = frame.stamp_ns if simulated else time.time_ns()
+                rec.submit(t.CAMERA_IMAGE, m.CompressedFrame(frame.stamp_ns, jpeg), receive_ns)
+                step = pipeline.step(gray_from_jpeg(jpeg), frame.stamp_ns)
+                if step.command is not None:
+                    sink.send_wheel_rates(step.command.left_rad_s, step.command.right_rad_s)
+                else:
+                    sink.stop()
+                produced_ns = frame.stamp_ns if simulated else time.time_ns()
+                for topic, msg in messages_from_step(step, frame.truth):
+                    rec.submit(topic, msg, produced_ns)
+                frames += 1
+                last_stamp = frame.stamp_ns
+                if progress is not None:
+                    progress.update(frames, rec.stats.dropped_total, rec.stats.bytes_written)
+                if rec.error is not None:
+                    flag.set("io_error")
+                if pipeline.finished and finished_at is None:
+                    finished_at = frame.stamp_ns
+                if finished_at is not None and frame.stamp_ns - finished_at >= GOAL_LINGER_S * 1e9:
+                    flag.set("goal")
+                if duration_s is not None and frame.stamp_ns - first_stamp >= duration_s * 1e9:
+                    flag.set("end")
+                if stop_check is not None and stop_check():
+                    flag.set("signal")
+                if flag.reason is not None:
+                    break
+        finally:
+            sink.stop()
+            source.close()
+            stats = rec.stats
+            final = {
+                "sanav.recorder": {
+                    "frames": str(frames),
+                    "dropped_total": str(stats.dropped_total),
+                    **{f"dropped.{k}": str(v) for k, v in sorted(stats.dropped.items())},
+                    "stopped_by": flag.reason or "end",
+                    "end_state": pipeline.state,
+                }
+            }
+            if stats.dropped_total and rec.error is None:
+                rec.submit(t.EVENTS, m.EventMsg(last_stamp or 0, t.EVENT_DROPS,
+                                                f"{stats.dropped_total} messages dropped", m.LOG_WARN),
+                           last_stamp or 0)
+            rec.close(final if state_written else None)
+    if progress is not None:
+        progress.update(frames, rec.stats.dropped_total, rec.stats.bytes_written, final=True)
+    duration = (last_stamp - first_stamp) / 1e9 if first_stamp is not None else 0.0
+    summary = LiveSummary(Path(out_path), frames, duration, dict(rec.stats.dropped), rec.stats.bytes_written,
+                          pipeline.state, flag.reason or "end", rec.error)
+    if rec.error is not None:
+        raise RecorderError(f"{rec.error}; stopped after {frames} frames",
+                            hint=f"{out_path} is readable up to the failure (sanav info / sanav recover)")
+    return summary
+
+
+def _write_header(rec: BackgroundRecorder, config: PipelineConfig, calibration: Calibration, task: Task,
+                  run: RunInfo, stamp_ns: int, source: FrameSource) -> None:
+    def header(writer: Any) -> None:
+        writer.write_run_info(scenario=run.scenario, trial=run.trial, seed=run.seed, start_time_ns=stamp_ns,
+                              clock=run.clock, source=run.source)
+        writer.write_config(config)
+        writer.add_metadata("sanav.task", task.to_metadata())
+        writer.write_calibration(calibration.to_json(), stamp_ns)
+        writer.write(t.CAMERA_INFO, m.CameraInfoMsg.from_calibration(stamp_ns, calibration), stamp_ns)
+        if isinstance(source, SimulatorSource):
+            writer.write(t.OBSTACLES_TRUTH, m.ObstacleArrayMsg.from_obstacles(stamp_ns, source.scenario.obstacles),
+                         stamp_ns)
+
+    rec.call(header)

@@ -1,0 +1,58 @@
+"""`sanav check`: the regression test for CI — replay logs and compare with golden results."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+HELP = "replay logs and compare with the golden results stored beside them (exit 1 if anything moved)"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("logs", nargs="+", help="MCAP log files or directories of them")
+    parser.add_argument("--update-golden", action="store_true",
+                        help="write the current results as the new golden files instead of checking")
+    parser.add_argument("--jobs", type=int, default=1, help="replay logs in N processes")
+    parser.add_argument("--json", action="store_true", help="print the check items as JSON")
+    parser.add_argument("--all", action="store_true", help="list every checked quantity, not only what moved")
+
+
+def run(args: argparse.Namespace) -> int:
+    from dataclasses import asdict
+
+    from analysis.report import format_text_table
+    from sanav_replay.batch import find_logs, run_batch
+    from sanav_replay.errors import EXIT_BAD_INPUT, EXIT_CHECK_FAILED, SanavError
+    from sanav_replay.golden import compare_golden, read_golden, write_golden
+    from sanav_replay.replay import replay_log
+
+    logs = find_logs(args.logs)
+    if not args.update_golden:
+        goldens = {p: read_golden(p) for p in logs}  # fail fast, before replaying anything
+    results = run_batch(replay_log, logs, jobs=args.jobs, desc="check")
+    failures = [(p, r) for p, r in zip(logs, results, strict=True) if isinstance(r, SanavError)]
+    reports = [(p, r) for p, r in zip(logs, results, strict=True) if not isinstance(r, SanavError)]
+    for p, e in failures:
+        print(f"sanav check: error: {p}: {e}", file=sys.stderr)
+    if args.update_golden:
+        for _, r in reports:
+            print(f"wrote {write_golden(r)}")
+        return EXIT_BAD_INPUT if failures else 0
+    items = [item for p, r in reports for item in compare_golden(r, goldens[p])]
+    moved = [i for i in items if not i.ok]
+    if args.json:
+        json.dump({"items": [asdict(i) for i in items], "moved": len(moved),
+                   "failed_logs": [str(p) for p, _ in failures]}, sys.stdout, indent=2)
+        sys.stdout.write("\n")
+    else:
+        shown = items if args.all else moved
+        if shown:
+            print(format_text_table(["log", "quantity", "golden", "now", "tolerance", "status"],
+                                    [[i.log, i.quantity, i.golden, i.now, i.tolerance, "ok" if i.ok else "MOVED"]
+                                     for i in shown], right_align_from=2))
+        print(f"{len(reports)} logs checked, {len(items)} quantities, {len(moved)} moved, "
+              f"{len(failures)} logs failed")
+    if failures:
+        return EXIT_BAD_INPUT
+    return EXIT_CHECK_FAILED if moved else 0

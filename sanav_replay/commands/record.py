@@ -1,0 +1,41 @@
+"""`sanav record`: a live run (camera, video file or simulator at real time) to one MCAP log."""
+
+from __future__ import annotations
+
+import argparse
+
+HELP = "record a live run (camera:INDEX|URL, video:PATH or sim:SCENARIO) to an MCAP log"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--source", required=True, help="camera:0, camera:rtsp://..., video:run.mp4 or sim:case1")
+    parser.add_argument("--out", required=True, help="output .mcap file")
+    parser.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
+    parser.add_argument("--calib", default=None, help="calibration JSON from sanav calibrate (required for camera/video)")
+    parser.add_argument("--scenario", default=None, help="map and goal for camera/video sources (name or .json)")
+    parser.add_argument("--trial", type=int, default=1, help="trial number written into the log")
+    parser.add_argument("--seed", type=int, default=0, help="simulator seed")
+    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="NAME=VALUE",
+                        help="override a parameter")
+    parser.add_argument("--quiet", action="store_true", help="no live progress line")
+
+
+def run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from recorder.live import Progress
+    from recorder.runs import record_live
+    from sanav_replay.config import PipelineConfig
+    from sanav_replay.errors import UsageError
+
+    out = Path(args.out)
+    if out.exists() and out.is_dir():
+        raise UsageError(f"--out {out} is a directory", hint="give a file name such as run.mcap")
+    config = PipelineConfig().with_overrides(args.overrides)
+    summary = record_live(args.source, out, config=config, duration_s=args.duration, calib_path=args.calib,
+                          trial=args.trial, seed=args.seed, scenario_for_task=args.scenario,
+                          progress=Progress(enabled=not args.quiet))
+    dropped = sum(summary.dropped.values())
+    print(f"{out}: {summary.frames} frames over {summary.duration_s:.1f} s, {dropped} dropped, "
+          f"{summary.bytes_written / 1e6:.2f} MB, stopped by {summary.stopped_by}, end state {summary.state}")
+    return 0

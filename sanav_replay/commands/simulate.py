@@ -1,0 +1,45 @@
+"""`sanav simulate`: closed-loop simulator trials as fast as possible, one log per trial."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from sanav_replay.config import PipelineConfig
+
+HELP = "run simulated trials of a scenario as fast as possible, one MCAP log per trial"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--scenario", required=True, help="shipped scenario name (case1, case2, nopath, widegap) or a .json file")
+    parser.add_argument("--trials", type=int, default=3, help="number of trials (default 3)")
+    parser.add_argument("--seed", type=int, default=0, help="base seed; trial n uses seed + 1000 n")
+    parser.add_argument("--out", required=True, help="output directory")
+    parser.add_argument("--fps", type=float, default=None, help="camera frame rate (default: the scenario's)")
+    parser.add_argument("--duration", type=float, default=None, help="longest run in seconds (default: the scenario's)")
+    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="NAME=VALUE",
+                        help="override a parameter, e.g. planner.cell_size_m=0.15")
+    parser.add_argument("--quiet", action="store_true", help="no progress output")
+
+
+def run(args: argparse.Namespace) -> int:
+    from recorder.live import Progress
+    from recorder.runs import simulate_trial, trial_seed
+    from sanav_replay.errors import UsageError
+    from sanav_replay.world import load_scenario
+
+    if args.trials < 1:
+        raise UsageError(f"--trials {args.trials} must be at least 1")
+    scenario = load_scenario(args.scenario)
+    config = PipelineConfig().with_overrides(args.overrides)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    for trial in range(1, args.trials + 1):
+        seed = trial_seed(args.seed, trial)
+        path = out / f"{scenario.name}_trial{trial}.mcap"
+        summary = simulate_trial(scenario, path, trial=trial, seed=seed, config=config, fps=args.fps,
+                                 duration_s=args.duration, progress=Progress(enabled=not args.quiet))
+        print(f"{path}: {summary.frames} frames, {summary.duration_s:.1f} s simulated, "
+              f"end state {summary.state}, {summary.bytes_written / 1e6:.2f} MB", file=sys.stdout)
+    return 0

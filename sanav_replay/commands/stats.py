@@ -1,0 +1,28 @@
+"""`sanav stats`: repeatability statistics over logs of repeated trials, as tables, figures and a report."""
+
+from __future__ import annotations
+
+import argparse
+
+HELP = "repeatability statistics, figures and a Markdown/HTML report over logs of repeated trials"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("logs", nargs="+", help="MCAP log files or directories of them")
+    parser.add_argument("--out", required=True, help="report directory")
+    parser.add_argument("--jobs", type=int, default=1, help="read logs in N processes")
+
+
+def run(args: argparse.Namespace) -> int:
+    import sys
+
+    from analysis.study import run_study
+    from sanav_replay.batch import find_logs
+    from sanav_replay.errors import EXIT_BAD_INPUT
+
+    result = run_study(find_logs(args.logs), args.out, jobs=args.jobs)
+    print(result.summary)
+    print(f"\nreport: {result.files.html}\n        {result.files.markdown}\nstatistics recording: {result.stats_rrd}")
+    for path, err in result.failed:
+        print(f"sanav stats: error: {path}: {err}", file=sys.stderr)
+    return EXIT_BAD_INPUT if result.failed else 0

@@ -1,0 +1,135 @@
+"""Golden results for regression checks: what a replay of a log must keep producing.
+
+A golden file sits beside its log (``run.mcap`` -> ``run.golden.json``) and holds the plans,
+the per-node errors and summary statistics of a replay. :func:`compare_golden` lists every
+quantity with its golden value, its value now, its tolerance and whether it moved.
+
+Tolerances (stated, not hoped for): frame count, end state, obstacle count and no-path
+reason exact; plan nodes within 1e-6 m (same count); per-node errors within 0.05
+percentage points; RMSE against ground truth within 1 mm. Replays are deterministic on
+one machine; the tolerances absorb floating-point differences between builds of OpenCV
+and NumPy.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from sanav_replay.errors import BadInputError
+from sanav_replay.replay import ReplayReport
+
+GOLDEN_FORMAT = "sanav.golden/1"
+PLAN_TOL_M = 1e-6
+NODE_ERROR_TOL_PCT = 0.05
+RMSE_TOL_M = 1e-3
+
+
+def golden_path(log_path: str | Path) -> Path:
+    p = Path(log_path)
+    return p.with_name(p.stem + ".golden.json")
+
+
+def golden_from_report(report: ReplayReport) -> dict[str, Any]:
+    ne = report.node_errors
+    return {
+        "format": GOLDEN_FORMAT,
+        "log": Path(report.log).name,
+        "frames": report.frames,
+        "state": report.state,
+        "no_path_reason": report.no_path_reason,
+        "obstacle_count": report.obstacles.replayed_count if report.obstacles else None,
+        "plans": report.replayed_plans,
+        "node_errors": {"klt_pct": list(ne.klt_pct), "kf_pct": list(ne.kf_pct)} if ne else None,
+        "truth_rmse_m": {"klt": _num(ne.klt_truth_rmse_m), "kf": _num(ne.kf_truth_rmse_m)} if ne else None,
+    }
+
+
+def _num(x: float) -> float | None:
+    return x if math.isfinite(x) else None
+
+
+def write_golden(report: ReplayReport) -> Path:
+    path = golden_path(report.log)
+    path.write_text(json.dumps(golden_from_report(report), indent=1, sort_keys=True) + "\n")
+    return path
+
+
+def read_golden(log_path: str | Path) -> dict[str, Any]:
+    path = golden_path(log_path)
+    if not path.is_file():
+        raise BadInputError(f"no golden results for {Path(log_path).name} ({path.name} missing)",
+                            hint="create them with sanav check --update-golden")
+    try:
+        data = json.loads(path.read_text())
+    except json.JSONDecodeError as err:
+        raise BadInputError(f"{path} is not valid JSON ({err})", hint="regenerate with --update-golden") from None
+    if data.get("format") != GOLDEN_FORMAT:
+        raise BadInputError(f"{path} is not a {GOLDEN_FORMAT} file", hint="regenerate with --update-golden")
+    return data
+
+
+@dataclass(frozen=True)
+class CheckItem:
+    log: str
+    quantity: str
+    golden: str
+    now: str
+    tolerance: str
+    ok: bool
+
+
+def _item(log: str, quantity: str, golden: Any, now: Any, tol: str, ok: bool) -> CheckItem:
+    return CheckItem(log, quantity, _show(golden), _show(now), tol, ok)
+
+
+def _show(v: Any) -> str:
+    if isinstance(v, float):
+        return f"{v:.6g}"
+    return str(v)
+
+
+def compare_golden(report: ReplayReport, golden: dict[str, Any]) -> list[CheckItem]:
+    """Every checked quantity of one log (ok or moved)."""
+    now = golden_from_report(report)
+    log = now["log"]
+    items = [
+        _item(log, q, golden.get(q), now[q], "exact", golden.get(q) == now[q])
+        for q in ("frames", "state", "no_path_reason", "obstacle_count")
+    ]
+    for kind in sorted(set(golden.get("plans") or {}) | set(now["plans"])):
+        g = (golden.get("plans") or {}).get(kind)
+        n = now["plans"].get(kind)
+        if g is None or n is None or len(g) != len(n):
+            items.append(_item(log, f"plan {kind} nodes", None if g is None else len(g),
+                               None if n is None else len(n), "exact", False))
+            continue
+        worst = max((math.dist(a, b) for a, b in zip(g, n, strict=True)), default=0.0)
+        items.append(_item(log, f"plan {kind} max node shift m", 0.0, worst, f"<= {PLAN_TOL_M:g}", worst <= PLAN_TOL_M))
+    g_ne, n_ne = golden.get("node_errors"), now["node_errors"]
+    if (g_ne is None) != (n_ne is None):
+        items.append(_item(log, "node errors", "present" if g_ne else "none", "present" if n_ne else "none",
+                           "exact", False))
+    elif g_ne is not None and n_ne is not None:
+        for tracker in ("klt_pct", "kf_pct"):
+            g, n = g_ne[tracker], n_ne[tracker]
+            if len(g) != len(n):
+                items.append(_item(log, f"{tracker} node count", len(g), len(n), "exact", False))
+                continue
+            worst_i = max(range(len(g)), key=lambda i: abs(g[i] - n[i]), default=None)
+            diff = 0.0 if worst_i is None else abs(g[worst_i] - n[worst_i])
+            items.append(_item(log, f"{tracker.replace('_pct', '')} error % (worst node {worst_i})",
+                               g[worst_i] if worst_i is not None else 0.0,
+                               n[worst_i] if worst_i is not None else 0.0,
+                               f"+-{NODE_ERROR_TOL_PCT}", diff <= NODE_ERROR_TOL_PCT))
+        for tracker in ("klt", "kf"):
+            g_r = (golden.get("truth_rmse_m") or {}).get(tracker)
+            n_r = (now.get("truth_rmse_m") or {}).get(tracker)
+            if g_r is None and n_r is None:
+                continue
+            ok = g_r is not None and n_r is not None and abs(g_r - n_r) <= RMSE_TOL_M
+            items.append(_item(log, f"{tracker} RMSE vs truth m", g_r, n_r, f"+-{RMSE_TOL_M:g}", ok))
+    return items

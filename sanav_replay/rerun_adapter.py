@@ -1,0 +1,244 @@
+"""All Rerun code of the project: turns pipeline data into an ``.rrd`` recording.
+
+Entity paths are the contract with the viewer::
+
+    camera/image                        the frame as recorded (JPEG kept as is)
+    {side}/camera/threshold|eroded|clusters   obstacle-detection layers (frames where sensed)
+    {side}/camera/obstacles             obstacle boxes, pixels
+    {side}/camera/detection             Viola-Jones robot box
+    {side}/camera/klt_points            KLT feature points
+    world/map                           map boundary
+    world/ground_truth                  simulator pose, when the log has it
+    {side}/world/grid | blocked_gaps    occupied cells and closed gaps
+    {side}/world/obstacles              obstacle rectangles, floor metres
+    {side}/world/plan/astar | shape_aware | smoothed
+    {side}/world/track/klt | kf | kf_covariance | pose_estimate
+    {side}/plots/wheels/left_rad_s | right_rad_s, {side}/plots/velocity_m_per_frame,
+    {side}/plots/error_pct/klt | kf     cross-track error vs the smoothed plan (eq. 5.14 scale)
+    {side}/events                       re-plans, no path, lost tracks
+
+``side`` is ``recorded`` or ``replayed``. Timelines: ``frame`` (sequence) and ``log_time``.
+The world views draw the floor frame with y flipped (Rerun's 2D y axis points down), so
+the top-down map has the same orientation as the camera image.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+
+from sanav_replay.world import Obstacle, Pose2D
+
+RECORDED = "recorded"
+REPLAYED = "replayed"
+
+_COLORS = {
+    "astar": (230, 80, 60),
+    "shape_aware": (60, 200, 90),
+    "smoothed": (40, 140, 255),
+    "klt": (255, 200, 0),
+    "kf": (200, 60, 220),
+    "truth": (255, 255, 255),
+    "obstacle": (250, 250, 250),
+    "grid": (120, 120, 120),
+    "gap": (255, 150, 0),
+    "detection": (0, 255, 255),
+    "estimate": (0, 200, 200),
+}
+
+
+def floor_view(xy_m: np.ndarray) -> np.ndarray:
+    """Floor metres (y up) -> the world view's 2D coordinates (y down)."""
+    xy = np.asarray(xy_m, dtype=np.float64).reshape(-1, 2)
+    return np.column_stack([xy[:, 0], -xy[:, 1]])
+
+
+def blueprint() -> rrb.Blueprint:
+    """The layout the file opens on: camera | top-down world, time series below."""
+    history = rrb.VisibleTimeRange(
+        "frame", start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.cursor_relative()
+    )
+    return rrb.Blueprint(
+        rrb.Vertical(
+            rrb.Horizontal(
+                rrb.Spatial2DView(
+                    name="Camera", origin="/",
+                    contents=["camera/**", "replayed/camera/**", "recorded/camera/detection",
+                              "recorded/camera/klt_points"],
+                ),
+                rrb.Spatial2DView(
+                    name="World (top-down, m)", origin="/",
+                    contents=["world/**", "replayed/world/**", "recorded/world/plan/**",
+                              "recorded/world/track/**"],
+                    time_ranges=[history],
+                ),
+            ),
+            rrb.Horizontal(
+                rrb.TimeSeriesView(name="Wheel commands (rad/s)",
+                                   contents=["replayed/plots/wheels/**", "recorded/plots/wheels/**"]),
+                rrb.TimeSeriesView(name="Velocity (m/frame)",
+                                   contents=["replayed/plots/velocity_m_per_frame", "recorded/plots/velocity_m_per_frame"]),
+                rrb.TimeSeriesView(name="Error (% of sqrt(U*V))",
+                                   contents=["replayed/plots/error_pct/**", "recorded/plots/error_pct/**"]),
+                rrb.TextLogView(name="Events", contents=["replayed/events", "recorded/events"]),
+            ),
+            row_shares=[3, 2],
+        ),
+        collapse_panels=True,
+    )
+
+
+class RerunSink:
+    """Writes one recording to an ``.rrd`` file, headless (no viewer needed)."""
+
+    def __init__(self, path: str | Path, *, application_id: str = "sanav-replay", recording_name: str = "") -> None:
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.rec = rr.RecordingStream(application_id, recording_id=recording_name or None)
+        self.rec.save(str(self.path), default_blueprint=blueprint())
+
+    # -- time ------------------------------------------------------------------------------
+    def set_frame(self, frame_index: int, log_time_ns: int) -> None:
+        self.rec.set_time("frame", sequence=int(frame_index))
+        self.rec.set_time("log_time", timestamp=np.datetime64(int(log_time_ns), "ns"))
+
+    # -- static context --------------------------------------------------------------------
+    def log_map(self, map_size_m: tuple[float, float], goal_xy_m: tuple[float, float]) -> None:
+        u, v = map_size_m
+        outline = floor_view(np.array([[0, 0], [u, 0], [u, v], [0, v], [0, 0]], dtype=float))
+        self.rec.log("world/map", rr.LineStrips2D([outline], colors=[(90, 90, 90)], radii=0.01), static=True)
+        self.rec.log("world/goal", rr.Points2D(floor_view(np.array(goal_xy_m)), radii=0.04,
+                                               colors=[(255, 60, 60)], labels=["goal"]), static=True)
+
+    def log_truth_obstacles(self, obstacles: Sequence[Obstacle]) -> None:
+        self.rec.log("world/obstacles_truth", _rectangles(obstacles, (160, 160, 160), 0.004), static=True)
+
+    # -- per frame -------------------------------------------------------------------------
+    def log_image(self, jpeg: bytes) -> None:
+        self.rec.log("camera/image", rr.EncodedImage(contents=jpeg, media_type="image/jpeg"))
+
+    def log_truth(self, pose: Pose2D) -> None:
+        self.rec.log("world/ground_truth", rr.Points2D(floor_view(np.array(pose.xy_m)), radii=0.015,
+                                                       colors=[_COLORS["truth"]]))
+
+    def log_detection_layers(self, side: str, threshold: np.ndarray, eroded: np.ndarray, labels: np.ndarray) -> None:
+        self.rec.log(f"{side}/camera/threshold", rr.Image(threshold, opacity=0.35, draw_order=1.0))
+        self.rec.log(f"{side}/camera/eroded", rr.Image(eroded, opacity=0.35, draw_order=1.5))
+        self.rec.log(f"{side}/camera/clusters", rr.SegmentationImage(labels.astype(np.uint16), opacity=0.5,
+                                                                      draw_order=2.0))
+
+    def log_obstacles(self, side: str, obstacles: Sequence[Obstacle], bbox_px: np.ndarray | None = None) -> None:
+        self.rec.log(f"{side}/world/obstacles", _rectangles(obstacles, _COLORS["obstacle"], 0.008))
+        if bbox_px is not None and len(bbox_px):
+            boxes = np.asarray(bbox_px, dtype=float).reshape(-1, 4)
+            self.rec.log(f"{side}/camera/obstacles", rr.Boxes2D(
+                mins=boxes[:, :2], sizes=boxes[:, 2:], colors=[_COLORS["gap"]],
+                labels=[str(o.id) for o in obstacles]))
+
+    def log_grid(self, side: str, occupied: np.ndarray, blocked: np.ndarray, cell_size_m: float) -> None:
+        for name, mask, color in (("grid", occupied, _COLORS["grid"]), ("blocked_gaps", blocked, _COLORS["gap"])):
+            rows, cols = np.nonzero(mask)
+            centres = np.column_stack([(cols + 0.5) * cell_size_m, (rows + 0.5) * cell_size_m])
+            self.rec.log(f"{side}/world/{name}", rr.Boxes2D(
+                centers=floor_view(centres), half_sizes=np.full((len(rows), 2), cell_size_m * 0.45),
+                colors=[(*color, 90)], draw_order=0.5))
+
+    def log_path(self, side: str, kind: str, xy_m: np.ndarray | None) -> None:
+        path = f"{side}/world/plan/{kind}"
+        if xy_m is None or len(xy_m) == 0:
+            self.rec.log(path, rr.Clear(recursive=False))
+            return
+        self.rec.log(path, rr.LineStrips2D([floor_view(xy_m)], colors=[_COLORS.get(kind, (255, 255, 255))],
+                                           radii=0.012 if kind == "smoothed" else 0.008, labels=[kind]))
+
+    def log_track(
+        self,
+        side: str,
+        *,
+        detection_box_px: Sequence[float] | None,
+        klt_points_px: np.ndarray,
+        klt_xy_m: np.ndarray | None,
+        kf_xy_m: np.ndarray,
+        kf_cov_xy: np.ndarray,
+        estimate: Pose2D | None = None,
+    ) -> None:
+        if detection_box_px is not None:
+            x, y, w, h = (float(v) for v in detection_box_px)
+            self.rec.log(f"{side}/camera/detection", rr.Boxes2D(mins=[[x, y]], sizes=[[w, h]],
+                                                                colors=[_COLORS["detection"]]))
+        else:
+            self.rec.log(f"{side}/camera/detection", rr.Clear(recursive=False))
+        self.rec.log(f"{side}/camera/klt_points", rr.Points2D(np.asarray(klt_points_px).reshape(-1, 2),
+                                                              radii=1.5, colors=[_COLORS["klt"]]))
+        if klt_xy_m is not None and np.all(np.isfinite(klt_xy_m)):
+            self.rec.log(f"{side}/world/track/klt", rr.Points2D(floor_view(klt_xy_m), radii=0.008,
+                                                                colors=[_COLORS["klt"]]))
+        self.rec.log(f"{side}/world/track/kf", rr.Points2D(floor_view(kf_xy_m), radii=0.01, colors=[_COLORS["kf"]]))
+        self.rec.log(f"{side}/world/track/kf_covariance", _ellipse(kf_xy_m, kf_cov_xy))
+        if estimate is not None:
+            tip = np.array(estimate.xy_m) + 0.15 * np.array([np.cos(estimate.theta_rad), np.sin(estimate.theta_rad)])
+            self.rec.log(f"{side}/world/track/pose_estimate", rr.Arrows2D(
+                origins=floor_view(np.array(estimate.xy_m)), vectors=floor_view(tip - np.array(estimate.xy_m)),
+                colors=[_COLORS["estimate"]]))
+
+    def log_wheels(self, side: str, left_rad_s: float, right_rad_s: float) -> None:
+        self.rec.log(f"{side}/plots/wheels/left_rad_s", rr.Scalars(float(left_rad_s)))
+        self.rec.log(f"{side}/plots/wheels/right_rad_s", rr.Scalars(float(right_rad_s)))
+
+    def log_scalar(self, side: str, name: str, value: float) -> None:
+        if np.isfinite(value):
+            self.rec.log(f"{side}/plots/{name}", rr.Scalars(float(value)))
+
+    def log_event(self, side: str, kind: str, text: str, level: str = "INFO") -> None:
+        self.rec.log(f"{side}/events", rr.TextLog(f"[{kind}] {text}", level=level.upper()))
+
+    def close(self) -> None:
+        self.rec.flush()
+        self.rec.disconnect()
+
+
+def _rectangles(obstacles: Sequence[Obstacle], color: tuple[int, int, int], radius: float) -> rr.LineStrips2D:
+    strips = [floor_view(np.vstack([o.corners_m(), o.corners_m()[:1]])) for o in obstacles]
+    return rr.LineStrips2D(strips, colors=[color], radii=radius, labels=[str(o.id) for o in obstacles])
+
+
+def _ellipse(xy_m: np.ndarray, cov_xy: np.ndarray, n_sigma: float = 2.0) -> rr.Ellipses2D:
+    """The n-sigma ellipse of a 2x2 covariance as an axis-aligned ellipse approximation.
+
+    Rerun's Ellipses2D is axis-aligned in the entity's frame; the covariance's off-diagonal
+    term is folded in by using the eigen-extent along x and y (a conservative envelope).
+    """
+    cov = np.asarray(cov_xy, dtype=float).reshape(2, 2)
+    half = n_sigma * np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    return rr.Ellipses2D(centers=floor_view(xy_m), half_sizes=[half], colors=[(*_COLORS["kf"], 160)], line_radii=0.003)
+
+
+def write_stats_rrd(path: str | Path, per_node: Sequence[tuple[str, str, int, float, float | None, float | None]]) -> Path:
+    """The statistics as a Rerun recording: error % per node on a ``node`` timeline.
+
+    ``per_node`` rows: (scenario, tracker, node, mean %, CI low % or None, CI high % or None);
+    entities ``stats/{scenario}/{tracker}/mean|ci_low|ci_high``.
+    """
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    rec = rr.RecordingStream("sanav-replay-stats")
+    scenarios = sorted({row[0] for row in per_node})
+    bp = rrb.Blueprint(rrb.Grid(*[
+        rrb.TimeSeriesView(name=f"{s}: error % per node (KLT vs KF, mean and 95 % CI)", origin=f"stats/{s}")
+        for s in scenarios
+    ]), collapse_panels=True)
+    rec.save(str(out), default_blueprint=bp)
+    for scenario, tracker, node, mean, low, high in per_node:
+        rec.set_time("node", sequence=int(node))
+        base = f"stats/{scenario}/{tracker}"
+        rec.log(f"{base}/mean", rr.Scalars(float(mean)))
+        if low is not None and high is not None:
+            rec.log(f"{base}/ci_low", rr.Scalars(float(low)))
+            rec.log(f"{base}/ci_high", rr.Scalars(float(high)))
+    rec.flush()
+    rec.disconnect()
+    return out

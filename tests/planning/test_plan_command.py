@@ -1,0 +1,46 @@
+"""``sanav plan``: text and JSON output, NO-PATH exit code, and the --image path."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from sanav_replay.cli import main
+
+
+def test_plan_prints_both_plans_and_the_reason(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["plan", "--scenario", "case2"]) == 0
+    out = capsys.readouterr().out
+    assert "plain A*: 2.909 m" in out and "shape-aware: 3.675 m" in out
+    assert "re-planned: plain A* path passes the 0.32 m gap between obstacles 1 and 2" in out
+    assert "45 CW" in out
+
+
+def test_plan_json(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["plan", "--scenario", "widegap", "--cell", "0.15", "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["cell_size_m"] == 0.15 and data["replanned"] is False
+    assert data["shape_aware"]["rotations"] == 0
+
+
+def test_no_path_exits_1_with_the_reason(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["plan", "--scenario", "nopath"]) == 1
+    assert "goal enclosed: gap of 0.21 m between obstacles 1 and 2" in capsys.readouterr().err
+
+
+def test_plan_from_an_image(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    camera_mod = pytest.importorskip("sanav_replay.sim.camera")
+    pytest.importorskip("sanav_replay.vision.obstacles")
+    cv2 = pytest.importorskip("cv2")
+    from sanav_replay.world import load_scenario
+
+    camera = camera_mod.OverheadCamera(load_scenario("case2"), seed=0)
+    frame = tmp_path / "frame.png"
+    cv2.imwrite(str(frame), camera.render(None, 0.0))
+    calib = tmp_path / "calib.json"
+    calib.write_text(camera.true_calibration().to_json())
+    assert main(["plan", "--scenario", "case2", "--image", str(frame), "--calib", str(calib), "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["replanned"] and "between obstacles" in data["reason"]
