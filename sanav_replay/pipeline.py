@@ -207,6 +207,7 @@ class Pipeline:
         smoothed = smooth_path(
             nodes, self._obstacles, self.task.map_size_m,
             self.config.robot, self.config.planner, self.config.smoothing,
+            goal_xy_m=self.task.goal_xy_m,
         )
         self._follower = PathFollower(smoothed, self.config.robot, self.config.controller)
         self._plan_state = "following"

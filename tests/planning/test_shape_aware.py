@@ -25,11 +25,6 @@ from sanav_replay.world import Obstacle, Pose2D, load_scenario
 
 ROBOT = RobotParams()
 CELLS = (0.12, 0.15)
-CASE1_015_XFAIL = pytest.mark.xfail(
-    strict=True, raises=NoPathError,
-    reason="case1's 0.50 m top corridor: at 0.15 m cells its only centroid row (y = 2.175) is 0.225 m from the "
-           "wall, less than the turning circle 0.212 + 0.025 m, so the robot cannot turn into it (lead informed)")
-
 
 # ---------------------------------------------------------------- an independent exact geometry check
 
@@ -129,7 +124,7 @@ def _check_plan(plan, smoothed, obstacles, size, planner) -> None:  # type: igno
 # ---------------------------------------------------------------- shipped scenarios
 
 
-@pytest.mark.parametrize("cell", [0.12, pytest.param(0.15, marks=CASE1_015_XFAIL)])
+@pytest.mark.parametrize("cell", CELLS)
 def test_case1_replans_round_the_narrow_gap(cell: float) -> None:
     sc = load_scenario("case1")
     plan, smoothed, planner = _plan_and_smooth(sc.obstacles, sc.map_size_m, sc.start, sc.goal_xy_m, cell)

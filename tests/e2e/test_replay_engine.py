@@ -1,0 +1,168 @@
+"""The replay engine on real logs: determinism, agreement with the recording, Rerun output,
+damaged logs, overrides, and the CLI around it."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sanav_replay.cli import main
+from sanav_replay.errors import MissingTopicError
+from sanav_replay.log import messages as m
+from sanav_replay.log import topics as t
+from sanav_replay.log.reader import LogReader
+from sanav_replay.log.writer import LogWriter
+from sanav_replay.replay import load_log, replay_log
+
+
+def test_two_replays_are_identical_and_match_the_recording(case1_log: Path) -> None:
+    a = replay_log(case1_log)
+    b = replay_log(case1_log)
+    assert a.to_dict(with_timing=False) == b.to_dict(with_timing=False)
+    assert a.state == "done"
+    assert all(p.identical for p in a.plans), a.plans
+    series = {s.name: s for s in a.series}
+    assert series["wheel_commands"].frames_compared == a.frames
+    assert series["wheel_commands"].max_abs_diff == 0.0
+    assert series["klt_track"].max_abs_diff <= 1e-6
+    assert series["kf_track"].max_abs_diff <= 1e-6
+    assert a.obstacles is not None and a.obstacles.matched == a.obstacles.recorded_count == 2
+    assert a.obstacles.min_iou > 0.999
+    assert a.node_errors is not None and len(a.node_errors.klt_pct) == len(a.replayed_plans["shape_aware"])
+    # against simulator ground truth the tracks are centimetre-accurate
+    assert a.node_errors.kf_truth_rmse_m < 0.02
+
+
+def test_rrd_holds_expected_entities_and_verifies(case1_log: Path, tmp_path: Path) -> None:
+    import rerun.chunk as rc
+
+    rrd = tmp_path / "case1.rrd"
+    report = replay_log(case1_log, rrd_path=rrd)
+    rows: Counter[str] = Counter()
+    for chunk in rc.RrdReader(rrd).stream():
+        rows[str(chunk.entity_path)] += chunk.num_rows
+    n = report.frames
+    for path in ("/camera/image", "/replayed/world/track/kf", "/replayed/world/track/klt",
+                 "/recorded/world/track/kf", "/world/ground_truth", "/replayed/plots/wheels/left_rad_s",
+                 "/replayed/plots/velocity_m_per_frame", "/replayed/plots/error_pct/kf"):
+        assert rows[path] >= n - 1, (path, rows[path])
+    for path in ("/replayed/world/plan/astar", "/replayed/world/plan/shape_aware", "/replayed/world/plan/smoothed",
+                 "/recorded/world/plan/smoothed", "/replayed/world/grid", "/replayed/world/blocked_gaps",
+                 "/replayed/camera/threshold", "/replayed/camera/eroded", "/replayed/camera/clusters",
+                 "/world/map", "/world/obstacles_truth"):
+        assert rows[path] >= 1, path
+    rerun = Path(sys.executable).with_name("rerun")
+    proc = subprocess.run([str(rerun), "rrd", "verify", str(rrd)], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+
+
+def test_override_that_blocks_every_gap_reports_no_path(case1_log: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    code = main(["replay", str(case1_log), "--set", "planner.margin_m=0.5"])
+    out = capsys.readouterr().out
+    assert code == 0
+    assert "no_path" in out and "no path:" in out and "narrower than robot 0.30 m + margin 0.50 m" in out
+
+
+def test_unknown_override_is_a_usage_error(case1_log: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["replay", str(case1_log), "--set", "planner.nope=1"]) == 2
+    err = capsys.readouterr().err
+    assert "unknown parameter 'planner.nope'" in err and "planner.margin_m" in err
+    assert "Traceback" not in err
+
+
+def test_json_output_has_timing_under_its_own_key(case1_log: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["replay", str(case1_log), "--json", "--to", "3"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    log = data["logs"][0]
+    assert set(log["timing"]) >= {"decode_s", "pipeline_s", "frames_per_s"}
+    assert log["frames"] < 40  # --to 3 s at 10 fps
+
+
+def test_truncated_log_replays_what_is_readable(case1_log: Path, tmp_path: Path) -> None:
+    data = case1_log.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: int(len(data) * 0.6)])
+    report = replay_log(cut)
+    full = load_log(case1_log)
+    assert 0 < report.frames < len(full.frames)
+    assert not report.complete_log and "no summary" in report.damage
+    assert all(p.identical for p in report.plans)
+
+
+def test_bit_flipped_chunk_is_skipped_and_reported(case1_log: Path, tmp_path: Path) -> None:
+    data = bytearray(case1_log.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    flipped = tmp_path / "flipped.mcap"
+    flipped.write_bytes(bytes(data))
+    report = replay_log(flipped)
+    assert report.damage and report.frames < len(load_log(case1_log).frames)
+
+
+@pytest.mark.parametrize("content", [b"", b"not an mcap file at all", None])
+def test_unusable_logs_exit_3_with_one_line(case1_log: Path, tmp_path: Path, content: bytes | None,
+                                            capsys: pytest.CaptureFixture[str]) -> None:
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(case1_log.read_bytes()[:200] if content is None else content)
+    assert main(["replay", str(bad)]) == 3
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "bad.mcap" in err[0] and "Traceback" not in err[0]
+
+
+def test_log_without_frames_is_a_clear_error(case1_log: Path, tmp_path: Path) -> None:
+    empty = tmp_path / "noframes.mcap"
+    with LogReader(case1_log) as reader, LogWriter(empty) as writer:
+        for name, data in reader.metadata().items():
+            writer.add_metadata(name, data)
+        writer.write_calibration(reader.calibration_bytes() or b"", 0)
+        writer.write(t.EVENTS, m.EventMsg(1, "note", "no camera"), 1)
+    with pytest.raises(MissingTopicError, match="has no camera frames"):
+        load_log(empty)
+
+
+def test_batch_replay_with_jobs_matches_serial(sample_logs: Path, tmp_path: Path,
+                                               capsys: pytest.CaptureFixture[str]) -> None:
+    logs = [sample_logs / "case1_trial1.mcap", sample_logs / "nopath_trial1.mcap"]
+    assert main(["replay", *map(str, logs), "--json"]) == 0
+    serial = json.loads(capsys.readouterr().out)
+    assert main(["replay", *map(str, logs), "--json", "--jobs", "2"]) == 0
+    parallel = json.loads(capsys.readouterr().out)
+    for a, b in zip(serial["logs"], parallel["logs"], strict=True):
+        a.pop("timing"), b.pop("timing")
+        assert a == b
+
+
+def test_sanav_check_passes_on_sample_logs_and_fails_when_golden_moves(
+        sample_logs: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["check", str(sample_logs), "--jobs", "2"]) == 0
+    assert "0 moved" in capsys.readouterr().out
+    work = tmp_path / "logs"
+    work.mkdir()
+    shutil.copy(sample_logs / "case1_trial1.mcap", work)
+    golden = json.loads((sample_logs / "case1_trial1.golden.json").read_text())
+    golden["node_errors"]["kf_pct"][3] += 0.5
+    golden["plans"]["shape_aware"][2][0] += 0.01
+    (work / "case1_trial1.golden.json").write_text(json.dumps(golden))
+    assert main(["check", str(work)]) == 1
+    out = capsys.readouterr().out
+    assert "MOVED" in out and "kf error %" in out and "plan shape_aware" in out
+
+
+def test_check_without_golden_is_bad_input(case1_log: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    shutil.copy(case1_log, tmp_path / "x.mcap")
+    assert main(["check", str(tmp_path)]) == 3
+    assert "--update-golden" in capsys.readouterr().err
+
+
+def test_recorded_streams_align_with_frames(case1_log: Path) -> None:
+    run = load_log(case1_log)
+    assert len(run.frames) == len(run.wheels_rad_s) == len(run.klt_status)
+    assert run.truth is not None and np.isfinite(run.truth).all()
+    stamps = [f.stamp_ns for f in run.frames]
+    assert stamps == sorted(stamps)
