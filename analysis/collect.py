@@ -38,7 +38,7 @@ def tables_from_run(run: RecordedRun) -> AnalysisTables:
     rid = run_id_of(run)
     scenario = run.scenario
     trial = int(run.run.get("trial", "0") or 0)
-    keys = {NodeErrorsCol.RUN_ID: rid, NodeErrorsCol.SCENARIO: scenario, NodeErrorsCol.TRIAL: trial}
+    keys: dict[str, object] = {NodeErrorsCol.RUN_ID: rid, NodeErrorsCol.SCENARIO: scenario, NodeErrorsCol.TRIAL: trial}
     stamps_s = np.array([(f.stamp_ns - run.frames[0].stamp_ns) / 1e9 for f in run.frames])
     nodes = run.plans.get("shape_aware")
 

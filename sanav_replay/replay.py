@@ -415,6 +415,6 @@ def _log_step(sink: Any, run: RecordedRun, i: int, step: StepResult, side: str, 
     sink.log_wheels(side, cmd.left_rad_s if cmd else 0.0, cmd.right_rad_s if cmd else 0.0)
     for e in step.events:
         sink.log_event(side, e.kind, e.text, e.level)
-    for e in run.events:
-        if e.stamp_ns == step.stamp_ns:
-            sink.log_event("recorded", e.kind, e.text, "INFO")
+    for recorded in run.events:
+        if recorded.stamp_ns == step.stamp_ns:
+            sink.log_event("recorded", recorded.kind, recorded.text, "INFO")

@@ -31,6 +31,13 @@ def path_msg(stamp_ns: int, xy_m: np.ndarray, heading_rad: np.ndarray | None = N
     return m.PathMsg(stamp_ns, xy, path_headings_rad(xy) if heading_rad is None else heading_rad)
 
 
+def _box(box: object) -> tuple[int, int, int, int]:
+    if box is None:
+        return (0, 0, 0, 0)
+    x, y, w, h = (int(v) for v in box)  # type: ignore[attr-defined]
+    return (x, y, w, h)
+
+
 def messages_from_step(step: StepResult, truth: Pose2D | None = None) -> list[tuple[str, object]]:
     """Every message one pipeline step produces, as (topic, message) pairs."""
     stamp = step.stamp_ns
@@ -58,7 +65,7 @@ def messages_from_step(step: StepResult, truth: Pose2D | None = None) -> list[tu
     track = step.track
     box = track.detection_bbox_px
     out.append((t.TRACKING_DETECTION, m.RobotDetectionMsg(
-        stamp, box is not None, tuple(int(v) for v in box) if box is not None else (0, 0, 0, 0),
+        stamp, box is not None, _box(box),
         float(track.detection_score),
     )))
     valid = track.klt_xy_px is not None and track.klt_xy_m is not None
