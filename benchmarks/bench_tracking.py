@@ -11,12 +11,11 @@ Kalman predict + update, and the whole RobotTracker.step.
 from __future__ import annotations
 
 import argparse
-import time
-from collections.abc import Callable
 
 import cv2
 import numpy as np
 
+from benchmarks.common import median_ms
 from sanav_replay.config import RobotParams, TrackerParams
 from sanav_replay.sim.camera import OverheadCamera
 from sanav_replay.tracking.detector import RobotDetector
@@ -24,16 +23,6 @@ from sanav_replay.tracking.kalman import CvKalman
 from sanav_replay.tracking.klt import select_features, track_points
 from sanav_replay.tracking.tracker import RobotTracker
 from sanav_replay.world import Pose2D, load_scenario
-
-
-def _median_ms(fn: Callable[[int], object], n: int) -> float:
-    fn(0)
-    times = []
-    for k in range(n):
-        t0 = time.perf_counter()
-        fn(k)
-        times.append(time.perf_counter() - t0)
-    return 1000.0 * float(np.median(times))
 
 
 def main() -> None:
@@ -55,17 +44,17 @@ def main() -> None:
     boxes = [cam.robot_box_px(p) for p in poses]
     feats = [select_features(g, b, params) for g, b in zip(grays, boxes, strict=True)]
 
-    decode = _median_ms(lambda k: cv2.imdecode(jpegs[k % n], cv2.IMREAD_GRAYSCALE), n)
-    vj_crop = _median_ms(lambda k: det.detect(grays[k % n], diam[k % n], center_px=centres[k % n]), n)
-    vj_full = _median_ms(lambda k: det.detect(grays[k % n], diam[k % n]), max(n // 5, 5))
-    vj_all = _median_ms(lambda k: det.classifier.detectMultiScale2(grays[k % n], scaleFactor=1.1, minNeighbors=3),
+    decode = median_ms(lambda k: cv2.imdecode(jpegs[k % n], cv2.IMREAD_GRAYSCALE), n)
+    vj_crop = median_ms(lambda k: det.detect(grays[k % n], diam[k % n], center_px=centres[k % n]), n)
+    vj_full = median_ms(lambda k: det.detect(grays[k % n], diam[k % n]), max(n // 5, 5))
+    vj_all = median_ms(lambda k: det.classifier.detectMultiScale2(grays[k % n], scaleFactor=1.1, minNeighbors=3),
                         max(n // 10, 3))
-    klt = _median_ms(lambda k: track_points(grays[k % (n - 1)], grays[k % (n - 1) + 1], feats[k % (n - 1)],
+    klt = median_ms(lambda k: track_points(grays[k % (n - 1)], grays[k % (n - 1) + 1], feats[k % (n - 1)],
                                             centres[k % (n - 1)], params), n)
     kf = CvKalman(params, np.array(poses[0].xy_m))
-    kf_ms = _median_ms(lambda k: (kf.predict(1 / 30), kf.update(np.array(poses[k % n].xy_m))), n)
+    kf_ms = median_ms(lambda k: (kf.predict(1 / 30), kf.update(np.array(poses[k % n].xy_m))), n)
     tracker = RobotTracker(params, cal, RobotParams(), det, scenario.start)
-    step_ms = _median_ms(lambda k: tracker.step(grays[(k + 1) % n], (k + 1) * 33_333_333, (3.49, 3.49)), n)
+    step_ms = median_ms(lambda k: tracker.step(grays[(k + 1) % n], (k + 1) * 33_333_333, (3.49, 3.49)), n)
     print(f"frames: {n}  (640x480, JPEG q80)")
     rows = [
         ("JPEG decode to gray (baseline)", decode),

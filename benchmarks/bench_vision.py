@@ -7,26 +7,15 @@ Run: ``python -m benchmarks.bench_vision [--frames N]``. Prints milliseconds per
 from __future__ import annotations
 
 import argparse
-import time
-from collections.abc import Callable
 
 import cv2
 import numpy as np
 
+from benchmarks.common import median_ms
 from sanav_replay.config import CameraParams, DetectionParams
 from sanav_replay.sim.camera import OverheadCamera
 from sanav_replay.vision.obstacles import detect_obstacles
 from sanav_replay.world import Pose2D, load_scenario
-
-
-def _median_ms(fn: Callable[[int], object], n: int) -> float:
-    fn(0)  # warm-up
-    times = []
-    for k in range(n):
-        t0 = time.perf_counter()
-        fn(k)
-        times.append(time.perf_counter() - t0)
-    return 1000.0 * float(np.median(times))
 
 
 def main() -> None:
@@ -47,12 +36,12 @@ def main() -> None:
     jpeg = cv2.imencode(".jpg", frame, [cv2.IMWRITE_JPEG_QUALITY, quality])[1]
 
     rows = {
-        "jpeg encode (q80)": _median_ms(lambda k: cv2.imencode(".jpg", frame, [cv2.IMWRITE_JPEG_QUALITY, quality]), n),
-        "jpeg decode": _median_ms(lambda k: cv2.imdecode(jpeg, cv2.IMREAD_COLOR), n),
-        "render (robot in view)": _median_ms(lambda k: cam.render(poses[k], float(times[k])), n),
-        "render (no robot)": _median_ms(lambda k: cam.render(None, float(times[k])), n),
-        "detect obstacles (pixels)": _median_ms(lambda k: detect_obstacles(frame, params), n),
-        "detect obstacles (+ floor m)": _median_ms(lambda k: detect_obstacles(frame, params, calib), n),
+        "jpeg encode (q80)": median_ms(lambda k: cv2.imencode(".jpg", frame, [cv2.IMWRITE_JPEG_QUALITY, quality]), n),
+        "jpeg decode": median_ms(lambda k: cv2.imdecode(jpeg, cv2.IMREAD_COLOR), n),
+        "render (robot in view)": median_ms(lambda k: cam.render(poses[k], float(times[k])), n),
+        "render (no robot)": median_ms(lambda k: cam.render(None, float(times[k])), n),
+        "detect obstacles (pixels)": median_ms(lambda k: detect_obstacles(frame, params), n),
+        "detect obstacles (+ floor m)": median_ms(lambda k: detect_obstacles(frame, params, calib), n),
     }
     base = rows["jpeg encode (q80)"] + rows["jpeg decode"]
     print(f"{args.scenario}, {frame.shape[1]}x{frame.shape[0]}, {n} frames, cv2 threads {cv2.getNumThreads()}")

@@ -372,21 +372,22 @@ class LogWriter:
         readable by the reader's fallback and by ``sanav recover``."""
         if self._closed:
             return
-        self._stop.set()
-        if self._timer is not None:
-            self._timer.join()
+        self._stop_timer()
         with self._lock:
             self._closed = True
             with contextlib.suppress(OSError):
                 os.close(self._fd)
 
+    def _stop_timer(self) -> None:
+        self._stop.set()
+        if self._timer is not None:
+            self._timer.join()
+
     def close(self) -> None:
         """Write the last chunk, the summary and the footer; close the file. Idempotent."""
         if self._closed:
             return
-        self._stop.set()
-        if self._timer is not None:
-            self._timer.join()
+        self._stop_timer()
         with self._lock:
             try:
                 self._finalize_chunk()
