@@ -62,15 +62,21 @@ def undistort_pixels(uv_px: ArrayLike, camera_matrix: np.ndarray, dist_coeffs: n
     pts = _as_points(uv_px, "uv_px")
     if not np.any(dist_coeffs):
         return pts.copy()
+    return _undistort(pts, camera_matrix, dist_coeffs)
+
+
+def _undistort(pts: np.ndarray, camera_matrix: np.ndarray, dist_coeffs: np.ndarray) -> np.ndarray:
     out = cv2.undistortPoints(
         pts.reshape(-1, 1, 2), camera_matrix, dist_coeffs, P=camera_matrix, criteria=_UNDISTORT_CRITERIA
     )
-    return out.reshape(-1, 2).astype(np.float64)
+    return np.asarray(out, dtype=np.float64).reshape(-1, 2)
 
 
 def distort_pixels(uv_px: ArrayLike, camera_matrix: np.ndarray, dist_coeffs: np.ndarray) -> np.ndarray:
     """Undistorted pixels (N, 2) -> raw (distorted) pixels (N, 2)."""
     pts = _as_points(uv_px, "uv_px")
+    if len(pts) == 1:
+        return np.array([_distort_one(float(pts[0, 0]), float(pts[0, 1]), camera_matrix, dist_coeffs)])
     fx, fy = camera_matrix[0, 0], camera_matrix[1, 1]
     cx, cy = camera_matrix[0, 2], camera_matrix[1, 2]
     skew = camera_matrix[0, 1]
@@ -80,8 +86,28 @@ def distort_pixels(uv_px: ArrayLike, camera_matrix: np.ndarray, dist_coeffs: np.
     return np.stack([fx * d[:, 0] + skew * d[:, 1] + cx, fy * d[:, 1] + cy], axis=1)
 
 
+def _distort_one(u: float, v: float, camera_matrix: np.ndarray, dist_coeffs: np.ndarray) -> tuple[float, float]:
+    """``distort_pixels`` of one point in plain floats: the same IEEE operations in the same
+    order as the array code (numpy's elementwise float64 arithmetic rounds exactly like
+    Python's), so the same bits, without the per-call cost of a dozen tiny arrays."""
+    fx, fy = float(camera_matrix[0, 0]), float(camera_matrix[1, 1])
+    cx, cy = float(camera_matrix[0, 2]), float(camera_matrix[1, 2])
+    skew = float(camera_matrix[0, 1])
+    k1, k2, p1, p2, k3 = (float(c) for c in dist_coeffs[:5])
+    y = (v - cy) / fy
+    x = (u - cx - skew * y) / fx
+    r2 = x * x + y * y
+    radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
+    yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
+    return fx * xd + skew * yd + cx, fy * yd + cy
+
+
 def _apply_h(H: np.ndarray, pts: np.ndarray) -> np.ndarray:
-    hom = np.column_stack([pts, np.ones(len(pts))]) @ H.T
+    hom = np.empty((len(pts), 3))  # [pts | 1], C-ordered like np.column_stack's
+    hom[:, :2] = pts
+    hom[:, 2] = 1.0
+    hom = hom @ H.T
     return hom[:, :2] / hom[:, 2:3]
 
 
@@ -100,6 +126,7 @@ class Calibration:
     image_size_px: tuple[int, int]
     rms_px: float = 0.0
     _H_undistorted_from_floor: np.ndarray = field(init=False, repr=False, compare=False)
+    _distorted: bool = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         K = np.asarray(self.camera_matrix, dtype=np.float64)
@@ -124,6 +151,7 @@ class Calibration:
         object.__setattr__(self, "image_size_px", size)
         object.__setattr__(self, "rms_px", float(self.rms_px))
         object.__setattr__(self, "_H_undistorted_from_floor", np.linalg.inv(H))
+        object.__setattr__(self, "_distorted", bool(np.any(self.dist_coeffs)))
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, Calibration):
@@ -141,7 +169,9 @@ class Calibration:
     # -- conversions (the one place pixels and floor metres meet) ---------------------------
     def undistort(self, uv_px: ArrayLike) -> np.ndarray:
         """Raw pixels (N, 2) -> undistorted pixels (N, 2)."""
-        return undistort_pixels(uv_px, self.camera_matrix, self.dist_coeffs)
+        if not self._distorted:
+            return _as_points(uv_px, "uv_px").copy()
+        return _undistort(_as_points(uv_px, "uv_px"), self.camera_matrix, self.dist_coeffs)
 
     def distort(self, uv_px: ArrayLike) -> np.ndarray:
         """Undistorted pixels (N, 2) -> raw pixels (N, 2)."""

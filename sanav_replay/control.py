@@ -83,6 +83,14 @@ class PathFollower:
         seg = np.diff(self._xy, axis=0)
         self._seg_len = np.hypot(seg[:, 0], seg[:, 1])
         self._arc = np.concatenate(([0.0], np.cumsum(self._seg_len)))
+        # _cusp_after[i]: the first turn-in-place sample after i (the last sample when none)
+        cusp_after = np.full(len(self._xy), len(self._xy) - 1, dtype=np.int64)
+        nxt = len(self._xy) - 1
+        for i in range(len(self._xy) - 2, -1, -1):
+            if self._tip[i + 1]:
+                nxt = i + 1
+            cusp_after[i] = nxt
+        self._cusp_after = cusp_after.tolist()
         self._index = 0
         self._aligned = False
         self._turning = False
@@ -113,8 +121,15 @@ class PathFollower:
         return self._wheels(0.0, omega, False, mode)
 
     def _next_cusp(self) -> int:
-        ahead = np.flatnonzero(self._tip[self._index + 1:])
-        return self._index + 1 + int(ahead[0]) if len(ahead) else len(self._xy) - 1
+        return int(self._cusp_after[self._index])
+
+    def _closest_on_segment(self, i: int, p: np.ndarray) -> tuple[float, float, np.ndarray]:
+        """(distance, parameter t in [0, 1], closest point) of ``p`` to segment i."""
+        a, b = self._xy[i], self._xy[i + 1]
+        length = self._seg_len[i]
+        t = 0.0 if length <= 0 else min(max(float((p - a) @ (b - a)) / (length * length), 0.0), 1.0)
+        q = a + t * (b - a)
+        return float(np.hypot(*(p - q))), t, q
 
     def _advance(self, p: np.ndarray) -> tuple[int, float, np.ndarray]:
         """Move the progress to the closest path point ahead (never past the next cusp).
@@ -129,16 +144,26 @@ class PathFollower:
         reach = self._arc[self._index] + 4.0 * self.params.lookahead_m + 0.1
         end = min(int(np.searchsorted(self._arc, reach)) + 1, stop)
         best_d, best = math.inf, (self._index, 0.0, self._xy[self._index])
-        for i in range(self._index, max(end, self._index + 1)):
-            if i >= last:
-                break
-            a, b = self._xy[i], self._xy[i + 1]
-            length = self._seg_len[i]
-            t = 0.0 if length <= 0 else min(max(float((p - a) @ (b - a)) / (length * length), 0.0), 1.0)
-            q = a + t * (b - a)
-            d = float(np.hypot(*(p - q)))
-            if d < best_d - 1e-12:
-                best_d, best = d, (i, t, q)
+        i0, i1 = self._index, min(max(end, self._index + 1), last)
+        if i1 > i0:
+            # The scan keeps the first segment closer than the best so far by more than 1e-12 m.
+            # Distances of all segments at once (numpy) decide every comparison they are clearly
+            # on one side of; the winners and any near-tie are recomputed exactly, segment by
+            # segment, so the result is the one of the plain sequential scan bit for bit.
+            a = self._xy[i0:i1]
+            ab = self._xy[i0 + 1:i1 + 1] - a
+            pa = p - a
+            length = self._seg_len[i0:i1]
+            l2 = np.where(length > 0, length * length, 1.0)
+            t = np.where(length > 0, np.clip((pa[:, 0] * ab[:, 0] + pa[:, 1] * ab[:, 1]) / l2, 0.0, 1.0), 0.0)
+            approx = np.hypot(pa[:, 0] - t * ab[:, 0], pa[:, 1] - t * ab[:, 1]).tolist()
+            margin = 1e-10  # >> the rounding difference of the two evaluations (~1e-15 m)
+            for k, d_approx in enumerate(approx):
+                threshold = best_d - 1e-12
+                if d_approx < threshold + margin:
+                    d, t_i, q = self._closest_on_segment(i0 + k, p)
+                    if d < threshold:
+                        best_d, best = d, (i0 + k, t_i, q)
         self._index = max(self._index, best[0])
         return best
 

@@ -167,3 +167,21 @@ def test_cli_writes_a_calibration(tmp_path: Path, camera: OverheadCamera, board_
     points.write_text("[1, 2]")
     with pytest.raises(SanavError, match="floor points .* are invalid"):
         _run_cli([*map(str, paths), "--out", str(out), "--floor-points", str(points)])
+
+
+def test_one_point_fast_paths_equal_the_array_code_bit_for_bit() -> None:
+    from sanav_replay.calibration import distort_normalized
+
+    rng = np.random.default_rng(2)
+    K = np.array([[584.0, 0.3, 319.5], [0.0, 583.0, 239.5], [0.0, 0.0, 1.0]])
+    D = np.array([-0.12, 0.03, 0.001, -0.002, 0.004])
+    cal = Calibration(K, D, np.diag([0.006, -0.006, 1.0]), (640, 480))
+    uv = rng.uniform(-50, 700, (300, 2))
+    batch = cal.distort(uv)  # the array code (N > 1)
+    for i in range(len(uv)):
+        assert cal.distort(uv[i]).tobytes() == batch[i:i + 1].tobytes()
+    # and the array code is the documented model
+    yn = (uv[:, 1] - K[1, 2]) / K[1, 1]
+    xn = (uv[:, 0] - K[0, 2] - K[0, 1] * yn) / K[0, 0]
+    d = distort_normalized(np.stack([xn, yn], axis=1), D)
+    assert np.array_equal(batch, np.stack([K[0, 0] * d[:, 0] + K[0, 1] * d[:, 1] + K[0, 2], K[1, 1] * d[:, 1] + K[1, 2]], 1))

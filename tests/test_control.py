@@ -70,3 +70,44 @@ def test_command_units_and_modes() -> None:
     assert cmd.left_units == dynamixel_from_rad_s(cmd.left_rad_s, ROBOT)[0]
     assert not cmd.saturated
     assert follower.command(Pose2D(1.48, 1.0, 0.0)).done
+
+
+def _advance_plain(f: PathFollower, p: np.ndarray) -> tuple[int, float, np.ndarray]:
+    """The sequential scan PathFollower._advance must reproduce: every segment of the window, in order."""
+    last = len(f._xy) - 1
+    stop = min(f._next_cusp(), last)
+    reach = f._arc[f._index] + 4.0 * f.params.lookahead_m + 0.1
+    end = min(int(np.searchsorted(f._arc, reach)) + 1, stop)
+    best_d, best = math.inf, (f._index, 0.0, f._xy[f._index])
+    for i in range(f._index, max(end, f._index + 1)):
+        if i >= last:
+            break
+        d, t, q = f._closest_on_segment(i, p)
+        if d < best_d - 1e-12:
+            best_d, best = d, (i, t, q)
+    return best
+
+
+def test_windowed_progress_search_equals_the_sequential_scan_bit_for_bit() -> None:
+    from sanav_replay.planning.smoothing import SmoothedPath
+
+    rng = np.random.default_rng(1)
+    robot = RobotParams()
+    # a wiggly path with repeated (zero-length) samples and collinear runs: ties everywhere
+    xy = np.cumsum(np.round(rng.normal(0.01, 0.01, (300, 2)), 3), axis=0)
+    xy[50:53] = xy[50]
+    xy[100:140, 1] = xy[100, 1]
+    n = len(xy)
+    tip = np.zeros(n, dtype=bool)
+    tip[[120, 250]] = True
+    path = SmoothedPath(xy_m=xy, heading_rad=np.zeros(n), curvature_1_m=np.zeros(n), nodes_xy_m=xy[[0, -1]],
+                        turn_in_place=tip)
+    f = PathFollower(path, robot, ControllerParams())
+    for k in range(400):
+        f._index = int(rng.integers(0, n))
+        p = xy[min(f._index + int(rng.integers(0, 30)), n - 1)] + np.round(rng.normal(0, 0.02, 2), 3 if k % 2 else 9)
+        start = f._index
+        want = _advance_plain(f, p)
+        got = f._advance(p)
+        assert (got[0], got[1], got[2].tobytes()) == (want[0], want[1], np.asarray(want[2]).tobytes())
+        assert f._index == max(start, want[0])

@@ -37,9 +37,22 @@ class KltTrack:
 def _crop_rect(center_px: tuple[float, float], side: int, shape: tuple[int, ...]) -> tuple[int, int, int, int]:
     h, w = shape[:2]
     side = min(side, w, h)
-    x0 = int(np.clip(round(center_px[0] - side / 2), 0, w - side))
-    y0 = int(np.clip(round(center_px[1] - side / 2), 0, h - side))
+    x0 = min(max(int(round(center_px[0] - side / 2)), 0), w - side)
+    y0 = min(max(int(round(center_px[1] - side / 2)), 0), h - side)
     return x0, y0, side, side
+
+
+def _median_rows(values: np.ndarray) -> tuple[float, float]:
+    """``np.median(values, axis=0)`` of (N >= 1, 2) finite float64, bit for bit, at a fraction
+    of its overhead: the middle of the sorted column, or the mean of the two middle values.
+    ``np.mean`` sums from 0.0, ((0.0 + a) + b) / 2, which turns a -0.0 into 0.0."""
+    s = np.sort(values, axis=0)
+    n = len(s)
+    if n % 2:
+        mid = s[n // 2]
+        return 0.0 + float(mid[0]), 0.0 + float(mid[1])
+    lo, hi = s[n // 2 - 1], s[n // 2]
+    return (0.0 + float(lo[0]) + float(hi[0])) / 2.0, (0.0 + float(lo[1]) + float(hi[1])) / 2.0
 
 
 def select_features(gray: np.ndarray, bbox_px: tuple[int, int, int, int], params: TrackerParams,
@@ -49,14 +62,48 @@ def select_features(gray: np.ndarray, bbox_px: tuple[int, int, int, int], params
     cx, cy = x + w / 2.0, y + h / 2.0
     mask = np.zeros(gray.shape[:2], dtype=np.uint8)
     radius = max(1, int(round(radius_fraction * min(w, h) / 2.0)))
-    cv2.circle(mask, (int(round(cx)), int(round(cy))), radius, 255, thickness=-1)
+    centre = (int(round(cx)), int(round(cy)))
+    cv2.circle(mask, centre, radius, 255, thickness=-1)
+    x0, y0, x1, y1 = _feature_crop(centre, radius, gray.shape)
     pts = cv2.goodFeaturesToTrack(
-        gray, maxCorners=params.klt_max_corners, qualityLevel=params.klt_quality_level,
-        minDistance=params.klt_min_distance_px, mask=mask, blockSize=5,
+        gray[y0:y1, x0:x1], maxCorners=params.klt_max_corners, qualityLevel=params.klt_quality_level,
+        minDistance=params.klt_min_distance_px, mask=mask[y0:y1, x0:x1], blockSize=_GFTT_BLOCK_PX,
     )
     if pts is None:
         return np.zeros((0, 2), dtype=np.float32)
-    return pts.reshape(-1, 2).astype(np.float32)
+    return (pts.reshape(-1, 2) + np.array([x0, y0], dtype=np.float32)).astype(np.float32)
+
+
+_GFTT_BLOCK_PX = 5
+_GFTT_MARGIN_PX = 8
+"""Rows/columns of image kept around the feature mask: more than the reach of the Sobel
+aperture (1), the 5x5 covariance box (2) and the 3x3 non-maximum dilation (1), so every
+masked pixel sees the same neighbourhood as on the full frame."""
+_GFTT_COL_ALIGN = 64
+"""Crop widths are multiples of this: OpenCV's SIMD loops then cover every crop column, as
+they cover every column of a frame whose width is such a multiple (a pixel computed in a
+scalar tail may round differently from the same pixel computed in a vector lane)."""
+
+
+def _feature_crop(centre: tuple[int, int], radius: int, shape: tuple[int, ...]) -> tuple[int, int, int, int]:
+    """(x0, y0, x1, y1) of the part of the frame ``goodFeaturesToTrack`` needs for a disc mask.
+
+    Shi-Tomasi on this crop returns the same corners, in the same order, as on the whole frame:
+    the corner response of a masked pixel depends only on pixels within 4 of it, the quality
+    threshold is relative to the maximum response inside the mask, ties are ordered row-major
+    in both, and the minimum-distance test compares exact integer distances. The whole frame is
+    used when the frame's own width is not a multiple of ``_GFTT_COL_ALIGN``.
+    """
+    h, w = shape[:2]
+    reach = radius + _GFTT_MARGIN_PX
+    if w % _GFTT_COL_ALIGN:
+        return 0, 0, w, h
+    y0, y1 = max(centre[1] - reach, 0), min(centre[1] + reach + 1, h)
+    if y1 - y0 <= 2 * _GFTT_MARGIN_PX or not -reach < centre[0] < w + reach:
+        return 0, 0, w, h  # the disc (almost) misses the frame
+    side = min(-(-(2 * reach + 1) // _GFTT_COL_ALIGN) * _GFTT_COL_ALIGN, w)
+    x0 = min(max(centre[0] - reach, 0), w - side)
+    return x0, y0, x0 + side, y1
 
 
 def track_points(prev_gray: np.ndarray, gray: np.ndarray, points_px: np.ndarray,
@@ -79,12 +126,12 @@ def track_points(prev_gray: np.ndarray, gray: np.ndarray, points_px: np.ndarray,
     p1, p0r = np.asarray(p1), np.asarray(p0r)
     fb = np.abs(p0 - p0r).reshape(-1, 2).max(axis=1)
     q = p1.reshape(-1, 2)
-    inside = (q[:, 0] >= 0) & (q[:, 1] >= 0) & (q[:, 0] <= side - 1) & (q[:, 1] <= side - 1)
+    inside = np.all((q >= 0) & (q <= side - 1), axis=1)
     good = (st1.reshape(-1) == 1) & (st0.reshape(-1) == 1) & (fb < params.klt_fb_max_error_px) & inside
-    prev_kept = p0.reshape(-1, 2)[good] + offset
-    new_kept = q[good] + offset
-    if len(new_kept) == 0:
+    if not good.any():
         return KltTrack(empty, empty, np.zeros(0, np.float32), None)
-    d = np.median((new_kept - prev_kept).astype(np.float64), axis=0)
-    centre = (float(prev_center_px[0] + d[0]), float(prev_center_px[1] + d[1]))
-    return KltTrack(prev_kept.astype(np.float32), new_kept.astype(np.float32), fb[good].astype(np.float32), centre)
+    prev_kept = p0.reshape(-1, 2)[good] + offset  # float32, fresh arrays
+    new_kept = q[good] + offset
+    dx, dy = _median_rows((new_kept - prev_kept).astype(np.float64))
+    centre = (float(prev_center_px[0] + dx), float(prev_center_px[1] + dy))
+    return KltTrack(prev_kept, new_kept, fb[good].astype(np.float32), centre)

@@ -140,14 +140,16 @@ class RobotTracker:
 
         # Viola-Jones when KLT is short of points, periodically, and while lost
         detection: Detection | None = None
+        z_m: np.ndarray | None = None  # the measurement in floor metres (of meas_px below)
         if klt_px is None or self._since_detection >= p.redetect_every_frames:
             near = klt_px or (predicted_px if self._lost_frames < p.vj_full_frame_after_lost_frames else None)
             if near is None and self._lost_frames < p.vj_full_frame_after_lost_frames:
                 near = self._center_px
             ref = near or (gray.shape[1] / 2.0, gray.shape[0] / 2.0)
             for det in self.detector.detect(gray, self._marker_diameter_px(ref), center_px=near):
-                if self._gate_ok(self.calibration.floor_from_pixel(det.center_px)[0]):
-                    detection = det
+                z_det = self.calibration.floor_from_pixel(det.center_px)[0]
+                if self._gate_ok(z_det):
+                    detection, z_m = det, z_det
                     break
 
         meas_px: tuple[float, float] | None = None
@@ -159,10 +161,9 @@ class RobotTracker:
         elif klt_px is not None:
             z_try = self.calibration.floor_from_pixel(klt_px)[0]
             if self._gate_ok(z_try):
-                meas_px, status = klt_px, "ok"
-        z_m: np.ndarray | None = None
+                meas_px, status, z_m = klt_px, "ok", z_try
         if meas_px is not None:
-            z_m = self.calibration.floor_from_pixel(meas_px)[0]
+            assert z_m is not None
             if self._cv is None or self._ekf is None:
                 self._start_filters(z_m, 0.0, math.pi)
             else:

@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 
 from sanav_replay.config import TrackerParams
 from sanav_replay.sim.camera import OverheadCamera
-from sanav_replay.tracking.klt import select_features, track_points
+from sanav_replay.tracking.klt import _median_rows, select_features, track_points
 from sanav_replay.world import Pose2D, load_scenario
 
 
@@ -45,3 +46,36 @@ def test_no_points_no_centre() -> None:
     g = np.zeros((100, 100), np.uint8)
     tr = track_points(g, g, np.zeros((0, 2), np.float32), (50.0, 50.0), TrackerParams())
     assert tr.center_px is None and tr.points_px.shape == (0, 2)
+
+
+def _features_on_full_frame(gray: np.ndarray, bbox_px: tuple[int, int, int, int], params: TrackerParams) -> np.ndarray:
+    """The plain formulation select_features must equal: Shi-Tomasi on the whole frame."""
+    x, y, w, h = bbox_px
+    mask = np.zeros(gray.shape[:2], dtype=np.uint8)
+    radius = max(1, int(round(0.95 * min(w, h) / 2.0)))
+    cv2.circle(mask, (int(round(x + w / 2.0)), int(round(y + h / 2.0))), radius, 255, thickness=-1)
+    pts = cv2.goodFeaturesToTrack(gray, maxCorners=params.klt_max_corners, qualityLevel=params.klt_quality_level,
+                                  minDistance=params.klt_min_distance_px, mask=mask, blockSize=5)
+    return np.zeros((0, 2), np.float32) if pts is None else pts.reshape(-1, 2).astype(np.float32)
+
+
+def test_features_on_the_crop_equal_the_full_frame_bit_for_bit() -> None:
+    params = TrackerParams()
+    cam, g0, _, a, _ = _frames(0.006, 0.0)
+    rng = np.random.default_rng(3)
+    noisy = np.clip(g0 + rng.normal(0, 12, g0.shape), 0, 255).astype(np.uint8)
+    boxes = [cam.robot_box_px(a), (-20, -20, 40, 40), (620, 460, 40, 40), (0, 200, 38, 38), (300, 0, 60, 58),
+             (5000, 5000, 30, 30), (1, 1, 2, 2)]
+    boxes += [(int(rng.integers(-30, 640)), int(rng.integers(-30, 480)), int(s), int(s)) for s in rng.integers(6, 80, 60)]
+    for gray in (g0, noisy, noisy[:, :600].copy()):
+        for box in boxes:
+            assert np.array_equal(select_features(gray, box, params), _features_on_full_frame(gray, box, params)), box
+
+
+def test_median_rows_is_numpy_median_bit_for_bit() -> None:
+    rng = np.random.default_rng(0)
+    for n in list(range(1, 12)) + [40, 41]:
+        for _ in range(50):
+            v = np.round(rng.normal(0, 2, (n, 2)) * 8) / 8 * rng.choice([1.0, -0.0, 1e-3], size=(n, 2))
+            ours = np.array(_median_rows(v))
+            assert ours.tobytes() == np.median(v, axis=0).tobytes()
