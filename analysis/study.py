@@ -15,7 +15,7 @@ from analysis.figures import MapGeometry, render_figures
 from analysis.report import ReportFiles, summary_text, write_report
 from analysis.stats import AnalysisStats, compute_stats
 from analysis.tables import AnalysisTables
-from sanav_replay.batch import run_batch
+from sanav_replay.batch import log_name, run_batch
 from sanav_replay.errors import BadInputError, SanavError
 
 
@@ -25,22 +25,23 @@ class StudyResult:
     stats: AnalysisStats
     stats_rrd: Path
     summary: str
-    failed: tuple[tuple[Path, str], ...]
+    failed: tuple[tuple[Path | str, str], ...]
 
 
-def _collect(path: Path) -> tuple[AnalysisTables, MapGeometry, str]:
+def _collect(path: Path | str) -> tuple[AnalysisTables, MapGeometry, str]:
     tables, geometry = tables_from_log(path)
     scenario = tables.scenarios()[0]
     return tables, geometry, scenario
 
 
-def run_study(logs: Sequence[Path], out_dir: str | Path, *, jobs: int = 1, progress: bool = True) -> StudyResult:
+def run_study(logs: Sequence[Path | str], out_dir: str | Path, *, jobs: int = 1, progress: bool = True,
+              scheduler: str | None = None) -> StudyResult:
     out = Path(out_dir)
-    results = run_batch(_collect, list(logs), jobs=jobs, progress=progress, desc="stats")
+    results = run_batch(_collect, list(logs), jobs=jobs, scheduler=scheduler, progress=progress, desc="stats")
     ok = [r for r in results if not isinstance(r, SanavError)]
     failed = tuple((p, str(r)) for p, r in zip(logs, results, strict=True) if isinstance(r, SanavError))
     if not ok:
-        raise BadInputError("none of the logs could be read: " + "; ".join(f"{p.name}: {e}" for p, e in failed))
+        raise BadInputError("none of the logs could be read: " + "; ".join(f"{log_name(p)}: {e}" for p, e in failed))
     tables = AnalysisTables.concat(*(t for t, _, _ in ok))
     maps: dict[str, MapGeometry] = {}
     for _, geometry, scenario in ok:

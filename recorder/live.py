@@ -88,27 +88,46 @@ def _signals(flag: _StopFlag) -> Iterator[None]:
 
 
 class Progress:
-    """Elapsed, frames, fps, drops, MB on one terminal line (or a line every 5 s when piped)."""
+    """Elapsed, frames, fps, drops, MB on one live terminal line (rewritten twice a second on a
+    tty; a plain line every :attr:`PIPE_PERIOD_S` when stderr is a pipe or a file).
 
-    def __init__(self, stream: Any = None, *, enabled: bool = True) -> None:
+    Elapsed time counts from the first frame (not from start-up); fps is the rate since the
+    previous line, and the final line gives the average over the whole run.
+    """
+
+    TTY_PERIOD_S = 0.5
+    PIPE_PERIOD_S = 5.0
+
+    def __init__(self, stream: Any = None, *, enabled: bool = True, tty: bool | None = None,
+                 clock: Callable[[], float] = time.monotonic) -> None:
         self.stream = stream if stream is not None else sys.stderr
         self.enabled = enabled
-        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
-        self._start = time.monotonic()
-        self._last = 0.0
+        self.tty = bool(getattr(self.stream, "isatty", lambda: False)()) if tty is None else tty
+        self._clock = clock
+        self._start: float | None = None
+        self._last_s = 0.0
+        self._last_frames = 0
 
     def update(self, frames: int, drops: int, bytes_written: int, *, final: bool = False) -> None:
         if not self.enabled:
             return
-        now = time.monotonic()
-        period = 0.5 if self.tty else 5.0
-        if not final and now - self._last < period:
+        now = self._clock()
+        if self._start is None:
+            self._start = self._last_s = now
+            self._last_frames = frames
+            if not final:
+                return
+        period = self.TTY_PERIOD_S if self.tty else self.PIPE_PERIOD_S
+        if not final and now - self._last_s < period:
             return
-        self._last = now
         elapsed = now - self._start
-        fps = frames / elapsed if elapsed > 0 else 0.0
+        if final:
+            fps = (frames - 1) / elapsed if elapsed > 0 and frames > 1 else 0.0
+        else:
+            fps = (frames - self._last_frames) / (now - self._last_s)
+        self._last_s, self._last_frames = now, frames
         line = (f"recording  {elapsed:6.1f} s  {frames:6d} frames  {fps:5.1f} fps  "
-                f"{drops} dropped  {bytes_written / 1e6:7.2f} MB")
+                f"{drops} dropped  {bytes_written / 1e6:7.2f} MB" + ("  (done)" if final else ""))
         if self.tty:
             self.stream.write("\r" + line + ("\n" if final else ""))
         else:

@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from sanav_replay.errors import SanavError
 from sanav_replay.log.writer import LogWriter
 
 _STOP = object()
@@ -97,8 +98,10 @@ class BackgroundRecorder:
                 self._writer.write(topic, msg, log_time_ns)
                 self.stats.written[topic] += 1
                 self.stats.bytes_written = self._writer.bytes_written
-            except OSError as err:
-                self.error = f"writing {self.path} failed: {err.strerror or err}"
+            except Exception as err:  # noqa: BLE001 - the thread must never die silently
+                # LogWriter reports disk errors as RecorderError; a raw OSError comes from a
+                # custom writer. Anything else is a bug, but the run must still end cleanly.
+                self.error = f"writing {self.path} failed: {_reason(err)}"
                 self.stats.dropped[item[0] if item[0] != "__call__" else "metadata"] += 1
 
     def close(self, final_metadata: dict[str, dict[str, str]] | None = None) -> None:
@@ -106,13 +109,24 @@ class BackgroundRecorder:
         if self._closed:
             return
         self._closed = True
-        self._queue.put(_STOP)
+        self._queue.put(_STOP)  # the thread never dies before _STOP, so this cannot block forever
         self._thread.join()
         try:
             if self.error is None:
                 for name, data in (final_metadata or {}).items():
                     self._writer.add_metadata(name, data)
             self._writer.close()
-        except OSError as err:
-            self.error = self.error or f"closing {self.path} failed: {err.strerror or err}"
+        except (OSError, SanavError) as err:
+            self.error = self.error or f"closing {self.path} failed: {_reason(err)}"
             self._writer.abandon()
+
+
+def _reason(err: BaseException) -> str:
+    """The one-line cause: 'No space left on device', not the writer's hint or a traceback."""
+    if isinstance(err, OSError):
+        return str(err.strerror or err)
+    if isinstance(err, SanavError):
+        what = err.what
+        # LogWriter says "cannot write log PATH: No space left on device"; keep the cause
+        return what.rsplit(": ", 1)[-1] if what.startswith("cannot write log ") else what
+    return f"{type(err).__name__}: {err}"

@@ -58,13 +58,35 @@ def write_golden(report: ReplayReport) -> Path:
     return path
 
 
-def read_golden(log_path: str | Path) -> dict[str, Any]:
-    path = golden_path(log_path)
-    if not path.is_file():
-        raise BadInputError(f"no golden results for {Path(log_path).name} ({path.name} missing)",
-                            hint="create them with sanav check --update-golden")
+def _read_url_golden(log_url: str) -> tuple[str, str]:
+    """(golden URL, its text) beside a log URL (``s3://b/run.mcap`` -> ``s3://b/run.golden.json``)."""
+    from sanav_replay.log.remote import storage_error, url_filesystem
+
+    url = log_url.rsplit(".", 1)[0] + ".golden.json" if log_url.endswith(".mcap") else log_url + ".golden.json"
+    fs, fpath = url_filesystem(url)
     try:
-        data = json.loads(path.read_text())
+        return url, bytes(fs.cat_file(fpath)).decode()
+    except FileNotFoundError:
+        raise BadInputError(f"no golden results for {log_url} ({url} missing)",
+                            hint="create them with sanav check --update-golden on a local copy") from None
+    except Exception as err:  # noqa: BLE001 - storage failures are one line
+        raise storage_error(url, err) from None
+
+
+def read_golden(log_path: str | Path) -> dict[str, Any]:
+    from sanav_replay.log.remote import is_url
+
+    path: Path | str
+    if is_url(log_path):
+        path, text = _read_url_golden(str(log_path))
+    else:
+        path = golden_path(log_path)
+        if not path.is_file():
+            raise BadInputError(f"no golden results for {Path(log_path).name} ({path.name} missing)",
+                                hint="create them with sanav check --update-golden")
+        text = path.read_text()
+    try:
+        data = json.loads(text)
     except json.JSONDecodeError as err:
         raise BadInputError(f"{path} is not valid JSON ({err})", hint="regenerate with --update-golden") from None
     if data.get("format") != GOLDEN_FORMAT:

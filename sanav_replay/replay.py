@@ -276,6 +276,7 @@ def replay_log(
     decode_s = 0.0
     step_s = 0.0
     rerun_s = 0.0
+    first_frame_s = 0.0
     wall0 = time.monotonic()
     for j, i in enumerate(selected):
         frame = run.frames[i]
@@ -295,6 +296,8 @@ def replay_log(
         decode_s += b - a
         step_s += c - b
         rerun_s += d - c
+        if j == 0:
+            first_frame_s = c - a
         if on_frame is not None:
             on_frame(j + 1, len(selected))
     if sink is not None:
@@ -326,6 +329,7 @@ def replay_log(
         "decode_s": decode_s,
         "pipeline_s": step_s,
         "rerun_s": rerun_s,
+        "first_frame_s": first_frame_s,
         "total_s": t_end - t0,
         "frames_per_s": n / (decode_s + step_s) if decode_s + step_s > 0 else float("nan"),
     }

@@ -10,10 +10,13 @@ HELP = "replay logs and compare with the golden results stored beside them (exit
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("logs", nargs="+", help="MCAP log files or directories of them")
+    parser.add_argument("logs", nargs="+", help="MCAP log files, directories of them or URLs (s3://bucket/run.mcap)")
     parser.add_argument("--update-golden", action="store_true",
                         help="write the current results as the new golden files instead of checking")
     parser.add_argument("--jobs", type=int, default=1, help="replay logs in N processes")
+    parser.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                        help="run each log as a task on this dask.distributed scheduler (e.g. tcp://host:8786; "
+                             "needs the [dask] extra); overrides --jobs")
     parser.add_argument("--json", action="store_true", help="print the check items as JSON")
     parser.add_argument("--all", action="store_true", help="list every checked quantity, not only what moved")
 
@@ -22,7 +25,7 @@ def run(args: argparse.Namespace) -> int:
     from dataclasses import asdict
 
     from analysis.report import format_text_table
-    from sanav_replay.batch import find_logs, run_batch
+    from sanav_replay.batch import find_logs, log_name, run_batch
     from sanav_replay.errors import EXIT_BAD_INPUT, EXIT_CHECK_FAILED, SanavError
     from sanav_replay.golden import compare_golden, read_golden, write_golden
     from sanav_replay.replay import replay_log
@@ -30,7 +33,7 @@ def run(args: argparse.Namespace) -> int:
     logs = find_logs(args.logs)
     if not args.update_golden:
         goldens = {p: read_golden(p) for p in logs}  # fail fast, before replaying anything
-    results = run_batch(replay_log, logs, jobs=args.jobs, desc="check")
+    results = run_batch(replay_log, logs, jobs=args.jobs, scheduler=args.scheduler, desc="check")
     failures = [(p, r) for p, r in zip(logs, results, strict=True) if isinstance(r, SanavError)]
     reports = [(p, r) for p, r in zip(logs, results, strict=True) if not isinstance(r, SanavError)]
     for p, e in failures:
@@ -47,10 +50,12 @@ def run(args: argparse.Namespace) -> int:
         sys.stdout.write("\n")
     else:
         shown = items if args.all else moved
-        if shown:
+        if shown or failures:
             print(format_text_table(["log", "quantity", "golden", "now", "tolerance", "status"],
                                     [[i.log, i.quantity, i.golden, i.now, i.tolerance, "ok" if i.ok else "MOVED"]
-                                     for i in shown], right_align_from=2))
+                                     for i in shown]
+                                    + [[log_name(p), "(log)", "-", str(e), "-", "FAILED"] for p, e in failures],
+                                    right_align_from=2))
         print(f"{len(reports)} logs checked, {len(items)} quantities, {len(moved)} moved, "
               f"{len(failures)} logs failed")
     if failures:

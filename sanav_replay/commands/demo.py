@@ -24,7 +24,7 @@ def run(args: argparse.Namespace) -> int:
     import sys
 
     from analysis.study import run_study
-    from sanav_replay.batch import find_logs, run_batch
+    from sanav_replay.batch import find_logs, log_stem, run_batch
     from sanav_replay.commands.replay import replay_item, summary_table
     from sanav_replay.errors import EXIT_BAD_INPUT, SanavError, UsageError
 
@@ -35,7 +35,7 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     logs = find_logs([str(logs_dir)])
     rrd_dir = out / "rrd"
-    items = [(p, str(rrd_dir / f"{p.stem}.rrd")) for p in logs]
+    items = [(p, str(rrd_dir / f"{log_stem(p)}.rrd")) for p in logs]
     print(f"replaying {len(logs)} logs from {logs_dir} ...", flush=True)
     results = run_batch(replay_item, items, jobs=args.jobs, desc="replay")
     reports = [r for r in results if not isinstance(r, SanavError)]

@@ -13,7 +13,7 @@ HELP = "re-run detection, planning and tracking on recorded logs and compare wit
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("logs", nargs="+", help="MCAP log files or directories of them")
+    parser.add_argument("logs", nargs="+", help="MCAP log files, directories of them or URLs (s3://bucket/run.mcap)")
     parser.add_argument("--rrd", default=None,
                         help="write a Rerun recording: a .rrd file for one log, a directory for several")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="NAME=VALUE",
@@ -24,10 +24,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="stop at T seconds after the first frame")
     parser.add_argument("--realtime", action="store_true", help="pace frames at their recorded rate")
     parser.add_argument("--jobs", type=int, default=1, help="replay logs in N processes")
+    parser.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                        help="run each log as a task on this dask.distributed scheduler (e.g. tcp://host:8786; "
+                             "needs the [dask] extra); overrides --jobs")
     parser.add_argument("--json", action="store_true", help="print the results as JSON")
 
 
-def rrd_paths(logs: list[Path], rrd: str | None) -> list[str | None]:
+def rrd_paths(logs: list[Any], rrd: str | None) -> list[str | None]:
+    from sanav_replay.batch import log_stem
     from sanav_replay.errors import UsageError
 
     if rrd is None:
@@ -37,11 +41,11 @@ def rrd_paths(logs: list[Path], rrd: str | None) -> list[str | None]:
         return [str(target)]
     if target.suffix == ".rrd":
         raise UsageError(f"--rrd {rrd} is one file but {len(logs)} logs are replayed", hint="give a directory")
-    return [str(target / f"{p.stem}.rrd") for p in logs]
+    return [str(target / f"{log_stem(p)}.rrd") for p in logs]
 
 
-def replay_item(item: tuple[Path, str | None], **kwargs: Any) -> Any:
-    """One log of a batch: (log path, rrd path or None)."""
+def replay_item(item: tuple[Path | str, str | None], **kwargs: Any) -> Any:
+    """One log of a batch: (log path or URL, rrd path or None)."""
     from sanav_replay.replay import replay_log
 
     return replay_log(item[0], rrd_path=item[1], **kwargs)
@@ -51,8 +55,10 @@ def _fmt(x: float | None, digits: int = 3) -> str:
     return "-" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.{digits}f}"
 
 
-def summary_table(reports: list[Any]) -> str:
+def summary_table(reports: list[Any], failures: list[tuple[Any, Any]] | None = None) -> str:
+    """The results table; ``failures`` ((log, SanavError) pairs) add one row each with the reason."""
     from analysis.report import format_text_table
+    from sanav_replay.batch import log_name
 
     rows = []
     for r in reports:
@@ -60,7 +66,7 @@ def summary_table(reports: list[Any]) -> str:
         obst = r.obstacles
         ne = r.node_errors
         rows.append([
-            Path(r.log).name, str(r.frames), r.state,
+            log_name(r.log), str(r.frames), r.state,
             f"{obst.recorded_count}/{obst.replayed_count} {_fmt(obst.mean_iou, 3)}" if obst else "-",
             "yes" if r.plans_identical else "no",
             _fmt(max((p.hausdorff_m for p in r.plans if math.isfinite(p.hausdorff_m)), default=float("nan"))),
@@ -72,6 +78,10 @@ def summary_table(reports: list[Any]) -> str:
         ])
     headers = ["log", "frames", "state", "obstacles rec/rep IoU", "plans same", "Hausdorff m",
                "wheels max|d| rad/s", "KF rms d m", "KLT err % mean/max", "KF err % mean/max", "frames/s"]
+    if failures:
+        headers.append("error")
+        rows = [[*row, ""] for row in rows]
+        rows += [[log_name(p), "-", "FAILED", *["-"] * 8, str(e)] for p, e in failures]
     return format_text_table(headers, rows)
 
 
@@ -86,7 +96,7 @@ def run(args: argparse.Namespace) -> int:
               "realtime": args.realtime}
     rrds = rrd_paths(logs, args.rrd)
     items = [(p, r) for p, r in zip(logs, rrds, strict=True)]
-    results = run_batch(replay_item, items, jobs=args.jobs, desc="replay", **kwargs)
+    results = run_batch(replay_item, items, jobs=args.jobs, scheduler=args.scheduler, desc="replay", **kwargs)
     reports = [r for r in results if not isinstance(r, SanavError)]
     failures = [(p, r) for (p, _), r in zip(items, results, strict=True) if isinstance(r, SanavError)]
     if args.json:
@@ -95,8 +105,8 @@ def run(args: argparse.Namespace) -> int:
         json.dump(out, sys.stdout, indent=2)
         sys.stdout.write("\n")
     else:
-        if reports:
-            print(summary_table(reports))
+        if reports or failures:
+            print(summary_table(reports, failures))
         for r in reports:
             if r.no_path_reason:
                 print(f"{Path(r.log).name}: no path: {r.no_path_reason}")

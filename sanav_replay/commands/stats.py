@@ -8,9 +8,12 @@ HELP = "repeatability statistics, figures and a Markdown/HTML report over logs o
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("logs", nargs="+", help="MCAP log files or directories of them")
+    parser.add_argument("logs", nargs="+", help="MCAP log files, directories of them or URLs (s3://bucket/run.mcap)")
     parser.add_argument("--out", required=True, help="report directory")
     parser.add_argument("--jobs", type=int, default=1, help="read logs in N processes")
+    parser.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                        help="run each log as a task on this dask.distributed scheduler (e.g. tcp://host:8786; "
+                             "needs the [dask] extra); overrides --jobs")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -20,7 +23,7 @@ def run(args: argparse.Namespace) -> int:
     from sanav_replay.batch import find_logs
     from sanav_replay.errors import EXIT_BAD_INPUT
 
-    result = run_study(find_logs(args.logs), args.out, jobs=args.jobs)
+    result = run_study(find_logs(args.logs), args.out, jobs=args.jobs, scheduler=args.scheduler)
     print(result.summary)
     print(f"\nreport: {result.files.html}\n        {result.files.markdown}\nstatistics recording: {result.stats_rrd}")
     for path, err in result.failed:

@@ -21,7 +21,7 @@ from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
-from typing import Any
+from typing import Any, BinaryIO
 
 import lz4.frame
 import zstandard
@@ -37,6 +37,7 @@ from sanav_replay.errors import (
 )
 from sanav_replay.log import topics as t
 from sanav_replay.log.codec import TopicCodec
+from sanav_replay.log.remote import RangedSource, is_url, open_ranged
 from sanav_replay.log.writer import MAGIC, unflatten_config
 
 OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 1, 2, 3, 4, 5, 6
@@ -199,18 +200,26 @@ class LogReader:
     """Open an MCAP file for reading (context manager).
 
     Args:
-        path: the .mcap file.
+        path: the .mcap file, an fsspec URL (``s3://bucket/run.mcap``, ``file://...``) or an
+            open seekable binary file; the last two are read with ranged reads on demand
+            (:mod:`sanav_replay.log.remote`), never downloaded first.
         verify: decompress and CRC-check every chunk at open (always done for a file
             without a valid summary); problems are reported in :attr:`status`.
     """
 
-    def __init__(self, path: str | os.PathLike[str], *, verify: bool = False) -> None:
-        self.path = Path(path)
-        try:
-            self._file = open(self.path, "rb")  # noqa: SIM115 - closed in close()
-        except OSError as err:
-            raise BadInputError(f"cannot open {self.path}: {err.strerror}",
-                                hint="check the path") from None
+    def __init__(self, path: str | os.PathLike[str] | BinaryIO, *, verify: bool = False) -> None:
+        self._ranged: RangedSource | None = None
+        self.path: Path | str
+        if is_url(path) or hasattr(path, "read"):
+            self._ranged = open_ranged(path)  # type: ignore[arg-type]
+            self.path = self._ranged.name
+        else:
+            self.path = Path(path)  # type: ignore[arg-type]
+            try:
+                self._file = open(self.path, "rb")  # noqa: SIM115 - closed in close()
+            except OSError as err:
+                raise BadInputError(f"cannot open {self.path}: {err.strerror}",
+                                    hint="check the path") from None
         try:
             self._open(verify)
         except BaseException:
@@ -219,12 +228,15 @@ class LogReader:
 
     # --- opening ----------------------------------------------------------------------------
     def _open(self, verify: bool) -> None:
-        self.file_size = os.fstat(self._file.fileno()).st_size
+        self.file_size = self._ranged.size if self._ranged else os.fstat(self._file.fileno()).st_size
         self._hint = RECOVER_HINT.format(path=self.path)
         if self.file_size == 0:
             raise TruncatedLogError(f"{self.path} is empty (0 bytes): nothing was recorded",
                                     hint="record again; the recorder died before writing anything")
-        self._mm: Any = mmap.mmap(self._file.fileno(), 0, access=mmap.ACCESS_READ)
+        self._mm: Any = None
+        self._mm = (self._ranged.mm if self._ranged else
+                    mmap.mmap(self._file.fileno(), 0, access=mmap.ACCESS_READ))
+        self._need(0, 8)
         head = bytes(self._mm[:8])
         if head != MAGIC:
             if self.file_size < 8 and MAGIC.startswith(head):
@@ -270,8 +282,14 @@ class LogReader:
                 "nothing is readable (killed recording?)",
                 hint="record again; nothing was flushed before the recorder died")
 
+    def _need(self, start: int, end: int) -> None:
+        """Make file bytes [start, end) readable in ``self._mm`` (ranged read; no-op for a local file)."""
+        if self._ranged is not None:
+            self._ranged.need(start, end)
+
     def _read_summary(self) -> _Summary | None:
         mm, size = self._mm, self.file_size
+        self._need(size - 8 - _FOOTER_LEN, size)
         if size < 8 + _FOOTER_LEN + 8 or bytes(mm[size - 8:]) != MAGIC:
             return None
         fpos = size - 8 - _FOOTER_LEN
@@ -282,6 +300,7 @@ class LogReader:
         summary_start, offset_start, crc = struct.unpack_from("<QQI", mm, fpos + 9)
         if summary_start == 0 or not 8 <= summary_start <= fpos:
             return None  # no summary section: stream the file
+        self._need(summary_start - 13, fpos)
         if crc:
             got = zlib.crc32(mm[summary_start:fpos + 9 + 16])
             if got != crc:
@@ -324,6 +343,7 @@ class LogReader:
         while pos < limit:
             if pos + 9 > limit:
                 break
+            self._need(pos, pos + 9)
             op, length = _REC.unpack_from(mm, pos)
             end = pos + 9 + length
             if op == 0 or op > 0x7F or end > limit:
@@ -336,6 +356,7 @@ class LogReader:
                 pos = nxt
                 continue
             body = pos + 9
+            self._need(body, min(end, body + 512) if op == OP_CHUNK else end)  # a chunk: its header
             try:
                 if op == OP_CHUNK:
                     last_chunk = _parse_chunk(mm, pos, body, end)
@@ -377,6 +398,7 @@ class LogReader:
         if summary is not None:
             later = [o for o in summary.chunk_offsets if o > pos]
             return min(later) if later else None
+        self._need(pos, limit)
         best: int | None = None
         for comp in (b"lz4", b"zstd", b""):
             if not comp:
@@ -422,6 +444,7 @@ class LogReader:
     def _chunk_records(self, chunk: _Chunk) -> bytes:
         if chunk.bad:
             raise _Damaged(chunk.bad)
+        self._need(chunk.data_start, chunk.data_start + chunk.data_len)
         raw = self._mm[chunk.data_start:chunk.data_start + chunk.data_len]
         try:
             if chunk.compression == "":
@@ -463,6 +486,7 @@ class LogReader:
                         record_defs: bool = False) -> Iterator[tuple[int, int, int, int, bytes]]:
         """(channel id, log ns, publish ns, sequence, data) of one block, in file order."""
         if isinstance(block, _Loose):
+            self._need(block.offset, block.end)
             body = block.offset + 9
             cid, seq, log_ns, pub = _MSG.unpack_from(self._mm, body)
             if channel_ids is None or cid in channel_ids:
@@ -569,6 +593,7 @@ class LogReader:
         return None
 
     def _attachment_data(self, att: _Attachment) -> bytes:
+        self._need(att.offset, att.record_end)
         data = bytes(self._mm[att.data_start:att.data_start + att.info.size_bytes])
         (crc,) = _U32.unpack_from(self._mm, att.record_end - 4)
         if crc and zlib.crc32(self._mm[att.offset + 9:att.record_end - 4]) != crc:
@@ -680,7 +705,8 @@ class LogReader:
             with contextlib.suppress(BufferError):  # views still alive: the GC closes it
                 mm.close()
             self._mm = None
-        self._file.close()
+        if self._ranged is None:
+            self._file.close()
 
     def __enter__(self) -> LogReader:
         return self

@@ -487,6 +487,12 @@ class LogWriter:
                 rest = b"".join(parts)[written:]
                 written += os.write(self._fd, rest)
         except OSError as err:
+            # A partial record (disk full mid-chunk) must not stay on disk: a later successful
+            # write (the flush timer retries) would land after it while the indexes point at
+            # self._pos. Cut the file back so it stays a clean prefix of records.
+            with contextlib.suppress(OSError):
+                os.ftruncate(self._fd, self._pos)
+                os.lseek(self._fd, self._pos, os.SEEK_SET)
             raise RecorderError(f"cannot write log {self.path}: {err.strerror}",
                                 hint="free disk space or record to another disk") from None
         self._pos += total
