@@ -8,6 +8,7 @@ The tree is written into each log's ``sanav.config`` metadata and read back by r
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import math
 import types
@@ -235,8 +236,13 @@ def parameter_names() -> list[str]:
     return names
 
 
+@functools.cache
+def _type_hints(cls: type) -> dict[str, Any]:
+    return typing.get_type_hints(cls)
+
+
 def _resolved_type(cls: type, name: str) -> Any:
-    return typing.get_type_hints(cls)[name]
+    return _type_hints(cls)[name]
 
 
 def _coerce(value: Any, target: Any, name: str) -> Any:

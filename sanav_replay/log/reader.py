@@ -1,7 +1,11 @@
 """LogReader: read any MCAP file, and sanav logs as typed messages — also killed or damaged ones.
 
-A complete file (valid footer and summary) is indexed from its summary. A file without a
-valid summary (a killed recording) is read by streaming its data section: every complete,
+A complete file (valid footer and a summary with chunk indexes, statistics, channels, schemas
+and metadata/attachment indexes) is indexed from its summary alone: opening reads the header,
+the footer, the summary and the metadata records it points at, nothing else of the data
+section; a chunk is read when its messages are (only chunks whose time range and channels
+overlap the request). A file whose summary is missing or incomplete (a killed recording, a
+writer that leaves indexes out) is read by streaming its data section: every complete,
 intact chunk is kept, the partial chunk at the end is dropped and :attr:`LogReader.status`
 says where the data ends. A chunk whose bytes are damaged (CRC mismatch, undecompressable)
 is skipped and reported; the rest of the file is still read. Errors are one line:
@@ -157,7 +161,9 @@ class _Chunk:
     end_ns: int
     compression: str
     uncompressed_size: int
-    crc: int
+    crc: int | None
+    """CRC of the uncompressed records (0: none); None until the chunk's header is read (a chunk
+    known from its ChunkIndex only)."""
     data_start: int
     data_len: int
     counts: dict[int, int] | None = None
@@ -188,12 +194,49 @@ class _Attachment:
 class _Summary:
     schemas: list[_Schema] = field(default_factory=list)
     channels: list[_Channel] = field(default_factory=list)
-    chunk_offsets: list[int] = field(default_factory=list)
+    chunks: list[_Chunk | None] = field(default_factory=list)
+    """One per ChunkIndex record, in summary order; None if the index is inconsistent."""
+    metadata: list[tuple[int, int, str]] = field(default_factory=list)
+    """(offset, length, name) per MetadataIndex record."""
+    attachments: list[_Attachment | None] = field(default_factory=list)
+    """One per AttachmentIndex record; None if the index is inconsistent."""
     counts: dict[int, int] | None = None
+    """Statistics: messages per channel (None without a Statistics record)."""
     message_count: int = 0
     start_ns: int = 0
     end_ns: int = 0
+    record_counts: tuple[int, int, int, int, int] = (0, 0, 0, 0, 0)
+    """Statistics: schema, channel, attachment, metadata and chunk counts."""
     data_end: int = 0
+
+    @property
+    def chunk_offsets(self) -> list[int]:
+        return [c.offset for c in self.chunks if c is not None]
+
+    def indexes_everything(self) -> bool:
+        """True if the summary alone describes the data section: statistics, every schema,
+        channel, chunk (with per-channel message counts), metadata record and attachment is
+        indexed, consistently, and every message is in an indexed chunk."""
+        if self.counts is None:
+            return False
+        n_schemas, n_channels, n_attachments, n_metadata, n_chunks = self.record_counts
+        if (len({s.id for s in self.schemas}) != n_schemas or len({c.id for c in self.channels}) != n_channels
+                or len(self.attachments) != n_attachments or len(self.metadata) != n_metadata
+                or len(self.chunks) != n_chunks):
+            return False
+        per_channel: dict[int, int] = {}
+        for chunk in self.chunks:
+            if chunk is None or chunk.counts is None or not 8 <= chunk.offset < chunk.end <= self.data_end:
+                return False
+            for cid, n in chunk.counts.items():
+                per_channel[cid] = per_channel.get(cid, 0) + n
+        # no message outside the indexed chunks (loose messages are in no index)
+        if ({c: n for c, n in per_channel.items() if n} != {c: n for c, n in self.counts.items() if n}
+                or sum(per_channel.values()) != self.message_count):
+            return False
+        return (all(8 <= off <= self.data_end - length for off, length, _ in self.metadata)
+                and all(a is not None and 8 <= a.offset < a.record_end <= self.data_end
+                        for a in self.attachments))
 
 
 class LogReader:
@@ -255,8 +298,11 @@ class LogReader:
         self.library = ""
         summary = self._read_summary()
         self.complete = summary is not None
-        limit = summary.data_end if summary is not None else self.file_size
-        self._bytes_readable = self._scan(8, limit, summary)
+        if summary is not None and summary.indexes_everything():
+            self._bytes_readable = self._index(summary)
+        else:
+            limit = summary.data_end if summary is not None else self.file_size
+            self._bytes_readable = self._scan(8, limit, summary)
         if summary is not None:
             for s in summary.schemas:
                 self._schemas.setdefault(s.id, s)
@@ -320,11 +366,16 @@ class LogReader:
                     out.channels.append(_parse_channel(mm, body))
                 elif op == OP_STATISTICS:
                     (out.message_count,) = _U64.unpack_from(mm, body)
+                    out.record_counts = struct.unpack_from("<HIIII", mm, body + 8)
                     out.start_ns, out.end_ns = struct.unpack_from("<QQ", mm, body + 8 + 2 + 4 * 4)
                     out.counts = _parse_u16_u64_map(mm, body + 8 + 2 + 16 + 16)
                 elif op == OP_CHUNK_INDEX:
-                    (chunk_offset,) = _U64.unpack_from(mm, body + 16)
-                    out.chunk_offsets.append(chunk_offset)
+                    out.chunks.append(_parse_chunk_index(mm, body))
+                elif op == OP_METADATA_INDEX:
+                    offset, mlength = struct.unpack_from("<QQ", mm, body)
+                    out.metadata.append((offset, mlength, _string(mm, body + 16)[0]))
+                elif op == OP_ATTACHMENT_INDEX:
+                    out.attachments.append(_parse_attachment_index(mm, body))
                 pos = end
         except (_Damaged, struct.error, UnicodeDecodeError) as err:
             self._problems.append(f"summary section is damaged ({err}); data section was streamed")
@@ -334,6 +385,42 @@ class LogReader:
         if summary_start >= 13 and mm[summary_start - 13] == OP_DATA_END:
             out.data_end = summary_start - 13
         return out
+
+    def _index(self, summary: _Summary) -> int:
+        """Take the data section's layout from a summary that indexes everything: read only the
+        header and the metadata records (ranged); returns where the data section ends."""
+        mm = self._mm
+        self._blocks.extend(c for c in summary.chunks if c is not None)
+        self._attachments.extend(sorted((a for a in summary.attachments if a is not None),
+                                        key=lambda a: a.offset))
+        pos, op = 8, OP_HEADER
+        try:
+            self._need(pos, pos + 9)
+            op, length = _REC.unpack_from(mm, pos)
+            if op == OP_HEADER:
+                if pos + 9 + length > summary.data_end:
+                    raise _Damaged("record runs past the data section")
+                self._need(pos + 9, pos + 9 + length)
+                self.profile, p = _string(mm, pos + 9)
+                self.library, p = _string(mm, p)
+                if p != pos + 9 + length:
+                    raise _Damaged("its length does not match its strings")
+        except (_Damaged, struct.error, UnicodeDecodeError) as err:
+            self._problems.append(f"record (opcode {op}) at byte {pos} is damaged: {err}")
+        for pos, length, name in sorted(summary.metadata):
+            op = OP_METADATA
+            try:
+                self._need(pos, pos + length)
+                op, body_len = _REC.unpack_from(mm, pos)
+                if op != OP_METADATA or 9 + body_len != length:
+                    raise _Damaged("it does not match the summary's metadata index")
+                record = _parse_metadata(mm, pos + 9)
+                if record[0] != name:
+                    raise _Damaged(f"its name {record[0]!r} is not the indexed {name!r}")
+                self._metadata.append(record)
+            except (_Damaged, struct.error, UnicodeDecodeError) as err:
+                self._problems.append(f"record (opcode {op}) at byte {pos} is damaged: {err}")
+        return summary.data_end
 
     def _scan(self, pos: int, limit: int, summary: _Summary | None) -> int:
         """Walk the data section's records; returns where the readable data ends."""
@@ -444,6 +531,8 @@ class LogReader:
     def _chunk_records(self, chunk: _Chunk) -> bytes:
         if chunk.bad:
             raise _Damaged(chunk.bad)
+        if chunk.crc is None:
+            self._read_chunk_header(chunk)
         self._need(chunk.data_start, chunk.data_start + chunk.data_len)
         raw = self._mm[chunk.data_start:chunk.data_start + chunk.data_len]
         try:
@@ -469,6 +558,26 @@ class LogReader:
             self._mark_bad(chunk, "CRC mismatch")
             raise _Damaged(chunk.bad)
         return records
+
+    def _read_chunk_header(self, chunk: _Chunk) -> None:
+        """Fetch a chunk known from its ChunkIndex (one ranged read of the whole record), check
+        its header against the index and take its CRC from it."""
+        self._need(chunk.offset, chunk.end)
+        try:
+            op, length = _REC.unpack_from(self._mm, chunk.offset)
+            if op != OP_CHUNK or chunk.offset + 9 + length != chunk.end:
+                raise _Damaged("not the chunk record its index points at")
+            got = _parse_chunk(self._mm, chunk.offset, chunk.offset + 9, chunk.end)
+        except (struct.error, UnicodeDecodeError, _Damaged) as err:
+            self._mark_bad(chunk, f"header unreadable: {err}")
+            raise _Damaged(chunk.bad) from None
+        # the layout must match; the log times are the index's (the summary is CRC-checked, the
+        # chunk header is not, and the records themselves are checked by the chunk's CRC)
+        if ((got.compression, got.uncompressed_size, got.data_start, got.data_len)
+                != (chunk.compression, chunk.uncompressed_size, chunk.data_start, chunk.data_len)):
+            self._mark_bad(chunk, "header does not match its chunk index")
+            raise _Damaged(chunk.bad)
+        chunk.crc = got.crc
 
     def _mark_bad(self, chunk: _Chunk, reason: str) -> None:
         chunk.bad = reason
@@ -594,6 +703,18 @@ class LogReader:
 
     def _attachment_data(self, att: _Attachment) -> bytes:
         self._need(att.offset, att.record_end)
+        try:
+            op, _ = _REC.unpack_from(self._mm, att.offset)
+            if op != OP_ATTACHMENT:
+                raise _Damaged("not an attachment record")
+            got = _parse_attachment(self._mm, att.offset, att.offset + 9, att.record_end)
+        except (_Damaged, struct.error, UnicodeDecodeError) as err:
+            raise CorruptLogError(f"attachment {att.info.name} in {self.path} is damaged ({err})",
+                                  hint="re-attach it from its source") from None
+        if (got.info, got.data_start) != (att.info, att.data_start):
+            raise CorruptLogError(f"attachment {att.info.name} in {self.path} is damaged "
+                                  "(its record does not match the summary's index)",
+                                  hint="re-attach it from its source")
         data = bytes(self._mm[att.data_start:att.data_start + att.info.size_bytes])
         (crc,) = _U32.unpack_from(self._mm, att.record_end - 4)
         if crc and zlib.crc32(self._mm[att.offset + 9:att.record_end - 4]) != crc:
@@ -785,6 +906,47 @@ def _parse_chunk(buf: Any, offset: int, pos: int, end: int) -> _Chunk:
     if p + 8 + n != end:
         raise _Damaged("chunk length does not match its records")
     return _Chunk(offset, end, start_ns, end_ns, comp, size, crc, p + 8, n)
+
+
+def _parse_chunk_index(buf: Any, pos: int) -> _Chunk | None:
+    """A chunk known from its ChunkIndex record alone (its CRC is read with the chunk); None if
+    the index is inconsistent. Its per-channel counts come from the lengths of its MessageIndex
+    records, which follow the chunk back to back: each is opcode+length (9), channel id (2),
+    array length (4) and 16 bytes per message."""
+    start_ns, end_ns, offset, length = struct.unpack_from("<QQQQ", buf, pos)
+    index_offsets = _parse_u16_u64_map(buf, pos + 32)
+    (n_map,) = _U32.unpack_from(buf, pos + 32)
+    (index_length,) = _U64.unpack_from(buf, pos + 36 + n_map)
+    comp, p = _string(buf, pos + 44 + n_map)
+    compressed, uncompressed = struct.unpack_from("<QQ", buf, p)
+    end = offset + length
+    data_start = offset + 9 + _CHUNK.size + 4 + len(comp.encode()) + 8
+    if data_start + compressed != end:
+        return None
+    chunk = _Chunk(offset, end, start_ns, end_ns, comp, uncompressed, None, data_start, compressed)
+    starts = sorted(index_offsets.items(), key=lambda kv: kv[1])
+    bounds = [o for _, o in starts[1:]] + ([end + index_length] if starts else [])
+    counts: dict[int, int] = {}
+    for (cid, start), stop in zip(starts, bounds, strict=True):
+        n_bytes = stop - start - 15
+        if start < end or n_bytes < 0 or n_bytes % 16:
+            return chunk  # counts stay unknown: the summary does not index everything
+        counts[cid] = n_bytes // 16
+    chunk.counts = counts
+    return chunk
+
+
+def _parse_attachment_index(buf: Any, pos: int) -> _Attachment | None:
+    """An attachment known from its AttachmentIndex record (read when its bytes are asked for);
+    None if the index is inconsistent."""
+    offset, length, log_ns, create_ns, size = struct.unpack_from("<QQQQQ", buf, pos)
+    name, p = _string(buf, pos + 40)
+    media, _ = _string(buf, p)
+    # record: opcode+length (9), log and create time (16), name, media type, data length (8), data, crc (4)
+    data_start = offset + 9 + 16 + 4 + len(name.encode()) + 4 + len(media.encode()) + 8
+    if data_start + size + 4 != offset + length:
+        return None
+    return _Attachment(AttachmentInfo(name, media, log_ns, create_ns, size), offset, offset + length, data_start)
 
 
 def _plausible_chunk(buf: Any, start: int, limit: int) -> bool:

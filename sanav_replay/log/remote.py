@@ -5,9 +5,10 @@ The reader parses an mmap-like buffer. For a remote log that buffer is an anonym
 object's size: the kernel gives pages only to what was written, so nothing is downloaded up
 front. Before the reader looks at bytes ``[start, end)`` it calls :meth:`RangedSource.need`,
 which fetches the missing ``BLOCK_SIZE_BYTES``-aligned blocks that cover them with one ranged
-read per run of consecutive missing blocks. A complete log is opened by reading its footer and
-summary (the last block or two), then the record headers the reader walks; chunk bodies are
-read when their messages are decoded.
+read per run of consecutive missing blocks. A complete log is opened by reading its header,
+footer and summary (the first and last block or two) and the metadata records the summary
+points at; a chunk is read when its messages are decoded. A log without a valid summary is
+opened by walking its record headers.
 
 fsspec and its backends (s3fs for ``s3://``) are optional extras, imported only for URLs.
 Where an S3 endpoint other than AWS is used, fsspec takes it from the environment

@@ -68,7 +68,7 @@ def test_reads_are_ranged(bucket: str, monkeypatch: pytest.MonkeyPatch) -> None:
         assert reader.calibration_bytes() is not None
         opened = reader._ranged
         assert opened is not None and opened.requests >= 2
-        # the footer and summary, then the blocks holding record headers: not the whole object
+        # the header, footer, summary and metadata records: not the whole object
         assert opened.bytes_fetched < size
         n_frames = sum(1 for _ in reader.raw_messages(["/camera/image/compressed"]))
         assert n_frames > 0 and opened.bytes_fetched == size  # now every chunk was needed

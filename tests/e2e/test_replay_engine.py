@@ -166,3 +166,19 @@ def test_recorded_streams_align_with_frames(case1_log: Path) -> None:
     assert run.truth is not None and np.isfinite(run.truth).all()
     stamps = [f.stamp_ns for f in run.frames]
     assert stamps == sorted(stamps)
+
+
+@pytest.mark.parametrize("name", [f"case{c}_trial{t}" for c in (1, 2) for t in (1, 2, 3)])
+def test_tracking_against_ground_truth_on_sample_logs(sample_logs: Path, name: str) -> None:
+    """Issue 5's bar on the shipped trials: KLT <= 2 % and KF <= 1 % of sqrt(U V) at every node
+    against ground truth, and the KF closer to the truth than raw KLT over the run."""
+    from analysis import metrics
+
+    run = load_log(sample_logs / f"{name}.mcap")
+    assert run.truth is not None
+    nodes = run.plans["shape_aware"]
+    klt = metrics.truth_node_errors(nodes, run.klt_xy_m, run.truth[:, :2], run.task.map_size_m)
+    kf = metrics.truth_node_errors(nodes, run.kf_xy_m, run.truth[:, :2], run.task.map_size_m)
+    assert np.nanmax(klt.error_pct) <= 2.0
+    assert np.nanmax(kf.error_pct) <= 1.0
+    assert metrics.rmse_m(run.kf_xy_m, run.truth[:, :2]) < metrics.rmse_m(run.klt_xy_m, run.truth[:, :2])
