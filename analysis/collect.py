@@ -86,9 +86,8 @@ def tables_from_run(run: RecordedRun) -> AnalysisTables:
 
     headings = empty_table(TableName.HEADINGS)
     if nodes is not None and len(nodes) >= 2:
-        changes = metrics.node_heading_changes_deg(nodes)
-        if changes is not None:
-            headings = headings_table(scenario, changes)
+        changes = metrics.node_heading_changes_deg(nodes, run.task.start_heading_rad)
+        headings = headings_table(scenario, changes)
 
     reached = any(e.kind == "goal_reached" for e in run.events)
     runs = make_table(TableName.RUNS, {

@@ -169,13 +169,9 @@ def velocity_profile(track_xy_m: ArrayLike, stamps_s: ArrayLike) -> VelocityProf
     return VelocityProfile(step, dt, speed, float(np.mean(speed[ok])) if ok.any() else math.nan)
 
 
-def node_heading_changes_deg(nodes_xy_m: ArrayLike) -> np.ndarray | None:
-    """Signed heading change per node (Table 5.1), from the planning package (its owner).
+def node_heading_changes_deg(nodes_xy_m: ArrayLike, initial_heading_rad: float | None = None) -> np.ndarray:
+    """Signed heading change per node (Table 5.1), degrees, CCW positive; node 0 turns from
+    ``initial_heading_rad`` (the start heading) when given. Owned by the planning package."""
+    from sanav_replay.planning.smoothing import node_heading_changes_deg as owner
 
-    Returns None when ``sanav_replay.planning.smoothing`` is not available.
-    """
-    try:
-        from sanav_replay.planning.smoothing import node_heading_changes_deg as owner
-    except ImportError:
-        return None
-    return np.asarray(owner(np.asarray(nodes_xy_m, dtype=np.float64)))
+    return np.asarray(owner(np.asarray(nodes_xy_m, dtype=np.float64), initial_heading_rad))

@@ -344,17 +344,14 @@ def concat_tables(name: TableName | str, parts: Iterable[pd.DataFrame]) -> pd.Da
     return validate_table(pd.concat(frames, ignore_index=True), table)
 
 
-def heading_label(heading_change_deg: float, *, zero_below_deg: float = 0.5) -> str:
-    """Table 5.1's label of a signed heading change: '13 CCW' (positive), '45 CW' or '0'.
+def heading_label(heading_change_deg: float) -> str:
+    """Table 5.1's label of a signed heading change: '13 CCW' (positive), '45 CW' or '0'
+    (whole degrees; the planning package owns the notation)."""
+    from sanav_replay.planning.grid import format_heading_change
 
-    The magnitude is rounded to whole degrees; changes below ``zero_below_deg`` read '0'.
-    """
     if not math.isfinite(heading_change_deg):
         raise BadInputError(f"heading change {heading_change_deg} deg is not finite")
-    magnitude = abs(heading_change_deg)
-    if magnitude < zero_below_deg:
-        return "0"
-    return f"{round(magnitude):d} {'CCW' if heading_change_deg > 0 else 'CW'}"
+    return format_heading_change(heading_change_deg)
 
 
 def headings_table(scenario: str, heading_change_deg: Sequence[float] | np.ndarray,

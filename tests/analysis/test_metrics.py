@@ -76,12 +76,10 @@ def test_shapes_are_validated() -> None:
         metrics.map_scale_m((0.0, 1.0))
 
 
-def test_heading_changes_come_from_planning_when_present() -> None:
+def test_heading_changes_come_from_planning() -> None:
+    from sanav_replay.planning.smoothing import node_heading_changes_deg
+
     nodes = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [2.0, 1.0]])
-    out = metrics.node_heading_changes_deg(nodes)
-    try:
-        from sanav_replay.planning.smoothing import node_heading_changes_deg
-    except ImportError:
-        assert out is None
-    else:
-        assert np.array_equal(out, np.asarray(node_heading_changes_deg(nodes)))
+    assert np.array_equal(metrics.node_heading_changes_deg(nodes), np.asarray(node_heading_changes_deg(nodes)))
+    # node 0 turns from the start heading: facing +y, the first segment (+x) is a 90 deg CW turn
+    assert metrics.node_heading_changes_deg(nodes, np.pi / 2)[0] == pytest.approx(-90.0)
