@@ -17,7 +17,6 @@ parameters reproduces what ran live.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import cv2
@@ -217,6 +216,3 @@ class Pipeline:
             events.append(Event("plan", plan.reason or "plain A* path is feasible for the robot"))
         return PlanOutcome(plan, smoothed)
 
-
-def heading_deg(theta_rad: float) -> float:
-    return math.degrees(theta_rad)

@@ -366,7 +366,7 @@ def _log_recorded_static(sink: Any, run: RecordedRun) -> None:
         if np.all(np.isfinite(run.wheels_rad_s[i])):
             sink.log_wheels(RECORDED, *run.wheels_rad_s[i])
         if np.all(np.isfinite(run.kf_xy_m[i])):
-            sink.rec.log(f"{RECORDED}/world/track/kf", _points(run.kf_xy_m[i]))
+            sink.log_kf_point(RECORDED, run.kf_xy_m[i])
         if run.truth is not None and np.all(np.isfinite(run.truth[i])):
             sink.log_truth(Pose2D(*run.truth[i]))
 
@@ -386,14 +386,6 @@ def _log_series(sink: Any, run: RecordedRun, side: str, frames: list[int], kf_xy
         sink.set_frame(i, run.frame_log_times_ns[i])
         sink.log_scalar(side, "velocity_m_per_frame", step[j])
         sink.log_scalar(side, "error_pct/kf", err[j])
-
-
-def _points(xy: np.ndarray) -> Any:
-    import rerun as rr
-
-    from sanav_replay.rerun_adapter import floor_view
-
-    return rr.Points2D(floor_view(xy), radii=0.008, colors=[(150, 60, 160)])
 
 
 def _log_step(sink: Any, run: RecordedRun, i: int, step: StepResult, side: str, jpeg: bytes) -> None:

@@ -177,13 +177,17 @@ class RerunSink:
         if klt_xy_m is not None and np.all(np.isfinite(klt_xy_m)):
             self.rec.log(f"{side}/world/track/klt", rr.Points2D(floor_view(klt_xy_m), radii=0.008,
                                                                 colors=[_COLORS["klt"]]))
-        self.rec.log(f"{side}/world/track/kf", rr.Points2D(floor_view(kf_xy_m), radii=0.01, colors=[_COLORS["kf"]]))
+        self.log_kf_point(side, kf_xy_m)
         self.rec.log(f"{side}/world/track/kf_covariance", _ellipse(kf_xy_m, kf_cov_xy))
         if estimate is not None:
             tip = np.array(estimate.xy_m) + 0.15 * np.array([np.cos(estimate.theta_rad), np.sin(estimate.theta_rad)])
             self.rec.log(f"{side}/world/track/pose_estimate", rr.Arrows2D(
                 origins=floor_view(np.array(estimate.xy_m)), vectors=floor_view(tip - np.array(estimate.xy_m)),
                 colors=[_COLORS["estimate"]]))
+
+    def log_kf_point(self, side: str, kf_xy_m: np.ndarray) -> None:
+        """One Kalman track point (for the side whose full tracking output is not at hand)."""
+        self.rec.log(f"{side}/world/track/kf", rr.Points2D(floor_view(kf_xy_m), radii=0.01, colors=[_COLORS["kf"]]))
 
     def log_wheels(self, side: str, left_rad_s: float, right_rad_s: float) -> None:
         self.rec.log(f"{side}/plots/wheels/left_rad_s", rr.Scalars(float(left_rad_s)))
