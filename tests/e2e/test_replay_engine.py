@@ -45,8 +45,10 @@ def test_rrd_holds_expected_entities_and_verifies(case1_log: Path, tmp_path: Pat
 
     rrd = tmp_path / "case1.rrd"
     report = replay_log(case1_log, rrd_path=rrd)
+    reader = rc.RrdReader(rrd)
+    assert len(reader.blueprints()) == 1, "the file opens on its own layout"
     rows: Counter[str] = Counter()
-    for chunk in rc.RrdReader(rrd).stream():
+    for chunk in reader.stream():
         rows[str(chunk.entity_path)] += chunk.num_rows
     n = report.frames
     for path in ("/camera/image", "/replayed/world/track/kf", "/replayed/world/track/klt",
