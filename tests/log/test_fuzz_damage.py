@@ -3,6 +3,7 @@ project's errors — never another exception (which the CLI would show as a trac
 
 from __future__ import annotations
 
+import contextlib
 from pathlib import Path
 
 import numpy as np
@@ -61,7 +62,5 @@ def test_any_damage_is_read_or_a_project_error(small_log: bytes, tmp_path: Path,
         buf[start:start + length] = bytes(min(length, len(buf) - start))
     path = tmp_path / "damaged.mcap"
     path.write_bytes(bytes(buf))
-    try:
+    with contextlib.suppress(SanavError):  # a project error is fine; anything else fails the test
         _read_everything(path)
-    except SanavError:
-        pass
