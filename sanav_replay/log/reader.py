@@ -20,7 +20,6 @@ import heapq
 import mmap
 import os
 import struct
-import zlib
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -40,6 +39,7 @@ from sanav_replay.errors import (
     TruncatedLogError,
 )
 from sanav_replay.log import topics as t
+from sanav_replay.log.checksum import crc32
 from sanav_replay.log.codec import TopicCodec
 from sanav_replay.log.remote import RangedSource, is_url, open_ranged
 from sanav_replay.log.writer import MAGIC, unflatten_config
@@ -348,7 +348,7 @@ class LogReader:
             return None  # no summary section: stream the file
         self._need(summary_start - 13, fpos)
         if crc:
-            got = zlib.crc32(mm[summary_start:fpos + 9 + 16])
+            got = crc32(mm[summary_start:fpos + 9 + 16])
             if got != crc:
                 self._problems.append("summary section is damaged (CRC mismatch); data section was streamed")
                 return None
@@ -554,7 +554,7 @@ class LogReader:
         if len(records) != chunk.uncompressed_size:
             self._mark_bad(chunk, "wrong uncompressed size")
             raise _Damaged(chunk.bad)
-        if chunk.crc and zlib.crc32(records) != chunk.crc:
+        if chunk.crc and crc32(records) != chunk.crc:
             self._mark_bad(chunk, "CRC mismatch")
             raise _Damaged(chunk.bad)
         return records
@@ -717,7 +717,7 @@ class LogReader:
                                   hint="re-attach it from its source")
         data = bytes(self._mm[att.data_start:att.data_start + att.info.size_bytes])
         (crc,) = _U32.unpack_from(self._mm, att.record_end - 4)
-        if crc and zlib.crc32(self._mm[att.offset + 9:att.record_end - 4]) != crc:
+        if crc and crc32(self._mm[att.offset + 9:att.record_end - 4]) != crc:
             raise CorruptLogError(f"attachment {att.info.name} in {self.path} is damaged (CRC mismatch)",
                                   hint="re-attach it from its source")
         return data

@@ -31,7 +31,6 @@ import os
 import struct
 import threading
 import time
-import zlib
 from collections.abc import Mapping
 from pathlib import Path
 from types import TracebackType
@@ -61,6 +60,7 @@ from sanav_replay.config import PipelineConfig
 from sanav_replay.errors import MissingTopicError, RecorderError
 from sanav_replay.log import messages as m
 from sanav_replay.log import topics as t
+from sanav_replay.log.checksum import crc32
 from sanav_replay.log.codec import TopicCodec
 from sanav_replay.log.schemas import schema_text
 
@@ -434,7 +434,7 @@ class LogWriter:
         if not self._chunk_msgs:
             return
         records = b"".join(self._chunk_parts)
-        crc = zlib.crc32(records)
+        crc = crc32(records)
         payload, compression = records, ""
         if self._compression and self._skip_compression == 0:
             if self._compression == "lz4":
@@ -527,8 +527,8 @@ class LogWriter:
         for offset in offsets:
             offset.write(builder)
         summary = builder.end()
-        crc = zlib.crc32(summary)
-        crc = zlib.crc32(struct.pack("<BQQQ", Opcode.FOOTER, 20, summary_start, summary_offset_start), crc)
+        crc = crc32(summary)
+        crc = crc32(struct.pack("<BQQQ", Opcode.FOOTER, 20, summary_start, summary_offset_start), crc)
         footer = _build(Footer(summary_start=summary_start, summary_offset_start=summary_offset_start,
                                summary_crc=crc))
         self._write_parts([summary, footer, MAGIC])
