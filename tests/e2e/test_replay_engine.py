@@ -184,3 +184,23 @@ def test_tracking_against_ground_truth_on_sample_logs(sample_logs: Path, name: s
     assert np.nanmax(klt.error_pct) <= 2.0
     assert np.nanmax(kf.error_pct) <= 1.0
     assert metrics.rmse_m(run.kf_xy_m, run.truth[:, :2]) < metrics.rmse_m(run.klt_xy_m, run.truth[:, :2])
+
+
+def test_frames_of_the_wrong_size_are_one_clear_error(case1_log: Path, tmp_path: Path,
+                                                      capsys: pytest.CaptureFixture[str]) -> None:
+    """A log whose frames do not match its calibration's image size (e.g. the camera was
+    switched to 320x240 after calibrating): exit 3 and one line naming both sizes."""
+    import cv2
+
+    small = tmp_path / "small_frames.mcap"
+    with LogReader(case1_log) as reader, LogWriter(small) as writer:
+        for name, data in reader.metadata().items():
+            writer.add_metadata(name, data)
+        writer.write_calibration(reader.calibration_bytes() or b"", 0)
+        for item in reader.messages(topics=[t.CAMERA_IMAGE]):
+            gray = cv2.imdecode(np.frombuffer(item.msg.data, np.uint8), cv2.IMREAD_GRAYSCALE)
+            ok, buf = cv2.imencode(".jpg", cv2.resize(gray, (320, 240)))
+            writer.write(t.CAMERA_IMAGE, m.CompressedFrame(item.msg.stamp_ns, buf.tobytes()), item.log_time_ns)
+    assert main(["replay", str(small)]) == 3
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "320x240" in err[0] and "640x480" in err[0], err
