@@ -367,24 +367,26 @@ def _convex_distance(p: np.ndarray, np_: int, q: np.ndarray, nq: int) -> float:
 
 
 @njit(cache=True)
+def _bounds(pts: np.ndarray, n: int) -> tuple[float, float, float, float]:
+    """Axis-aligned bounds (xmin, ymin, xmax, ymax) of the first n points of a (V, 2) array."""
+    x0, y0, x1, y1 = math.inf, math.inf, -math.inf, -math.inf
+    for i in range(n):
+        x0 = min(x0, pts[i, 0])
+        y0 = min(y0, pts[i, 1])
+        x1 = max(x1, pts[i, 0])
+        y1 = max(y1, pts[i, 1])
+    return x0, y0, x1, y1
+
+
+@njit(cache=True)
 def _min_distance(shape: np.ndarray, ns: int, polys: np.ndarray, nverts: np.ndarray) -> tuple[float, int]:
     best = math.inf
     arg = -1
-    sx0, sy0, sx1, sy1 = math.inf, math.inf, -math.inf, -math.inf
-    for i in range(ns):
-        sx0 = min(sx0, shape[i, 0])
-        sy0 = min(sy0, shape[i, 1])
-        sx1 = max(sx1, shape[i, 0])
-        sy1 = max(sy1, shape[i, 1])
+    sx0, sy0, sx1, sy1 = _bounds(shape, ns)
     for k in range(polys.shape[0]):
         n = nverts[k]
         # cheap lower bound from the bounding boxes before the exact test
-        px0, py0, px1, py1 = math.inf, math.inf, -math.inf, -math.inf
-        for i in range(n):
-            px0 = min(px0, polys[k, i, 0])
-            py0 = min(py0, polys[k, i, 1])
-            px1 = max(px1, polys[k, i, 0])
-            py1 = max(py1, polys[k, i, 1])
+        px0, py0, px1, py1 = _bounds(polys[k], n)
         gx = max(0.0, max(px0 - sx1, sx0 - px1))
         gy = max(0.0, max(py0 - sy1, sy0 - py1))
         if math.sqrt(gx * gx + gy * gy) >= best:
@@ -411,12 +413,7 @@ def _rasterize_overlap(polys: np.ndarray, nverts: np.ndarray, cell: float, out: 
     square = np.empty((4, 2))
     for k in range(polys.shape[0]):
         n = nverts[k]
-        x0, y0, x1, y1 = math.inf, math.inf, -math.inf, -math.inf
-        for i in range(n):
-            x0 = min(x0, polys[k, i, 0])
-            y0 = min(y0, polys[k, i, 1])
-            x1 = max(x1, polys[k, i, 0])
-            y1 = max(y1, polys[k, i, 1])
+        x0, y0, x1, y1 = _bounds(polys[k], n)
         c0 = max(int(math.floor(x0 / cell)) - 1, 0)
         c1 = min(int(math.floor(x1 / cell)) + 1, cols - 1)
         r0 = max(int(math.floor(y0 / cell)) - 1, 0)
@@ -449,12 +446,7 @@ def _rasterize_within(polys: np.ndarray, nverts: np.ndarray, cell: float, cleara
     rows, cols = out.shape
     for k in range(polys.shape[0]):
         n = nverts[k]
-        x0, y0, x1, y1 = math.inf, math.inf, -math.inf, -math.inf
-        for i in range(n):
-            x0 = min(x0, polys[k, i, 0])
-            y0 = min(y0, polys[k, i, 1])
-            x1 = max(x1, polys[k, i, 0])
-            y1 = max(y1, polys[k, i, 1])
+        x0, y0, x1, y1 = _bounds(polys[k], n)
         c0 = max(int(math.floor((x0 - clearance) / cell)) - 1, 0)
         c1 = min(int(math.floor((x1 + clearance) / cell)) + 1, cols - 1)
         r0 = max(int(math.floor((y0 - clearance) / cell)) - 1, 0)
