@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 import re
 import struct
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -188,6 +188,11 @@ class CdrCodec:
             else:
                 for item in items:
                     self._enc_struct(out, base, item)
+
+    def layout(self, names: Iterable[str]) -> dict[str, tuple[_Field, ...] | None]:
+        """The parsed fields of the named structs (None for a struct the schema lacks); the root
+        struct is the short name of :attr:`msgtype` (``pkg/Type``)."""
+        return {name: self._structs.get(name) for name in names}
 
     # --- decoding -----------------------------------------------------------------------------
     def decode(self, data: bytes | memoryview) -> dict[str, Any]:
@@ -606,6 +611,67 @@ def from_ros(cls: type, ros: Mapping[str, Any]) -> Any:
     return _CONVERTERS[cls][1](ros)
 
 
+# ---------------------------------------------------------------------------------------------
+# specialised decoders of hot layouts (same result as the generic path, or None)
+# ---------------------------------------------------------------------------------------------
+
+_NS_HEAD = struct.Struct("<iII")
+"""After the encapsulation header: header.stamp.sec (int32), .nanosec (uint32) and the length
+of header.frame_id (uint32), at offsets 4, 8 and 12 (all 4-aligned)."""
+
+_COMPRESSED_IMAGE_LAYOUT: dict[str, tuple[_Field, ...]] = {
+    "sensor_msgs/CompressedImage": (
+        _Field("header", "std_msgs/Header", None), _Field("format", "string", None),
+        _Field("data", "uint8", -1)),
+    "std_msgs/Header": (_Field("stamp", "builtin_interfaces/Time", None), _Field("frame_id", "string", None)),
+    "builtin_interfaces/Time": (_Field("sec", "int32", None), _Field("nanosec", "uint32", None)),
+}
+
+
+def _fast_compressed_frame(data: bytes | memoryview) -> m.CompressedFrame | None:
+    """A ``sensor_msgs/CompressedImage`` payload straight to a CompressedFrame: the generic
+    decoder's checks and result, unrolled for this one layout (one copy of the image bytes).
+
+    Layout (offsets after the 4-byte encapsulation header are 4-aligned, so every length
+    field below starts at a multiple of 4 from the payload start): sec, nanosec, frame_id
+    (u32 length incl. NUL, bytes), pad to 4, format (same), pad to 4, data (u32 n, n bytes).
+    Returns None for anything the generic path would reject or treat differently (it then
+    decodes the payload and reports the error).
+    """
+    mv = memoryview(data)
+    size = len(mv)
+    if size < 16 or mv[1] != 1:
+        return None
+    sec, nanosec, n = _NS_HEAD.unpack_from(mv, 4)
+    pos = 16 + n
+    if pos > size:
+        return None
+    try:
+        frame_id = bytes(mv[16:pos]).rstrip(b"\x00").decode("utf-8")
+        pos += -pos % 4
+        (n,) = _U32.unpack_from(mv, pos)
+        start, pos = pos + 4, pos + 4 + n
+        if pos > size:
+            return None
+        fmt = bytes(mv[start:pos]).rstrip(b"\x00").decode("utf-8")
+        pos += -pos % 4
+        (n,) = _U32.unpack_from(mv, pos)
+    except (struct.error, UnicodeDecodeError):
+        return None
+    pos += 4
+    if pos + n > size:
+        return None
+    stamp_ns = sec * _NS + nanosec
+    if not 0 <= stamp_ns <= m.MAX_STAMP_NS:
+        return None  # the dataclass rejects it: let the generic path raise its error
+    return m.CompressedFrame(stamp_ns, bytes(mv[pos:pos + n]), fmt, frame_id)
+
+
+_FAST_DECODERS: dict[type, tuple[dict[str, tuple[_Field, ...]], Callable[[bytes | memoryview], Any]]] = {
+    m.CompressedFrame: (_COMPRESSED_IMAGE_LAYOUT, _fast_compressed_frame),
+}
+
+
 class TopicCodec:
     """dataclass <-> CDR bytes for one topic type (schema text may be the file's own)."""
 
@@ -613,6 +679,12 @@ class TopicCodec:
         self.cls = cls
         self.cdr = CdrCodec(msgtype, schema_text)
         self._enc, self._dec = _CONVERTERS[cls]
+        self.fast_decode: Callable[[bytes | memoryview], Any] | None = None
+        """A specialised decoder when the schema has the layout it unrolls: the message, or
+        None where :meth:`decode` must be used (to get the same result or error)."""
+        fast = _FAST_DECODERS.get(cls)
+        if fast is not None and self.cdr.layout(fast[0]) == fast[0]:
+            self.fast_decode = fast[1]
 
     def encode(self, msg: Any) -> bytes:
         return self.cdr.encode(self._enc(msg))

@@ -35,7 +35,8 @@ KLT_STATUSES = (KLT_STATUS_OK, KLT_STATUS_LOST, KLT_STATUS_REDETECTED)
 # rcl_interfaces/msg/Log levels
 LOG_DEBUG, LOG_INFO, LOG_WARN, LOG_ERROR, LOG_FATAL = 10, 20, 30, 40, 50
 
-_MAX_STAMP_NS = (2**31) * 1_000_000_000 - 1  # builtin_interfaces/Time sec is int32
+MAX_STAMP_NS = (2**31) * 1_000_000_000 - 1
+"""Largest ``stamp_ns`` a message may carry (builtin_interfaces/Time sec is int32)."""
 
 
 def _array(owner: object, name: str, value: Any, dtype: Any, shape: tuple[int | None, ...]) -> None:
@@ -59,7 +60,7 @@ def _array(owner: object, name: str, value: Any, dtype: Any, shape: tuple[int | 
 
 def _check_stamp(owner: object) -> None:
     stamp = owner.stamp_ns  # type: ignore[attr-defined]
-    if not isinstance(stamp, int | np.integer) or not 0 <= int(stamp) <= _MAX_STAMP_NS:
+    if not isinstance(stamp, int | np.integer) or not 0 <= int(stamp) <= MAX_STAMP_NS:
         raise BadInputError(
             f"{type(owner).__name__}.stamp_ns must be an int in [0, 2^31 s) ns, got {stamp!r}"
         )

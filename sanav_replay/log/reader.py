@@ -20,7 +20,7 @@ import heapq
 import mmap
 import os
 import struct
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Container, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
@@ -53,6 +53,9 @@ _U16, _U32, _U64 = struct.Struct("<H"), struct.Struct("<I"), struct.Struct("<Q")
 _MSG = struct.Struct("<HIQQ")
 _CHUNK = struct.Struct("<QQQI")
 _FOOTER_LEN = 9 + 20
+_PREAD = getattr(os, "pread", None)
+_Record = tuple[int, int, int, int, bytes | memoryview]
+"""A message of a block: (channel id, log ns, publish ns, sequence, data)."""
 RECOVER_HINT = "run `sanav recover {path} FIXED.mcap` to rewrite what is readable"
 
 
@@ -528,19 +531,23 @@ class LogReader:
         self._verified = True
 
     # --- block decoding ---------------------------------------------------------------------
-    def _chunk_records(self, chunk: _Chunk) -> bytes:
+    def _chunk_records(self, chunk: _Chunk) -> bytes | memoryview:
+        """The chunk's records, decompressed and CRC-checked. An uncompressed chunk is a view of
+        the mapped file (its messages are copied out once, when decoded)."""
         if chunk.bad:
             raise _Damaged(chunk.bad)
         if chunk.crc is None:
             self._read_chunk_header(chunk)
-        self._need(chunk.data_start, chunk.data_start + chunk.data_len)
-        raw = self._mm[chunk.data_start:chunk.data_start + chunk.data_len]
+        records: bytes | memoryview
         try:
             if chunk.compression == "":
-                records = raw
+                self._need(chunk.data_start, chunk.data_start + chunk.data_len)
+                records = memoryview(self._mm)[chunk.data_start:chunk.data_start + chunk.data_len]
             elif chunk.compression == "lz4":
+                raw = self._read_bytes(chunk.data_start, chunk.data_len)
                 records = lz4.frame.decompress(raw)
             elif chunk.compression == "zstd":
+                raw = self._read_bytes(chunk.data_start, chunk.data_len)
                 records = zstandard.ZstdDecompressor().decompress(
                     raw, max_output_size=chunk.uncompressed_size)
             else:
@@ -558,6 +565,16 @@ class LogReader:
             self._mark_bad(chunk, "CRC mismatch")
             raise _Damaged(chunk.bad)
         return records
+
+    def _read_bytes(self, start: int, n: int) -> bytes:
+        """A copy of file bytes ``[start, start + n)`` (fewer at the end of the file): one
+        ``pread`` for a local file, else a slice of the (ranged) mapping."""
+        if self._ranged is None and _PREAD is not None:
+            data = _PREAD(self._file.fileno(), n, start)
+            if len(data) == n:
+                return data
+        self._need(start, start + n)
+        return bytes(self._mm[start:start + n])
 
     def _read_chunk_header(self, chunk: _Chunk) -> None:
         """Fetch a chunk known from its ChunkIndex (one ranged read of the whole record), check
@@ -591,29 +608,34 @@ class LogReader:
             f"chunk at byte {chunk.offset} (log time {chunk.start_ns}..{chunk.end_ns} ns) "
             f"is damaged ({reason}) and was skipped{lost}")
 
-    def _block_messages(self, block: _Chunk | _Loose, channel_ids: set[int] | None,
-                        record_defs: bool = False) -> Iterator[tuple[int, int, int, int, bytes]]:
-        """(channel id, log ns, publish ns, sequence, data) of one block, in file order."""
+    def _block_messages(self, block: _Chunk | _Loose, channel_ids: Container[int] | None,
+                        record_defs: bool = False) -> list[_Record]:
+        """(channel id, log ns, publish ns, sequence, data) of one block's messages on
+        ``channel_ids`` (None: all), in file order; ``data`` is a view of the chunk's records.
+        Raises _Damaged (and marks the chunk bad) if the block cannot be read."""
         if isinstance(block, _Loose):
             self._need(block.offset, block.end)
             body = block.offset + 9
             cid, seq, log_ns, pub = _MSG.unpack_from(self._mm, body)
             if channel_ids is None or cid in channel_ids:
-                yield cid, log_ns, pub, seq, bytes(self._mm[body + 22:block.end])
-            return
+                return [(cid, log_ns, pub, seq, bytes(self._mm[body + 22:block.end]))]
+            return []
         records = self._chunk_records(block)
-        parsed: list[tuple[int, int, int, int, bytes]] = []
+        view = memoryview(records)  # no copy: payloads are slices of it
+        parsed: list[_Record] = []
+        append = parsed.append
+        rec_at, msg_at = _REC.unpack_from, _MSG.unpack_from
         pos, n = 0, len(records)
         try:
             while pos + 9 <= n:
-                op, length = _REC.unpack_from(records, pos)
+                op, length = rec_at(records, pos)
                 end = pos + 9 + length
                 if end > n:
                     raise _Damaged("record runs past the end of the chunk")
                 if op == OP_MESSAGE:
-                    cid, seq, log_ns, pub = _MSG.unpack_from(records, pos + 9)
+                    cid, seq, log_ns, pub = msg_at(records, pos + 9)
                     if channel_ids is None or cid in channel_ids:
-                        parsed.append((cid, log_ns, pub, seq, records[pos + 31:end]))
+                        append((cid, log_ns, pub, seq, view[pos + 31:end]))
                 elif record_defs and op == OP_SCHEMA:
                     s = _parse_schema(records, pos + 9)
                     self._schemas.setdefault(s.id, s)
@@ -627,7 +649,7 @@ class LogReader:
         except _Damaged as err:
             self._mark_bad(block, str(err))
             raise
-        yield from parsed
+        return parsed
 
     # --- public: facts ----------------------------------------------------------------------
     @property
@@ -763,6 +785,42 @@ class LogReader:
 
         Damaged chunks met on the way are skipped and added to ``status.problems``.
         """
+        channels = self._channels
+        for cid, log_ns, pub, seq, data in self._ordered(topics, start_ns, end_ns):
+            yield RawMessage(cid, channels[cid].topic, log_ns, pub, seq, bytes(data))
+
+    def messages(self, topics: Iterable[str] | None = None, start_ns: int | None = None,
+                 end_ns: int | None = None) -> Iterator[LogMessage]:
+        """Typed messages in log-time order (sanav topics as dataclasses, others ForeignMessage)."""
+        # per channel: (topic, specialised decoder or None, codec or None)
+        decoders: dict[int, tuple[str, Callable[[bytes | memoryview], Any] | None, TopicCodec | None]] = {}
+        for cid, log_ns, pub, _seq, data in self._ordered(topics, start_ns, end_ns):
+            entry = decoders.get(cid)
+            if entry is None:
+                codec = self._codec(cid)
+                entry = (self._channels[cid].topic, codec.fast_decode if codec else None, codec)
+                decoders[cid] = entry
+            topic, fast, codec = entry
+            msg = fast(data) if fast is not None else None
+            if msg is None:
+                if codec is None:
+                    ch = self._channels[cid]
+                    schema = self._schemas.get(ch.schema_id)
+                    msg = ForeignMessage(schema.name if schema else "", ch.message_encoding, bytes(data))
+                else:
+                    msg = codec.decode(data, where=f" on {topic} at log time {log_ns}")
+            yield LogMessage(topic, log_ns, msg, pub)
+
+    def _ordered(self, topics: Iterable[str] | None, start_ns: int | None,
+                 end_ns: int | None) -> Iterator[_Record]:
+        """The messages of known channels in log-time order (ties: block offset, then file order),
+        ``start_ns <= log_time < end_ns``; damaged blocks are skipped (and reported).
+
+        Blocks are visited by (start time, offset); a block's messages wait in a heap until no
+        later block can start before them. The common case skips the heap: a block whose
+        messages are in time order and all earlier than the next block's start, met with an
+        empty heap, is yielded as it is (the heap would give the same order).
+        """
         wanted = None if topics is None else set(topics)
         ids = None if wanted is None else {c for c, ch in self._channels.items() if ch.topic in wanted}
         blocks = [b for b in self._blocks
@@ -770,38 +828,32 @@ class LogReader:
                   and not (isinstance(b, _Chunk) and ids is not None and b.counts is not None
                            and not any(b.counts.get(c) for c in ids))]
         blocks.sort(key=lambda b: (b.start_ns, b.offset))
-        heap: list[tuple[int, int, int, RawMessage]] = []
+        # channel ids to keep: the wanted ones, else every channel known when the block is read
+        keep: Container[int] = self._channels if ids is None else ids
+        heap: list[tuple[int, int, int, _Record]] = []
         serial = 0
-        for block in blocks:
+        for i, block in enumerate(blocks):
             while heap and heap[0][0] < block.start_ns:
                 yield heapq.heappop(heap)[3]
             try:
-                for cid, log_ns, pub, seq, data in self._block_messages(block, ids):
-                    if (start_ns is not None and log_ns < start_ns) or (end_ns is not None and log_ns >= end_ns):
-                        continue
-                    ch = self._channels.get(cid)
-                    if ch is None:
-                        continue
-                    serial += 1
-                    heapq.heappush(heap, (log_ns, block.offset, serial,
-                                          RawMessage(cid, ch.topic, log_ns, pub, seq, data)))
+                records = self._block_messages(block, keep)
             except _Damaged:
                 continue
+            if start_ns is not None or end_ns is not None:
+                lo = -1 if start_ns is None else start_ns
+                records = [r for r in records if lo <= r[1] and (end_ns is None or r[1] < end_ns)]
+            if not records:
+                continue
+            if not heap:
+                times = [r[1] for r in records]
+                if (times[-1] < blocks[i + 1].start_ns if i + 1 < len(blocks) else True) and times == sorted(times):
+                    yield from records
+                    continue
+            for r in records:
+                serial += 1
+                heapq.heappush(heap, (r[1], block.offset, serial, r))
         while heap:
             yield heapq.heappop(heap)[3]
-
-    def messages(self, topics: Iterable[str] | None = None, start_ns: int | None = None,
-                 end_ns: int | None = None) -> Iterator[LogMessage]:
-        """Typed messages in log-time order (sanav topics as dataclasses, others ForeignMessage)."""
-        for raw in self.raw_messages(topics, start_ns, end_ns):
-            codec = self._codec(raw.channel_id)
-            if codec is None:
-                ch = self._channels[raw.channel_id]
-                schema = self._schemas.get(ch.schema_id)
-                msg: Any = ForeignMessage(schema.name if schema else "", ch.message_encoding, raw.data)
-            else:
-                msg = codec.decode(raw.data, where=f" on {raw.topic} at log time {raw.log_time_ns}")
-            yield LogMessage(raw.topic, raw.log_time_ns, msg, raw.publish_time_ns)
 
     def _codec(self, cid: int) -> TopicCodec | None:
         if cid in self._codecs:
