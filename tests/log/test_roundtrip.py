@@ -128,11 +128,16 @@ def _plain(x: Any) -> Any:
     return {n: _plain(getattr(x, n)) for n in names if not n.startswith("_") and n.islower()}
 
 
-def test_logs_decode_identically_with_mcap_ros2_and_rosbags(tmp_path: Path) -> None:
-    path = tmp_path / "ext.mcap"
+def _write_sample_log(path: Path) -> Path:
+    """One message of every topic, written by our LogWriter."""
     with LogWriter(path) as w:
         for topic, msg in sample_messages().items():
             w.write(topic, msg, EPOCH_NS)
+    return path
+
+
+def test_logs_decode_identically_with_mcap_ros2_and_rosbags(tmp_path: Path) -> None:
+    path = _write_sample_log(tmp_path / "ext.mcap")
     store = get_typestore(Stores.EMPTY)
     with open(path, "rb") as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
@@ -153,10 +158,7 @@ def test_logs_decode_identically_with_mcap_ros2_and_rosbags(tmp_path: Path) -> N
 
 
 def test_our_cdr_bytes_equal_rosbags_serialisation(tmp_path: Path) -> None:
-    path = tmp_path / "bytes.mcap"
-    with LogWriter(path) as w:
-        for topic, msg in sample_messages().items():
-            w.write(topic, msg, EPOCH_NS)
+    path = _write_sample_log(tmp_path / "bytes.mcap")
     store = get_typestore(Stores.EMPTY)
     with open(path, "rb") as f:
         for schema, channel, message in make_reader(f).iter_messages():
