@@ -8,22 +8,15 @@ from pathlib import Path
 
 from recorder.live import LiveSummary, Progress, RunInfo, record_run
 from recorder.sources import SimulatorSource, open_source
-from sanav_replay.calibration import Calibration
+from sanav_replay.calibration import read_calibration
 from sanav_replay.config import PipelineConfig
-from sanav_replay.errors import CalibrationError, UsageError
+from sanav_replay.errors import UsageError
 from sanav_replay.log import topics as t
 from sanav_replay.pipeline import Task
 from sanav_replay.world import Scenario, load_scenario
 
 TRIAL_SEED_STRIDE = 1000
 """Trial n of a scenario runs with seed ``base_seed + n * TRIAL_SEED_STRIDE``."""
-
-
-def load_calibration(path: str | Path) -> Calibration:
-    p = Path(path)
-    if not p.is_file():
-        raise CalibrationError(f"calibration file {p} does not exist", hint="make one with sanav calibrate")
-    return Calibration.from_json(p.read_text())
 
 
 def task_from_scenario(scenario: Scenario) -> Task:
@@ -83,7 +76,7 @@ def record_live(
     source = open_source(source_spec, robot=config.robot, seed=seed, realtime=True, duration_s=duration_s)
     if isinstance(source, SimulatorSource):
         scenario = source.scenario
-        calibration = load_calibration(calib_path) if calib_path else source.camera.true_calibration()
+        calibration = read_calibration(calib_path) if calib_path else source.camera.true_calibration()
     else:
         if calib_path is None:
             source.close()
@@ -92,7 +85,7 @@ def record_live(
             source.close()
             raise UsageError(f"source {source_spec} needs --scenario NAME|FILE for the map and goal")
         scenario = load_scenario(scenario_for_task)
-        calibration = load_calibration(calib_path)
+        calibration = read_calibration(calib_path)
     run = RunInfo(scenario.name, trial, seed, source.name, source.clock if source.clock in t.CLOCKS else t.CLOCK_WALL)
     return record_run(source, out_path, config=config, calibration=calibration, task=task_from_scenario(scenario),
                       run=run, duration_s=duration_s, progress=progress)

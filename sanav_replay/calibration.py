@@ -21,6 +21,7 @@ from __future__ import annotations
 import json
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import cv2
@@ -250,6 +251,19 @@ class Calibration:
         if not isinstance(data, dict):
             raise CalibrationError("calibration JSON must be an object")
         return cls.from_dict(data)
+
+
+def read_calibration(path: str | Path) -> Calibration:
+    """Load a calibration JSON file (as written by ``sanav calibrate``); one clear error if it
+    is missing, unreadable or invalid."""
+    p = Path(path)
+    if not p.is_file():
+        raise CalibrationError(f"calibration file {p} does not exist", hint="make one with sanav calibrate")
+    try:
+        text = p.read_text()
+    except OSError as exc:
+        raise CalibrationError(f"cannot read calibration {p} ({exc.strerror})") from None
+    return Calibration.from_json(text)
 
 
 # -- intrinsic calibration from checkerboards --------------------------------------------------

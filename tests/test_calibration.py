@@ -185,3 +185,15 @@ def test_one_point_fast_paths_equal_the_array_code_bit_for_bit() -> None:
     xn = (uv[:, 0] - K[0, 2] - K[0, 1] * yn) / K[0, 0]
     d = distort_normalized(np.stack([xn, yn], axis=1), D)
     assert np.array_equal(batch, np.stack([K[0, 0] * d[:, 0] + K[0, 1] * d[:, 1] + K[0, 2], K[1, 1] * d[:, 1] + K[1, 2]], 1))
+
+
+def test_read_calibration_errors_are_one_line(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    from sanav_replay.calibration import read_calibration
+    from sanav_replay.errors import CalibrationError
+
+    with pytest.raises(CalibrationError, match="does not exist.*sanav calibrate"):
+        read_calibration(tmp_path / "missing.json")
+    bad = tmp_path / "bad.json"
+    bad.write_text("{not json")
+    with pytest.raises(CalibrationError, match="not valid JSON"):
+        read_calibration(bad)

@@ -34,15 +34,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def _detected_obstacles(image_path: Path, calib_path: Path | None, config: PipelineConfig) -> tuple[Obstacle, ...]:
     import cv2
 
-    from sanav_replay.calibration import Calibration
+    from sanav_replay.calibration import read_calibration
     from sanav_replay.vision.obstacles import detect_obstacles
 
     if calib_path is None:
         raise BadInputError("--image needs --calib", hint="give the calibration JSON written by sanav calibrate")
-    try:
-        calibration = Calibration.from_json(calib_path.read_text())
-    except OSError as exc:
-        raise BadInputError(f"cannot read calibration {calib_path} ({exc.strerror})") from None
+    calibration = read_calibration(calib_path)
     image = cv2.imread(str(image_path), cv2.IMREAD_COLOR)
     if image is None:
         raise BadInputError(f"cannot read image {image_path}", hint="give a PNG or JPEG frame")
