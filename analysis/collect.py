@@ -10,7 +10,6 @@ from pathlib import Path
 
 import numpy as np
 
-from analysis import metrics
 from analysis.figures import MapGeometry
 from analysis.tables import (
     AnalysisTables,
@@ -26,6 +25,7 @@ from analysis.tables import (
     headings_table,
     make_table,
 )
+from sanav_replay import metrics
 from sanav_replay.replay import RecordedRun, load_log
 
 

@@ -30,6 +30,7 @@ from analysis.stats import AnalysisStats, ErrorStat, Summary, VelocityUnit, head
 from analysis.tables import AnalysisTables, Tracker
 from sanav_replay import __version__
 from sanav_replay.errors import BadInputError
+from sanav_replay.text_table import format_text_table
 
 NA = "-"
 """How an unavailable number is printed."""
@@ -91,20 +92,6 @@ def _yes_no(b: bool | None) -> str:
 
 # ---------------------------------------------------------------------------------------------
 # the terminal summary
-
-
-def format_text_table(headers: Sequence[str], rows: Sequence[Sequence[str]], *,
-                      right_align_from: int = 1) -> str:
-    """Plain-text table, columns separated by two spaces; columns >= ``right_align_from`` right-aligned."""
-    cells = [list(map(str, headers))] + [list(map(str, r)) for r in rows]
-    widths = [max(len(r[i]) for r in cells) for i in range(len(headers))]
-
-    def line(r: list[str]) -> str:
-        return "  ".join(c.rjust(w) if i >= right_align_from else c.ljust(w)
-                         for i, (c, w) in enumerate(zip(r, widths, strict=True))).rstrip()
-
-    rule = "  ".join("-" * w for w in widths)
-    return "\n".join([line(cells[0]), rule, *(line(r) for r in cells[1:])])
 
 
 SUMMARY_HEADERS = (

@@ -53,6 +53,7 @@ from analysis.tables import (
     validate_table,
 )
 from sanav_replay.errors import BadInputError
+from sanav_replay.metrics import distance_to_polyline_m
 
 CONFIDENCE = 0.95
 """Two-sided confidence level of every CI here (the field names say CI95)."""
@@ -604,30 +605,6 @@ def plan_repeatability(paths: pd.DataFrame, scenario: str, trials: Sequence[int]
               if same_len else None)
     return PlanRepeatability(scenario, len(trials), have[0], not differing, differing, counts,
                              offset, "; ".join(notes))
-
-
-def distance_to_polyline_m(points_xy_m: np.ndarray, polyline_xy_m: np.ndarray, *,
-                           chunk: int = 1024) -> np.ndarray:
-    """Distance (m) of each point (N, 2) to the polyline (M, 2), M >= 1: min over its segments.
-
-    For segment a -> b: t = clip(((p - a) . (b - a)) / |b - a|^2, 0, 1), distance |p - a - t (b - a)|.
-    """
-    p = np.asarray(points_xy_m, dtype=float).reshape(-1, 2)
-    q = np.asarray(polyline_xy_m, dtype=float).reshape(-1, 2)
-    if q.shape[0] == 0:
-        raise BadInputError("distance to an empty polyline", hint="the reference path needs >= 1 sample")
-    if q.shape[0] == 1:
-        return np.asarray(np.linalg.norm(p - q[0], axis=1))
-    a, ab = q[:-1], q[1:] - q[:-1]
-    ab2 = np.einsum("ij,ij->i", ab, ab)
-    safe = np.where(ab2 > 0.0, ab2, 1.0)
-    out = np.empty(p.shape[0])
-    for s in range(0, p.shape[0], chunk):
-        ap = p[s:s + chunk, None, :] - a[None, :, :]                      # (n, M-1, 2)
-        t = np.clip(np.einsum("nmj,mj->nm", ap, ab) / safe, 0.0, 1.0) * (ab2 > 0.0)
-        diff = ap - t[..., None] * ab[None, :, :]
-        out[s:s + chunk] = np.sqrt(np.min(np.einsum("nmj,nmj->nm", diff, diff), axis=1))
-    return out
 
 
 def trajectory_repeatability(paths: pd.DataFrame, scenario: str,

@@ -17,8 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from analysis import metrics
-from analysis.stats import distance_to_polyline_m
+from sanav_replay import metrics
 from sanav_replay.calibration import Calibration
 from sanav_replay.compare import (
     ObstacleComparison,
@@ -33,6 +32,7 @@ from sanav_replay.errors import BadInputError, MissingTopicError
 from sanav_replay.log import messages as m
 from sanav_replay.log import topics as t
 from sanav_replay.log.reader import LogReader
+from sanav_replay.metrics import distance_to_polyline_m
 from sanav_replay.pipeline import Pipeline, StepResult, Task, gray_from_jpeg
 from sanav_replay.world import Obstacle, Pose2D
 

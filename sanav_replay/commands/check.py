@@ -24,11 +24,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from dataclasses import asdict
 
-    from analysis.report import format_text_table
     from sanav_replay.batch import find_logs, log_name, run_batch
     from sanav_replay.errors import EXIT_BAD_INPUT, EXIT_CHECK_FAILED, SanavError
     from sanav_replay.golden import compare_golden, read_golden, write_golden
     from sanav_replay.replay import replay_log
+    from sanav_replay.text_table import format_text_table
 
     logs = find_logs(args.logs)
     if not args.update_golden:

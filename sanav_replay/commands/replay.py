@@ -74,8 +74,8 @@ def _fmt(x: float | None, digits: int = 3) -> str:
 
 def summary_table(reports: list[Any], failures: list[tuple[Any, Any]] | None = None) -> str:
     """The results table; ``failures`` ((log, SanavError) pairs) add one row each with the reason."""
-    from analysis.report import format_text_table
     from sanav_replay.batch import log_name
+    from sanav_replay.text_table import format_text_table
 
     rows = []
     for r in reports:

@@ -12,7 +12,7 @@ import pandas as pd
 import pytest
 
 from analysis.figures import FigureFile
-from analysis.report import ReportFiles, format_text_table, summary_text, write_report
+from analysis.report import ReportFiles, summary_text, write_report
 from analysis.stats import AnalysisStats
 from analysis.tables import TableName
 from sanav_replay.errors import BadInputError
@@ -100,7 +100,6 @@ def test_summary_text_is_aligned(rendered: Rendered) -> None:
             assert line[g:g + 2] == "  "  # every row has the column gaps where the rule has them
     assert table[2].split()[0] == "case1" and "no CI (n=1)" in table[4]
     assert any(line.startswith("note: widegap: 1 trial") for line in lines)
-    assert format_text_table(["a", "b"], [["x", "1"], ["yy", "22"]]) == "a    b\n--  --\nx    1\nyy  22"
 
 
 def test_missing_figure_is_refused(rendered: Rendered, tmp_path: Path) -> None:

@@ -17,7 +17,6 @@ from analysis.stats import (
     Statistic,
     Summary,
     compute_stats,
-    distance_to_polyline_m,
     heading_table,
     paired_comparison,
     summarize,
@@ -187,15 +186,6 @@ def test_trajectory_cross_track_by_hand() -> None:
     assert pooled.summary.n == 22 and pooled.summary.mean == approx(0.02)
     assert pooled.summary.std == approx(0.01 * math.sqrt(22 / 21))  # 11 x 0.01, 11 x 0.03
     assert pooled.summary.ci95_low is None  # autocorrelated samples: no CI
-
-
-def test_distance_to_polyline() -> None:
-    line = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 0.0], [1.0, 1.0]])  # a repeated vertex
-    pts = np.array([[0.5, 0.2], [2.0, 0.5], [-3.0, -4.0], [1.0, 2.0]])
-    assert distance_to_polyline_m(pts, line, chunk=2) == pytest.approx([0.2, 1.0, 5.0, 1.0])
-    assert distance_to_polyline_m(pts[:1], line[:1]) == pytest.approx([math.hypot(0.5, 0.2)])
-    with pytest.raises(BadInputError, match="empty polyline"):
-        distance_to_polyline_m(pts, np.zeros((0, 2)))
 
 
 def test_velocity_by_hand() -> None:

@@ -174,7 +174,7 @@ def test_recorded_streams_align_with_frames(case1_log: Path) -> None:
 def test_tracking_against_ground_truth_on_sample_logs(sample_logs: Path, name: str) -> None:
     """Issue 5's bar on the shipped trials: KLT <= 2 % and KF <= 1 % of sqrt(U V) at every node
     against ground truth, and the KF closer to the truth than raw KLT over the run."""
-    from analysis import metrics
+    from sanav_replay import metrics
 
     run = load_log(sample_logs / f"{name}.mcap")
     assert run.truth is not None

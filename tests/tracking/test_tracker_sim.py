@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from analysis import metrics
+from sanav_replay import metrics
 from sanav_replay.config import RobotParams, TrackerParams
 from sanav_replay.kinematics import drive_speed_m_s, wheels_from_body
 from sanav_replay.sim.camera import OverheadCamera

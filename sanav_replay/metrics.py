@@ -1,4 +1,7 @@
-"""Per-run tracking metrics (chapter 5.6): pure functions on arrays, floor metres.
+"""Per-run tracking metrics (chapter 5.6): pure NumPy functions on arrays, floor metres.
+
+Part of the core: replay computes them per run, and ``analysis/`` builds its statistics on them
+(the core never imports ``analysis``).
 
 Eq. 5.14: the error at path node i is ``100 * ||p_path,i - p_track,i|| / sqrt(U V)`` (% of
 the map's geometric-mean size), U x V the map size.
@@ -22,6 +25,8 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike
+
+from sanav_replay.errors import BadInputError
 
 
 def _xy(values: ArrayLike, what: str) -> np.ndarray:
@@ -175,3 +180,27 @@ def node_heading_changes_deg(nodes_xy_m: ArrayLike, initial_heading_rad: float |
     from sanav_replay.planning.smoothing import node_heading_changes_deg as owner
 
     return np.asarray(owner(np.asarray(nodes_xy_m, dtype=np.float64), initial_heading_rad))
+
+
+def distance_to_polyline_m(points_xy_m: np.ndarray, polyline_xy_m: np.ndarray, *,
+                           chunk: int = 1024) -> np.ndarray:
+    """Distance (m) of each point (N, 2) to the polyline (M, 2), M >= 1: min over its segments.
+
+    For segment a -> b: t = clip(((p - a) . (b - a)) / |b - a|^2, 0, 1), distance |p - a - t (b - a)|.
+    """
+    p = np.asarray(points_xy_m, dtype=float).reshape(-1, 2)
+    q = np.asarray(polyline_xy_m, dtype=float).reshape(-1, 2)
+    if q.shape[0] == 0:
+        raise BadInputError("distance to an empty polyline", hint="the reference path needs >= 1 sample")
+    if q.shape[0] == 1:
+        return np.asarray(np.linalg.norm(p - q[0], axis=1))
+    a, ab = q[:-1], q[1:] - q[:-1]
+    ab2 = np.einsum("ij,ij->i", ab, ab)
+    safe = np.where(ab2 > 0.0, ab2, 1.0)
+    out = np.empty(p.shape[0])
+    for s in range(0, p.shape[0], chunk):
+        ap = p[s:s + chunk, None, :] - a[None, :, :]                      # (n, M-1, 2)
+        t = np.clip(np.einsum("nmj,mj->nm", ap, ab) / safe, 0.0, 1.0) * (ab2 > 0.0)
+        diff = ap - t[..., None] * ab[None, :, :]
+        out[s:s + chunk] = np.sqrt(np.min(np.einsum("nmj,nmj->nm", diff, diff), axis=1))
+    return out

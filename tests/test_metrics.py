@@ -9,7 +9,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from analysis import metrics
+from sanav_replay import metrics
+from sanav_replay.errors import BadInputError
 
 MAP = (3.6, 2.4)
 
@@ -83,3 +84,12 @@ def test_heading_changes_come_from_planning() -> None:
     assert np.array_equal(metrics.node_heading_changes_deg(nodes), np.asarray(node_heading_changes_deg(nodes)))
     # node 0 turns from the start heading: facing +y, the first segment (+x) is a 90 deg CW turn
     assert metrics.node_heading_changes_deg(nodes, np.pi / 2)[0] == pytest.approx(-90.0)
+
+
+def test_distance_to_polyline() -> None:
+    line = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 0.0], [1.0, 1.0]])  # a repeated vertex
+    pts = np.array([[0.5, 0.2], [2.0, 0.5], [-3.0, -4.0], [1.0, 2.0]])
+    assert metrics.distance_to_polyline_m(pts, line, chunk=2) == pytest.approx([0.2, 1.0, 5.0, 1.0])
+    assert metrics.distance_to_polyline_m(pts[:1], line[:1]) == pytest.approx([math.hypot(0.5, 0.2)])
+    with pytest.raises(BadInputError, match="empty polyline"):
+        metrics.distance_to_polyline_m(pts, np.zeros((0, 2)))

@@ -1,0 +1,76 @@
+"""Dependency direction: the core package ``sanav_replay`` never imports the ``analysis`` layer.
+
+``analysis/`` builds on the core (metrics, replay, log reading). The only modules of
+``sanav_replay`` allowed to reach ``analysis`` are the CLI front-ends of the study
+(``sanav stats`` and ``sanav demo``), and only inside their ``run()`` so that importing any
+core module (or building the CLI parser) never loads ``analysis``.
+"""
+
+from __future__ import annotations
+
+import ast
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import sanav_replay
+
+CORE = Path(sanav_replay.__file__).resolve().parent
+FRONT_ENDS = {"commands/stats.py", "commands/demo.py"}
+
+
+def _analysis_imports(tree: ast.AST) -> list[tuple[int, bool]]:
+    """(line, at module level) of every import of ``analysis`` in a parsed module."""
+    out: list[tuple[int, bool]] = []
+    top = {id(n) for n in getattr(tree, "body", [])}
+
+    def visit(node: ast.AST) -> None:
+        for child in ast.iter_child_nodes(node):
+            names: list[str] = []
+            if isinstance(child, ast.Import):
+                names = [a.name for a in child.names]
+            elif isinstance(child, ast.ImportFrom) and child.level == 0 and child.module:
+                names = [child.module]
+            if any(n == "analysis" or n.startswith("analysis.") for n in names):
+                out.append((child.lineno, id(child) in top))
+            visit(child)
+
+    visit(tree)
+    return out
+
+
+def test_no_core_module_imports_analysis() -> None:
+    offenders: list[str] = []
+    for path in sorted(CORE.rglob("*.py")):
+        rel = path.relative_to(CORE).as_posix()
+        for line, module_level in _analysis_imports(ast.parse(path.read_text(), str(path))):
+            if rel in FRONT_ENDS and not module_level:
+                continue  # the study's CLI front-end, imported lazily in run()
+            offenders.append(f"sanav_replay/{rel}:{line}")
+    assert not offenders, f"the core imports analysis/: {offenders}"
+
+
+def test_scanner_finds_imports_at_any_depth() -> None:
+    tree = ast.parse("import analysis.stats\ndef f():\n    from analysis import report\n"
+                     "from sanav_replay import analysisx\nimport numpy\n")
+    assert _analysis_imports(tree) == [(1, True), (3, False)]
+
+
+def test_importing_every_core_module_leaves_analysis_unloaded() -> None:
+    """Import all modules of sanav_replay in a fresh interpreter (and build the CLI parser)."""
+    modules = sorted(
+        "sanav_replay." + ".".join(p.relative_to(CORE).with_suffix("").parts).removesuffix(".__init__")
+        for p in CORE.rglob("*.py")
+    )
+    code = (
+        "import importlib, json, sys\n"
+        f"for name in {modules!r}:\n"
+        "    importlib.import_module(name)\n"
+        "from sanav_replay.cli import build_parser\n"
+        "build_parser()\n"
+        "print(json.dumps(sorted(m for m in sys.modules if m == 'analysis' or m.startswith('analysis.'))))\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, check=True)
+    assert json.loads(done.stdout.strip().splitlines()[-1]) == []
+    assert len(modules) > 30  # the walk found the package
