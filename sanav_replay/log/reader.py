@@ -772,6 +772,10 @@ class LogReader:
                 return (s.name, s.encoding, s.data, ch.message_encoding) if s else ("", "", b"", ch.message_encoding)
         return None
 
+    def channel_topics(self) -> dict[int, str]:
+        """Topic of every known channel, by channel id."""
+        return {cid: ch.topic for cid, ch in sorted(self._channels.items())}
+
     def channel_metadata(self, topic: str) -> dict[str, str]:
         for ch in self._channels.values():
             if ch.topic == topic:
