@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import contextlib
 import heapq
+import io
 import mmap
 import os
 import struct
@@ -24,10 +25,13 @@ from collections.abc import Callable, Container, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
-from typing import Any, BinaryIO
+from typing import Any, BinaryIO, TypeVar
 
 import lz4.frame
+import mcap.records as mr
 import zstandard
+from mcap.data_stream import ReadDataStream
+from mcap.exceptions import EndOfFile
 
 from sanav_replay.config import PipelineConfig
 from sanav_replay.errors import (
@@ -61,6 +65,26 @@ RECOVER_HINT = "run `sanav recover {path} FIXED.mcap` to rewrite what is readabl
 
 class _Damaged(Exception):
     """Internal: a record could not be parsed or verified."""
+
+
+class _Untrusted(Exception):
+    """Internal: the summary contradicts the data section."""
+
+
+_DATA_ONLY_OPS = frozenset({OP_HEADER, OP_FOOTER, OP_MESSAGE, OP_CHUNK, OP_MESSAGE_INDEX, OP_ATTACHMENT,
+                            OP_METADATA, OP_DATA_END})
+"""Opcodes that never belong in the summary section."""
+
+
+def _spans(ranges: Iterable[tuple[int, int]]) -> list[tuple[int, int]]:
+    """Byte ranges merged where they touch or overlap, in file order."""
+    out: list[tuple[int, int]] = []
+    for a, b in sorted(ranges):
+        if out and a <= out[-1][1]:
+            out[-1] = (out[-1][0], max(out[-1][1], b))
+        else:
+            out.append((a, b))
+    return out
 
 
 @dataclass(frozen=True)
@@ -237,6 +261,11 @@ class _Summary:
         if ({c: n for c, n in per_channel.items() if n} != {c: n for c, n in self.counts.items() if n}
                 or sum(per_channel.values()) != self.message_count):
             return False
+        channels = {c.id: c for c in self.channels}
+        schema_ids = {s.id for s in self.schemas}
+        if (any(c not in channels for c, n in per_channel.items() if n)
+                or any(c.schema_id and c.schema_id not in schema_ids for c in channels.values())):
+            return False
         return (all(8 <= off <= self.data_end - length for off, length, _ in self.metadata)
                 and all(a is not None and 8 <= a.offset < a.record_end <= self.data_end
                         for a in self.attachments))
@@ -290,22 +319,35 @@ class LogReader:
                                         hint="nothing is readable; record again")
             raise NotMcapError(f"{self.path} is not an MCAP file (it starts with {head[:8]!r})",
                                hint="give a .mcap log written by `sanav record` or another MCAP writer")
-        self._schemas: dict[int, _Schema] = {}
-        self._channels: dict[int, _Channel] = {}
-        self._blocks: list[_Chunk | _Loose] = []
-        self._metadata: list[tuple[str, dict[str, str]]] = []
-        self._attachments: list[_Attachment] = []
         self._problems: list[str] = []
+        self._reset_layout()
         self._codecs: dict[int, TopicCodec | None] = {}
-        self.profile = ""
-        self.library = ""
+        self._footer_at: int | None = None
+        """Offset of a valid footer (followed by the closing magic), None if there is none."""
+        self._data_end_at: int | None = None
+        """Offset of the DataEnd record (where the data section ends), once known."""
+        self._data_crc_checked = False
         summary = self._read_summary()
-        self.complete = summary is not None
+        self.complete = self._footer_at is not None
+        indexed = False
         if summary is not None and summary.indexes_everything():
-            self._bytes_readable = self._index(summary)
-        else:
-            limit = summary.data_end if summary is not None else self.file_size
+            reason = self._index(summary)
+            if reason is None:
+                indexed = True
+            else:
+                self._problems.append(f"the summary contradicts the data section ({reason}): "
+                                      "it is not trusted and the data section was streamed")
+                self._reset_layout()
+                summary = None
+        if not indexed:
+            limit = self._footer_at if self._footer_at is not None else self.file_size
             self._bytes_readable = self._scan(8, limit, summary)
+            if summary is not None and summary.data_end != self._data_end_at and not self._problems:
+                self._problems.append(
+                    f"the summary contradicts the data section (it starts at byte {summary.data_end}, "
+                    f"the data section ends at byte {self._data_end_at}): it is not trusted and the "
+                    "data section was streamed")
+                summary = None
         if summary is not None:
             for s in summary.schemas:
                 self._schemas.setdefault(s.id, s)
@@ -316,12 +358,21 @@ class LogReader:
         self._counts: dict[int, int] = {}
         self._first_ns: int | None = None
         self._last_ns: int | None = None
-        if summary is not None and summary.counts is not None and not verify and not self._problems:
+        if self._ranged is None or not indexed:
+            self._check_data_crc()  # local: a few ms per GB (ISA-L); streamed: read anyway
+        if indexed and summary is not None and summary.counts is not None and not verify and not self._problems:
             self._counts = dict(summary.counts)
             if summary.message_count:
                 self._first_ns, self._last_ns = summary.start_ns, summary.end_ns
         else:
             self._verify()
+            if summary is not None and summary.counts is not None and not self._problems:
+                said = {c: n for c, n in summary.counts.items() if n}
+                if said != {c: n for c, n in self._counts.items() if n}:
+                    self._problems.append(
+                        f"the summary's statistics ({summary.message_count} messages) contradict the "
+                        f"data section ({self.message_count} messages): they are not trusted; the "
+                        "counts are the data section's")
         if not self.complete and self.message_count == 0 and not self._metadata and not self._attachments:
             if self._problems and any(isinstance(b, _Chunk) for b in self._blocks):
                 raise CorruptLogError(f"{self.path}: every chunk is damaged ({self._problems[0]})",
@@ -331,14 +382,26 @@ class LogReader:
                 "nothing is readable (killed recording?)",
                 hint="record again; nothing was flushed before the recorder died")
 
+    def _reset_layout(self) -> None:
+        """Forget what was learnt of the data section (before streaming it instead)."""
+        self._schemas: dict[int, _Schema] = {}
+        self._channels: dict[int, _Channel] = {}
+        self._blocks: list[_Chunk | _Loose] = []
+        self._metadata: list[tuple[str, dict[str, str]]] = []
+        self._attachments: list[_Attachment] = []
+        self.profile = ""
+        self.library = ""
+
     def _need(self, start: int, end: int) -> None:
         """Make file bytes [start, end) readable in ``self._mm`` (ranged read; no-op for a local file)."""
         if self._ranged is not None:
             self._ranged.need(start, end)
 
     def _read_summary(self) -> _Summary | None:
+        """The summary section if there is a valid footer pointing at one whose CRC matches and
+        whose records are summary records; sets ``_footer_at`` for a valid footer."""
         mm, size = self._mm, self.file_size
-        self._need(size - 8 - _FOOTER_LEN, size)
+        self._need(max(0, size - 8 - _FOOTER_LEN), size)
         if size < 8 + _FOOTER_LEN + 8 or bytes(mm[size - 8:]) != MAGIC:
             return None
         fpos = size - 8 - _FOOTER_LEN
@@ -347,13 +410,19 @@ class LogReader:
             self._problems.append(f"footer at byte {fpos} is damaged")
             return None
         summary_start, offset_start, crc = struct.unpack_from("<QQI", mm, fpos + 9)
-        if summary_start == 0 or not 8 <= summary_start <= fpos:
+        if summary_start != 0 and not 8 <= summary_start <= fpos:
+            self._problems.append(f"footer at byte {fpos} is damaged (its summary offset {summary_start} "
+                                  "is outside the file); the data section was streamed")
+            return None
+        self._footer_at = fpos
+        if summary_start == 0:
             return None  # no summary section: stream the file
         self._need(summary_start - 13, fpos)
         if crc:
             got = crc32(mm[summary_start:fpos + 9 + 16])
             if got != crc:
-                self._problems.append("summary section is damaged (CRC mismatch); data section was streamed")
+                self._problems.append(f"summary section (bytes {summary_start}..{fpos}) is damaged "
+                                      "(CRC mismatch); the data section was streamed")
                 return None
         out = _Summary()
         try:
@@ -363,23 +432,25 @@ class LogReader:
                 body, end = pos + 9, pos + 9 + length
                 if end > fpos:
                     raise _Damaged("summary record runs past the footer")
+                if op in _DATA_ONLY_OPS:
+                    raise _Untrusted(f"a data-section record (opcode {op}) at byte {pos}")
                 if op == OP_SCHEMA:
-                    out.schemas.append(_parse_schema(mm, body))
+                    out.schemas.append(_parse_schema(mm, body, end))
                 elif op == OP_CHANNEL:
-                    out.channels.append(_parse_channel(mm, body))
+                    out.channels.append(_parse_channel(mm, body, end))
                 elif op == OP_STATISTICS:
-                    (out.message_count,) = _U64.unpack_from(mm, body)
-                    out.record_counts = struct.unpack_from("<HIIII", mm, body + 8)
-                    out.start_ns, out.end_ns = struct.unpack_from("<QQ", mm, body + 8 + 2 + 4 * 4)
-                    out.counts = _parse_u16_u64_map(mm, body + 8 + 2 + 16 + 16)
+                    _parse_statistics(mm, body, end, out)
                 elif op == OP_CHUNK_INDEX:
-                    out.chunks.append(_parse_chunk_index(mm, body))
+                    out.chunks.append(_parse_chunk_index(mm, body, end))
                 elif op == OP_METADATA_INDEX:
-                    offset, mlength = struct.unpack_from("<QQ", mm, body)
-                    out.metadata.append((offset, mlength, _string(mm, body + 16)[0]))
+                    out.metadata.append(_parse_metadata_index(mm, body, end))
                 elif op == OP_ATTACHMENT_INDEX:
-                    out.attachments.append(_parse_attachment_index(mm, body))
+                    out.attachments.append(_parse_attachment_index(mm, body, end))
                 pos = end
+        except _Untrusted as err:
+            self._problems.append(f"the summary section holds {err}: it is not trusted and the data "
+                                  "section was streamed")
+            return None
         except (_Damaged, struct.error, UnicodeDecodeError) as err:
             self._problems.append(f"summary section is damaged ({err}); data section was streamed")
             return None
@@ -389,11 +460,22 @@ class LogReader:
             out.data_end = summary_start - 13
         return out
 
-    def _index(self, summary: _Summary) -> int:
+    def _index(self, summary: _Summary) -> str | None:
         """Take the data section's layout from a summary that indexes everything: read only the
-        header and the metadata records (ranged); returns where the data section ends."""
+        header, the metadata records and (local file) each chunk's header, which must match its
+        index. Returns None, or how the summary contradicts the data section."""
         mm = self._mm
+        self._need(summary.data_end, summary.data_end + 13)
+        if summary.data_end + 13 > len(mm) or mm[summary.data_end] != OP_DATA_END:
+            return f"no DataEnd record at byte {summary.data_end}, where the summary starts"
+        self._data_end_at = summary.data_end
         self._blocks.extend(c for c in summary.chunks if c is not None)
+        if self._ranged is None:  # cheap on a mapped file; a ranged one checks each when read
+            for chunk in self._blocks:
+                assert isinstance(chunk, _Chunk)
+                reason = self._chunk_header_mismatch(chunk)
+                if reason is not None:
+                    return f"chunk index for byte {chunk.offset}: {reason}"
         self._attachments.extend(sorted((a for a in summary.attachments if a is not None),
                                         key=lambda a: a.offset))
         pos, op = 8, OP_HEADER
@@ -404,10 +486,7 @@ class LogReader:
                 if pos + 9 + length > summary.data_end:
                     raise _Damaged("record runs past the data section")
                 self._need(pos + 9, pos + 9 + length)
-                self.profile, p = _string(mm, pos + 9)
-                self.library, p = _string(mm, p)
-                if p != pos + 9 + length:
-                    raise _Damaged("its length does not match its strings")
+                self.profile, self.library = _parse_header(mm, pos + 9, pos + 9 + length)
         except (_Damaged, struct.error, UnicodeDecodeError) as err:
             self._problems.append(f"record (opcode {op}) at byte {pos} is damaged: {err}")
         for pos, length, name in sorted(summary.metadata):
@@ -417,13 +496,14 @@ class LogReader:
                 op, body_len = _REC.unpack_from(mm, pos)
                 if op != OP_METADATA or 9 + body_len != length:
                     raise _Damaged("it does not match the summary's metadata index")
-                record = _parse_metadata(mm, pos + 9)
+                record = _parse_metadata(mm, pos + 9, pos + length)
                 if record[0] != name:
                     raise _Damaged(f"its name {record[0]!r} is not the indexed {name!r}")
                 self._metadata.append(record)
             except (_Damaged, struct.error, UnicodeDecodeError) as err:
                 self._problems.append(f"record (opcode {op}) at byte {pos} is damaged: {err}")
-        return summary.data_end
+        self._bytes_readable = summary.data_end
+        return None
 
     def _scan(self, pos: int, limit: int, summary: _Summary | None) -> int:
         """Walk the data section's records; returns where the readable data ends."""
@@ -439,7 +519,7 @@ class LogReader:
             if op == 0 or op > 0x7F or end > limit:
                 nxt = self._resync(pos, limit, summary)
                 if nxt is None:
-                    if summary is not None or op == 0 or op > 0x7F:
+                    if self.complete or op == 0 or op > 0x7F:
                         self._problems.append(f"bytes {pos}..{limit} are not readable MCAP records")
                     break
                 self._problems.append(f"bytes {pos}..{nxt} are damaged and were skipped")
@@ -459,29 +539,66 @@ class LogReader:
                             last_chunk.counts = {}
                         last_chunk.counts[cid] = last_chunk.counts.get(cid, 0) + nbytes // 16
                 elif op == OP_MESSAGE:
+                    if length < _MSG.size:
+                        raise _Damaged("message record shorter than its fields")
                     _cid, _seq, log_ns, _pub = _MSG.unpack_from(mm, body)
                     self._blocks.append(_Loose(pos, end, log_ns, log_ns))
                 elif op == OP_SCHEMA:
-                    s = _parse_schema(mm, body)
+                    s = _parse_schema(mm, body, end)
                     self._schemas.setdefault(s.id, s)
                 elif op == OP_CHANNEL:
-                    c = _parse_channel(mm, body)
+                    c = _parse_channel(mm, body, end)
                     self._channels.setdefault(c.id, c)
                 elif op == OP_METADATA:
-                    self._metadata.append(_parse_metadata(mm, body))
+                    self._metadata.append(_parse_metadata(mm, body, end))
                 elif op == OP_ATTACHMENT:
                     self._attachments.append(_parse_attachment(mm, pos, body, end))
                 elif op == OP_HEADER:
-                    self.profile, p = _string(mm, body)
-                    self.library, _ = _string(mm, p)
+                    self.profile, self.library = _parse_header(mm, body, end)
                 elif op in (OP_DATA_END, OP_FOOTER):
+                    if op == OP_DATA_END:
+                        self._data_end_at = pos
                     good_end = pos
                     break
             except (_Damaged, struct.error, UnicodeDecodeError) as err:
-                self._problems.append(f"record (opcode {op}) at byte {pos} is damaged: {err}")
+                self._problems.append(f"record (opcode {op}) at bytes {pos}..{end} is damaged: {err}")
             pos = end
             good_end = end
         return good_end
+
+    def _check_data_crc(self) -> None:
+        """Check the data section against DataEnd's CRC (the only check of records outside
+        chunks: header, schemas, channels, metadata, messages). Messages no CRC vouches for (outside
+        chunks, or in chunks without a CRC) are dropped, with their byte ranges, when the data
+        section is damaged or could not be walked to its DataEnd."""
+        if self._data_crc_checked:
+            return
+        self._data_crc_checked = True
+        end = self._data_end_at
+        why = None
+        if end is not None:
+            self._need(end, end + 13)
+            (want,) = _U32.unpack_from(self._mm, end + 9)
+            if want:
+                self._need(0, end)
+                got = crc32(self._mm[:end])
+                if got != want:
+                    why = (f"the data section (bytes 0..{end}) does not match the CRC in its DataEnd "
+                           f"record (damaged)")
+        elif self.complete:
+            why = "the data section could not be walked to its DataEnd record (damaged)"
+        if why is None:
+            return
+        dropped = [b for b in self._blocks if isinstance(b, _Loose) or (b.crc == 0 and not b.bad)]
+        if not dropped:
+            self._problems.append(f"{why}; records outside chunks (schemas, channels, metadata) are unverified")
+            return
+        keep = set(map(id, dropped))
+        self._blocks = [b for b in self._blocks if id(b) not in keep]
+        spans = _spans((b.offset, b.end) for b in dropped)
+        shown = ", ".join(f"{a}..{b}" for a, b in spans[:5]) + (" ..." if len(spans) > 5 else "")
+        self._problems.append(f"{why}: {len(dropped)} records of messages no other CRC covers "
+                              f"(bytes {shown}) cannot be verified and were dropped")
 
     def _resync(self, pos: int, limit: int, summary: _Summary | None) -> int | None:
         """The offset of the next plausible chunk after a damaged record, if any."""
@@ -504,7 +621,9 @@ class LogReader:
         return best
 
     def _verify(self) -> None:
-        """Decompress every chunk: exact counts, time range, bad chunks, channels in chunks."""
+        """Decompress every chunk: exact counts, time range, bad chunks, channels in chunks; check
+        the data section's and every attachment's CRC."""
+        self._check_data_crc()
         counts: dict[int, int] = {}
         ranges: dict[int, tuple[int, int]] = {}
         first: int | None = None
@@ -524,6 +643,11 @@ class LogReader:
                 last = log_ns if last is None else max(last, log_ns)
         self._counts, self._first_ns, self._last_ns = counts, first, last
         self._ranges = ranges
+        for att in self._attachments:
+            try:
+                self._attachment_data(att)
+            except CorruptLogError as err:
+                self._problems.append(f"attachment at bytes {att.offset}..{att.record_end}: {err.what}")
         if not self.complete:
             # a killed file: data ends after the last intact block (or the last metadata)
             tail = [a.record_end for a in self._attachments]
@@ -579,22 +703,29 @@ class LogReader:
     def _read_chunk_header(self, chunk: _Chunk) -> None:
         """Fetch a chunk known from its ChunkIndex (one ranged read of the whole record), check
         its header against the index and take its CRC from it."""
-        self._need(chunk.offset, chunk.end)
+        reason = self._chunk_header_mismatch(chunk)
+        if reason is not None:
+            self._mark_bad(chunk, reason)
+            raise _Damaged(chunk.bad)
+
+    def _chunk_header_mismatch(self, chunk: _Chunk) -> str | None:
+        """Why the chunk record at ``chunk.offset`` is not the one its index describes (None: it
+        is, and its CRC is taken from it)."""
+        self._need(chunk.offset, min(chunk.end, chunk.offset + 512))
         try:
             op, length = _REC.unpack_from(self._mm, chunk.offset)
             if op != OP_CHUNK or chunk.offset + 9 + length != chunk.end:
-                raise _Damaged("not the chunk record its index points at")
+                return "not the chunk record its index points at"
             got = _parse_chunk(self._mm, chunk.offset, chunk.offset + 9, chunk.end)
         except (struct.error, UnicodeDecodeError, _Damaged) as err:
-            self._mark_bad(chunk, f"header unreadable: {err}")
-            raise _Damaged(chunk.bad) from None
+            return f"header unreadable: {err}"
         # the layout must match; the log times are the index's (the summary is CRC-checked, the
         # chunk header is not, and the records themselves are checked by the chunk's CRC)
         if ((got.compression, got.uncompressed_size, got.data_start, got.data_len)
                 != (chunk.compression, chunk.uncompressed_size, chunk.data_start, chunk.data_len)):
-            self._mark_bad(chunk, "header does not match its chunk index")
-            raise _Damaged(chunk.bad)
+            return "header does not match its chunk index"
         chunk.crc = got.crc
+        return None
 
     def _mark_bad(self, chunk: _Chunk, reason: str) -> None:
         chunk.bad = reason
@@ -637,10 +768,10 @@ class LogReader:
                     if channel_ids is None or cid in channel_ids:
                         append((cid, log_ns, pub, seq, view[pos + 31:end]))
                 elif record_defs and op == OP_SCHEMA:
-                    s = _parse_schema(records, pos + 9)
+                    s = _parse_schema(records, pos + 9, end)
                     self._schemas.setdefault(s.id, s)
                 elif record_defs and op == OP_CHANNEL:
-                    c = _parse_channel(records, pos + 9)
+                    c = _parse_channel(records, pos + 9, end)
                     self._channels.setdefault(c.id, c)
                 pos = end
         except (struct.error, UnicodeDecodeError) as err:
@@ -894,115 +1025,123 @@ class LogReader:
 
 
 # --- record parsers ---------------------------------------------------------------------------
-def _string(buf: Any, pos: int) -> tuple[str, int]:
-    (n,) = _U32.unpack_from(buf, pos)
-    if pos + 4 + n > len(buf):
-        raise _Damaged("string runs past the end")
-    return bytes(buf[pos + 4:pos + 4 + n]).decode("utf-8"), pos + 4 + n
+# The fields of every record but Chunk and Message are parsed by the `mcap` package's record
+# classes (mcap.records.*.read) over a strict stream: a field that runs past its record is
+# damage, bytes after the known fields are padding (valid: later format versions add fields).
+class _StrictStream(ReadDataStream):
+    """mcap's ReadDataStream over one record body; a short read raises _Damaged (the library's
+    own stream returns what is left without complaint)."""
+
+    def read(self, length: int) -> bytes:
+        try:
+            data = super().read(length)
+        except EndOfFile:
+            raise _Damaged("a field runs past the end of its record") from None
+        if len(data) != length:
+            raise _Damaged("a field runs past the end of its record")
+        return data
 
 
-def _parse_schema(buf: Any, pos: int) -> _Schema:
-    (sid,) = _U16.unpack_from(buf, pos)
-    name, p = _string(buf, pos + 2)
-    enc, p = _string(buf, p)
-    (n,) = _U32.unpack_from(buf, p)
-    return _Schema(sid, name, enc, bytes(buf[p + 4:p + 4 + n]))
+_LibRecord = TypeVar("_LibRecord")
 
 
-def _parse_channel(buf: Any, pos: int) -> _Channel:
-    cid, sid = struct.unpack_from("<HH", buf, pos)
-    topic, p = _string(buf, pos + 4)
-    enc, p = _string(buf, p)
-    meta, _ = _string_map(buf, p)
-    return _Channel(cid, sid, topic, enc, meta)
+def _lib_read(kind: Callable[[ReadDataStream], _LibRecord], buf: Any, pos: int, end: int) -> tuple[_LibRecord, int]:
+    """(record, bytes its known fields take) of the record body ``buf[pos:end]``."""
+    stream = _StrictStream(io.BytesIO(bytes(buf[pos:end])))
+    return kind(stream), stream.count
 
 
-def _string_map(buf: Any, pos: int) -> tuple[dict[str, str], int]:
-    (n,) = _U32.unpack_from(buf, pos)
-    p, end = pos + 4, pos + 4 + n
-    out: dict[str, str] = {}
-    while p < end:
-        k, p = _string(buf, p)
-        v, p = _string(buf, p)
-        out[k] = v
-    if p != end:
-        raise _Damaged("map length does not match its entries")
-    return out, end
+def _parse_header(buf: Any, pos: int, end: int) -> tuple[str, str]:
+    header, _ = _lib_read(mr.Header.read, buf, pos, end)
+    return header.profile, header.library
 
 
-def _parse_u16_u64_map(buf: Any, pos: int) -> dict[int, int]:
-    (n,) = _U32.unpack_from(buf, pos)
-    out = {}
-    for i in range(n // 10):
-        k, v = struct.unpack_from("<HQ", buf, pos + 4 + 10 * i)
-        out[k] = v
-    return out
+def _parse_schema(buf: Any, pos: int, end: int) -> _Schema:
+    s, _ = _lib_read(mr.Schema.read, buf, pos, end)
+    return _Schema(s.id, s.name, s.encoding, bytes(s.data))
 
 
-def _parse_metadata(buf: Any, pos: int) -> tuple[str, dict[str, str]]:
-    name, p = _string(buf, pos)
-    meta, _ = _string_map(buf, p)
-    return name, meta
+def _parse_channel(buf: Any, pos: int, end: int) -> _Channel:
+    c, _ = _lib_read(mr.Channel.read, buf, pos, end)
+    return _Channel(c.id, c.schema_id, c.topic, c.message_encoding, dict(c.metadata))
+
+
+def _parse_metadata(buf: Any, pos: int, end: int) -> tuple[str, dict[str, str]]:
+    md, _ = _lib_read(mr.Metadata.read, buf, pos, end)
+    return md.name, dict(md.metadata)
 
 
 def _parse_attachment(buf: Any, offset: int, pos: int, end: int) -> _Attachment:
-    log_ns, create_ns = struct.unpack_from("<QQ", buf, pos)
-    name, p = _string(buf, pos + 16)
-    media, p = _string(buf, p)
-    (n,) = _U64.unpack_from(buf, p)
-    if p + 8 + n + 4 != end:
-        raise _Damaged("attachment length does not match its record")
-    return _Attachment(AttachmentInfo(name, media, log_ns, create_ns, n), offset, end, p + 8)
+    a, used = _lib_read(mr.Attachment.read, buf, pos, end)
+    crc_end = pos + used  # the CRC is the last known field
+    data_start = crc_end - 4 - len(a.data)
+    return _Attachment(AttachmentInfo(a.name, a.media_type, a.log_time, a.create_time, len(a.data)),
+                       offset, crc_end, data_start)
+
+
+def _parse_statistics(buf: Any, pos: int, end: int, out: _Summary) -> None:
+    st, _ = _lib_read(mr.Statistics.read, buf, pos, end)
+    out.message_count = st.message_count
+    out.record_counts = (st.schema_count, st.channel_count, st.attachment_count, st.metadata_count,
+                         st.chunk_count)
+    out.start_ns, out.end_ns = st.message_start_time, st.message_end_time
+    out.counts = dict(st.channel_message_counts)
+
+
+def _parse_metadata_index(buf: Any, pos: int, end: int) -> tuple[int, int, str]:
+    mi, _ = _lib_read(mr.MetadataIndex.read, buf, pos, end)
+    return mi.offset, mi.length, mi.name
 
 
 def _parse_chunk(buf: Any, offset: int, pos: int, end: int) -> _Chunk:
+    """Own parser (not mcap.records.Chunk.read, which copies the compressed records): the
+    header fields, and where the records are in the file."""
     start_ns, end_ns, size, crc = _CHUNK.unpack_from(buf, pos)
-    comp, p = _string(buf, pos + 28)
+    (n,) = _U32.unpack_from(buf, pos + 28)
+    p = pos + 32 + n
+    if p + 8 > end:
+        raise _Damaged("chunk header runs past its record")
+    comp = bytes(buf[pos + 32:p]).decode("utf-8")
     (n,) = _U64.unpack_from(buf, p)
-    if p + 8 + n != end:
-        raise _Damaged("chunk length does not match its records")
+    if p + 8 + n > end:
+        raise _Damaged("chunk records run past the chunk record")
     return _Chunk(offset, end, start_ns, end_ns, comp, size, crc, p + 8, n)
 
 
-def _parse_chunk_index(buf: Any, pos: int) -> _Chunk | None:
+def _parse_chunk_index(buf: Any, pos: int, end: int) -> _Chunk | None:
     """A chunk known from its ChunkIndex record alone (its CRC is read with the chunk); None if
     the index is inconsistent. Its per-channel counts come from the lengths of its MessageIndex
     records, which follow the chunk back to back: each is opcode+length (9), channel id (2),
-    array length (4) and 16 bytes per message."""
-    start_ns, end_ns, offset, length = struct.unpack_from("<QQQQ", buf, pos)
-    index_offsets = _parse_u16_u64_map(buf, pos + 32)
-    (n_map,) = _U32.unpack_from(buf, pos + 32)
-    (index_length,) = _U64.unpack_from(buf, pos + 36 + n_map)
-    comp, p = _string(buf, pos + 44 + n_map)
-    compressed, uncompressed = struct.unpack_from("<QQ", buf, p)
-    end = offset + length
-    data_start = offset + 9 + _CHUNK.size + 4 + len(comp.encode()) + 8
-    if data_start + compressed != end:
+    array length (4) and 16 bytes per message (counts stay unknown if they are padded)."""
+    ci, _ = _lib_read(mr.ChunkIndex.read, buf, pos, end)
+    offset, chunk_end = ci.chunk_start_offset, ci.chunk_start_offset + ci.chunk_length
+    data_start = offset + 9 + _CHUNK.size + 4 + len(ci.compression.encode()) + 8
+    if data_start + ci.compressed_size > chunk_end:
         return None
-    chunk = _Chunk(offset, end, start_ns, end_ns, comp, uncompressed, None, data_start, compressed)
-    starts = sorted(index_offsets.items(), key=lambda kv: kv[1])
-    bounds = [o for _, o in starts[1:]] + ([end + index_length] if starts else [])
+    chunk = _Chunk(offset, chunk_end, ci.message_start_time, ci.message_end_time, ci.compression,
+                   ci.uncompressed_size, None, data_start, ci.compressed_size)
+    starts = sorted(ci.message_index_offsets.items(), key=lambda kv: kv[1])
+    bounds = [o for _, o in starts[1:]] + ([chunk_end + ci.message_index_length] if starts else [])
     counts: dict[int, int] = {}
     for (cid, start), stop in zip(starts, bounds, strict=True):
         n_bytes = stop - start - 15
-        if start < end or n_bytes < 0 or n_bytes % 16:
+        if start < chunk_end or n_bytes < 0 or n_bytes % 16:
             return chunk  # counts stay unknown: the summary does not index everything
         counts[cid] = n_bytes // 16
     chunk.counts = counts
     return chunk
 
 
-def _parse_attachment_index(buf: Any, pos: int) -> _Attachment | None:
+def _parse_attachment_index(buf: Any, pos: int, end: int) -> _Attachment | None:
     """An attachment known from its AttachmentIndex record (read when its bytes are asked for);
     None if the index is inconsistent."""
-    offset, length, log_ns, create_ns, size = struct.unpack_from("<QQQQQ", buf, pos)
-    name, p = _string(buf, pos + 40)
-    media, _ = _string(buf, p)
+    ai, _ = _lib_read(mr.AttachmentIndex.read, buf, pos, end)
     # record: opcode+length (9), log and create time (16), name, media type, data length (8), data, crc (4)
-    data_start = offset + 9 + 16 + 4 + len(name.encode()) + 4 + len(media.encode()) + 8
-    if data_start + size + 4 != offset + length:
+    data_start = ai.offset + 9 + 16 + 4 + len(ai.name.encode()) + 4 + len(ai.media_type.encode()) + 8
+    if data_start + ai.data_size + 4 > ai.offset + ai.length:
         return None
-    return _Attachment(AttachmentInfo(name, media, log_ns, create_ns, size), offset, offset + length, data_start)
+    info = AttachmentInfo(ai.name, ai.media_type, ai.log_time, ai.create_time, ai.data_size)
+    return _Attachment(info, ai.offset, data_start + ai.data_size + 4, data_start)
 
 
 def _plausible_chunk(buf: Any, start: int, limit: int) -> bool:
