@@ -119,6 +119,7 @@ class BackgroundRecorder:
         except (OSError, SanavError) as err:
             self.error = self.error or f"closing {self.path} failed: {_reason(err)}"
             self._writer.abandon()
+        self.stats.bytes_written = self._writer.bytes_written  # the whole file: last chunk, summary
 
 
 def _reason(err: BaseException) -> str:

@@ -83,3 +83,11 @@ class RecorderError(SanavError):
     """Recording stopped because of an I/O problem (disk full, unwritable path)."""
 
     exit_code = EXIT_BAD_INPUT
+
+
+class OutputExistsError(UsageError):
+    """An output file exists and ``--force`` was not given (the file is kept)."""
+
+
+class OutputBusyError(UsageError):
+    """An output file is being written by another running process (it holds the file's lock)."""

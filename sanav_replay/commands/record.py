@@ -9,7 +9,9 @@ HELP = "record a live run (camera:INDEX|URL, video:PATH or sim:SCENARIO) to an M
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--source", required=True, help="camera:0, camera:rtsp://..., video:run.mp4 or sim:case1")
-    parser.add_argument("--out", required=True, help="output .mcap file")
+    parser.add_argument("--out", default=None,
+                        help="output .mcap file (default: sanav_YYYY_MM_DD-HH_MM_SS.mcap here)")
+    parser.add_argument("--force", action="store_true", help="replace --out if it exists")
     parser.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
     parser.add_argument("--calib", default=None, help="calibration JSON from sanav calibrate (required for camera/video)")
     parser.add_argument("--scenario", default=None, help="map and goal for camera/video sources (name or .json)")
@@ -27,15 +29,17 @@ def run(args: argparse.Namespace) -> int:
     from recorder.runs import record_live
     from sanav_replay.config import PipelineConfig
     from sanav_replay.errors import UsageError
+    from sanav_replay.log.output import claim_output, file_size_text, timestamped_path
 
-    out = Path(args.out)
+    out = Path(args.out) if args.out is not None else timestamped_path()
     if out.exists() and out.is_dir():
         raise UsageError(f"--out {out} is a directory", hint="give a file name such as run.mcap")
     config = PipelineConfig().with_overrides(args.overrides)
-    summary = record_live(args.source, out, config=config, duration_s=args.duration, calib_path=args.calib,
-                          trial=args.trial, seed=args.seed, scenario_for_task=args.scenario,
-                          progress=Progress(enabled=not args.quiet))
+    with claim_output(out, force=args.force):  # created exclusively, locked for the whole run
+        summary = record_live(args.source, out, config=config, duration_s=args.duration,
+                              calib_path=args.calib, trial=args.trial, seed=args.seed,
+                              scenario_for_task=args.scenario, progress=Progress(enabled=not args.quiet))
     dropped = sum(summary.dropped.values())
     print(f"{out}: {summary.frames} frames over {summary.duration_s:.1f} s, {dropped} dropped, "
-          f"{summary.bytes_written / 1e6:.2f} MB, stopped by {summary.stopped_by}, end state {summary.state}")
+          f"{file_size_text(out)}, stopped by {summary.stopped_by}, end state {summary.state}")
     return 0

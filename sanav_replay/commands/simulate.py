@@ -16,6 +16,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--trials", type=int, default=3, help="number of trials (default 3)")
     parser.add_argument("--seed", type=int, default=0, help="base seed; trial n uses seed + 1000 n")
     parser.add_argument("--out", required=True, help="output directory")
+    parser.add_argument("--force", action="store_true", help="replace trial logs that exist in --out")
     parser.add_argument("--fps", type=float, default=None, help="camera frame rate (default: the scenario's)")
     parser.add_argument("--duration", type=float, default=None, help="longest run in seconds (default: the scenario's)")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="NAME=VALUE",
@@ -27,6 +28,7 @@ def run(args: argparse.Namespace) -> int:
     from recorder.live import Progress
     from recorder.runs import simulate_trial, trial_seed
     from sanav_replay.errors import UsageError
+    from sanav_replay.log.output import claim_output, file_size_text, refuse_existing
     from sanav_replay.world import load_scenario
 
     if args.trials < 1:
@@ -34,12 +36,17 @@ def run(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario)
     config = PipelineConfig().with_overrides(args.overrides)
     out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out {out} is a file", hint="give a directory for the trial logs")
+    paths = [out / f"{scenario.name}_trial{trial}.mcap" for trial in range(1, args.trials + 1)]
+    for path in paths:  # refuse before any trial runs, not after the first ones
+        refuse_existing(path, force=args.force)
     out.mkdir(parents=True, exist_ok=True)
-    for trial in range(1, args.trials + 1):
+    for trial, path in enumerate(paths, start=1):
         seed = trial_seed(args.seed, trial)
-        path = out / f"{scenario.name}_trial{trial}.mcap"
-        summary = simulate_trial(scenario, path, trial=trial, seed=seed, config=config, fps=args.fps,
-                                 duration_s=args.duration, progress=Progress(enabled=not args.quiet))
+        with claim_output(path, force=args.force):
+            summary = simulate_trial(scenario, path, trial=trial, seed=seed, config=config, fps=args.fps,
+                                     duration_s=args.duration, progress=Progress(enabled=not args.quiet))
         print(f"{path}: {summary.frames} frames, {summary.duration_s:.1f} s simulated, "
-              f"end state {summary.state}, {summary.bytes_written / 1e6:.2f} MB", file=sys.stdout)
+              f"end state {summary.state}, {file_size_text(path)}", file=sys.stdout)
     return 0

@@ -358,14 +358,16 @@ class LogReader:
         self._counts: dict[int, int] = {}
         self._first_ns: int | None = None
         self._last_ns: int | None = None
+        crc_problem = None
         if self._ranged is None or not indexed:
-            self._check_data_crc()  # local: a few ms per GB (ISA-L); streamed: read anyway
-        if indexed and summary is not None and summary.counts is not None and not verify and not self._problems:
+            crc_problem = self._check_data_crc()  # local: a few ms per GB (ISA-L); streamed: read anyway
+        if (indexed and summary is not None and summary.counts is not None and not verify
+                and not self._problems and crc_problem is None):
             self._counts = dict(summary.counts)
             if summary.message_count:
                 self._first_ns, self._last_ns = summary.start_ns, summary.end_ns
         else:
-            self._verify()
+            self._verify(crc_problem)
             if summary is not None and summary.counts is not None and not self._problems:
                 said = {c: n for c, n in summary.counts.items() if n}
                 if said != {c: n for c, n in self._counts.items() if n}:
@@ -566,13 +568,14 @@ class LogReader:
             good_end = end
         return good_end
 
-    def _check_data_crc(self) -> None:
+    def _check_data_crc(self) -> str | None:
         """Check the data section against DataEnd's CRC (the only check of records outside
         chunks: header, schemas, channels, metadata, messages). Messages no CRC vouches for (outside
         chunks, or in chunks without a CRC) are dropped, with their byte ranges, when the data
-        section is damaged or could not be walked to its DataEnd."""
+        section is damaged or could not be walked to its DataEnd. Returns the problem (for the
+        caller to report after what the chunks' own CRCs find), None if there is none."""
         if self._data_crc_checked:
-            return
+            return None
         self._data_crc_checked = True
         end = self._data_end_at
         why = None
@@ -588,17 +591,16 @@ class LogReader:
         elif self.complete:
             why = "the data section could not be walked to its DataEnd record (damaged)"
         if why is None:
-            return
+            return None
         dropped = [b for b in self._blocks if isinstance(b, _Loose) or (b.crc == 0 and not b.bad)]
         if not dropped:
-            self._problems.append(f"{why}; records outside chunks (schemas, channels, metadata) are unverified")
-            return
+            return f"{why}; records outside chunks (schemas, channels, metadata) are unverified"
         keep = set(map(id, dropped))
         self._blocks = [b for b in self._blocks if id(b) not in keep]
         spans = _spans((b.offset, b.end) for b in dropped)
         shown = ", ".join(f"{a}..{b}" for a, b in spans[:5]) + (" ..." if len(spans) > 5 else "")
-        self._problems.append(f"{why}: {len(dropped)} records of messages no other CRC covers "
-                              f"(bytes {shown}) cannot be verified and were dropped")
+        return (f"{why}: {len(dropped)} records of messages no other CRC covers (bytes {shown}) "
+                "cannot be verified and were dropped")
 
     def _resync(self, pos: int, limit: int, summary: _Summary | None) -> int | None:
         """The offset of the next plausible chunk after a damaged record, if any."""
@@ -620,10 +622,10 @@ class LogReader:
                 hit = self._mm.find(needle, hit + 1, limit)
         return best
 
-    def _verify(self) -> None:
+    def _verify(self, crc_problem: str | None = None) -> None:
         """Decompress every chunk: exact counts, time range, bad chunks, channels in chunks; check
-        the data section's and every attachment's CRC."""
-        self._check_data_crc()
+        the data section's (``crc_problem``: already checked) and every attachment's CRC."""
+        crc_problem = self._check_data_crc() or crc_problem
         counts: dict[int, int] = {}
         ranges: dict[int, tuple[int, int]] = {}
         first: int | None = None
@@ -643,6 +645,8 @@ class LogReader:
                 last = log_ns if last is None else max(last, log_ns)
         self._counts, self._first_ns, self._last_ns = counts, first, last
         self._ranges = ranges
+        if crc_problem is not None:
+            self._problems.append(crc_problem)
         for att in self._attachments:
             try:
                 self._attachment_data(att)

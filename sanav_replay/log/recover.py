@@ -8,6 +8,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from sanav_replay.errors import CorruptLogError, UsageError
+from sanav_replay.log.output import claim_output
 from sanav_replay.log.reader import open_log
 from sanav_replay.log.writer import Compression, LogWriter
 
@@ -45,11 +46,10 @@ def recover(broken_path: str | os.PathLike[str], fixed_path: str | os.PathLike[s
     src, dst = Path(broken_path), Path(fixed_path)
     if dst.resolve() == src.resolve() or (dst.exists() and src.exists() and os.path.samefile(src, dst)):
         raise UsageError(f"refusing to overwrite the input {src}", hint="give another FIXED path")
-    if dst.exists() and not overwrite:
-        raise UsageError(f"{dst} already exists", hint="remove it or pass --force")
     part = dst.with_name(dst.name + ".part")
     problems: list[str] = []
-    with open_log(src, verify=True) as reader:
+    # FIXED: created exclusively (or, with --force, kept until the rename) and locked for the run
+    with claim_output(dst, force=overwrite, truncate=False), open_log(src, verify=True) as reader:
         status = reader.status
         counts: dict[str, int] = {}
         attachments = 0

@@ -141,6 +141,8 @@ class LogWriter:
             raise RecorderError(f"cannot create log {self.path}: {err.strerror}",
                                 hint="check the directory exists and is writable") from None
         self._pos = 0
+        self._data_crc = 0
+        """CRC-32 of every byte written so far (the data section's, written into DataEnd)."""
         self._closed = False
         self._lock = threading.Lock()
         self._schemas: dict[tuple[str, str, bytes], Schema] = {}
@@ -496,9 +498,13 @@ class LogWriter:
             raise RecorderError(f"cannot write log {self.path}: {err.strerror}",
                                 hint="free disk space or record to another disk") from None
         self._pos += total
+        crc = self._data_crc
+        for part in parts:
+            crc = crc32(part, crc)
+        self._data_crc = crc
 
     def _write_summary(self) -> None:
-        self._write_record(_build(DataEnd(data_section_crc=0)))
+        self._write_record(_build(DataEnd(data_section_crc=self._data_crc)))
         summary_start = self._pos
         builder = RecordBuilder()
         offsets: list[SummaryOffset] = []

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import io
 import json
+import struct
 from pathlib import Path
 
 import pytest
@@ -96,9 +97,32 @@ def test_summary_index_equals_streaming_the_data_section(tmp_path: Path) -> None
         assert streamed.time_range_ns() == span and streamed.topic_time_ranges_ns() == ranges
 
 
-def test_a_damaged_chunk_is_found_when_read_and_skipped(tmp_path: Path) -> None:
+def _without_data_crc(data: bytearray) -> bytearray:
+    """The log as writers that leave DataEnd's CRC 0 make it (sanav before 0.4, many others)."""
+    (summary_start,) = struct.unpack_from("<Q", data, len(data) - 8 - 20)
+    data_end = summary_start - 13
+    assert data[data_end] == 0x0F
+    data[data_end + 9:data_end + 13] = bytes(4)
+    return data
+
+
+def test_a_damaged_chunk_is_found_at_open_by_the_data_section_crc(tmp_path: Path) -> None:
     path = write_sample_log(tmp_path / "ok.mcap", n_frames=60, chunk_size_bytes=20_000)
     data = bytearray(path.read_bytes())
+    data[len(data) // 2] ^= 0x40  # inside a chunk's compressed records
+    bad = tmp_path / "flipped.mcap"
+    bad.write_bytes(bytes(data))
+    with LogReader(bad) as r:
+        assert not r.status.intact and r.status.verified
+        chunk_problem, crc_problem = r.status.problems
+        assert "damaged" in chunk_problem and "skipped" in chunk_problem and "lost" in chunk_problem
+        assert "does not match the CRC in its DataEnd" in crc_problem
+        assert 0 < r.counts()[t.CAMERA_IMAGE] == len(list(r.messages([t.CAMERA_IMAGE]))) < 61
+
+
+def test_a_damaged_chunk_is_found_when_read_and_skipped(tmp_path: Path) -> None:
+    path = write_sample_log(tmp_path / "ok.mcap", n_frames=60, chunk_size_bytes=20_000)
+    data = _without_data_crc(bytearray(path.read_bytes()))
     data[len(data) // 2] ^= 0x40  # inside a chunk's compressed records
     bad = tmp_path / "flipped.mcap"
     bad.write_bytes(bytes(data))
