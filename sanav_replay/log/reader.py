@@ -589,7 +589,8 @@ class LogReader:
                     why = (f"the data section (bytes 0..{end}) does not match the CRC in its DataEnd "
                            f"record (damaged)")
         elif self.complete:
-            why = "the data section could not be walked to its DataEnd record (damaged)"
+            why = (f"the data section could not be walked to its DataEnd record: bytes "
+                   f"{self._bytes_readable}..{self._footer_at} are damaged")
         if why is None:
             return None
         dropped = [b for b in self._blocks if isinstance(b, _Loose) or (b.crc == 0 and not b.bad)]

@@ -16,11 +16,7 @@ from typing import Any
 import pytest
 
 from sanav_replay.log.reader import LogReader
-
-CONFORMANCE = Path(__file__).resolve().parents[2].parent / "shared" / "conformance" / "mcap"
-if not CONFORMANCE.is_dir():  # the repo outside the project's workspace: fall back to /work/shared
-    CONFORMANCE = Path("/work/shared/conformance/mcap")
-FILES = sorted(CONFORMANCE.glob("*/*.mcap")) if CONFORMANCE.is_dir() else []
+from tests.log.conformance_files import CONFORMANCE, FILES
 
 
 def _fields(record: dict[str, Any]) -> dict[str, Any]:
