@@ -1,19 +1,34 @@
 """Throughput of the MCAP log on 640x480 JPEG frames vs raw file I/O of the same bytes.
 
     python -m benchmarks.bench_log [--frames 600] [--compression lz4|zstd|none|all]
+    python -m benchmarks.bench_log --read sample_logs/case1_trial1.mcap [--baseline REF]
 
 Raw baseline (same run, same bytes): write every JPEG to one file with ``f.write``; read
 it back with one ``f.read`` per frame. Log: LogWriter.write_frame (CDR encode, chunking,
 CRC, compression, timed flush) and LogReader.messages (decompress, CRC, CDR decode to
 CompressedFrame). Goal: the log costs <= 2x raw I/O.
+
+``--read LOG``: reading one existing log, side by side in one run (best of ``--repeat``,
+alternating): raw read of its message bytes (one ``f.read`` per message), LogReader
+read+decode (``messages()``) and undecoded (``raw_messages()``), the `mcap` package reading the
+same file (``make_reader(...).iter_messages()``, its indexed reader, and ``NonSeekingReader``,
+its streaming one), and with ``--baseline REF`` the LogReader of git revision REF (its
+reader.py loaded beside this one) doing the same read+decode.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import os
+import subprocess
+import sys
 import tempfile
 import time
+from collections.abc import Callable
+from pathlib import Path
+from types import ModuleType
+from typing import Any
 
 import cv2
 import numpy as np
@@ -79,18 +94,113 @@ def bench(frames: list[bytes], n: int, compression: str, tmp: str) -> dict[str, 
     }
 
 
+def baseline_reader(ref: str) -> ModuleType:
+    """The reader module of git revision ``ref`` (its sanav_replay/log/reader.py, importing the
+    rest of the package from this checkout)."""
+    root = Path(__file__).resolve().parents[1]
+    source = subprocess.run(["git", "show", f"{ref}:sanav_replay/log/reader.py"], cwd=root, check=True,
+                            capture_output=True, text=True).stdout
+    tmp = Path(tempfile.mkdtemp()) / "reader_baseline.py"
+    tmp.write_text(source)
+    spec = importlib.util.spec_from_file_location("sanav_replay.log._reader_baseline", tmp)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+def bench_read(path: str, *, repeat: int, baseline: ModuleType | None) -> dict[str, float]:
+    """Seconds (best of ``repeat``, the contenders alternating) to read every message of ``path``."""
+    from mcap.reader import NonSeekingReader, make_reader
+
+    raw_path = os.path.join(tempfile.mkdtemp(), "payloads.bin")
+    with LogReader(path) as r, open(raw_path, "wb") as out:
+        sizes = [out.write(m.data) for m in r.raw_messages()]  # the same bytes, back to back
+    n = len(sizes)
+
+    def raw() -> int:
+        with open(raw_path, "rb") as f:
+            return sum(len(f.read(s)) == s for s in sizes)
+
+    def ours_decoded(reader_cls: Any = LogReader) -> Callable[[], int]:
+        def run() -> int:
+            with reader_cls(path) as r:
+                return sum(1 for _ in r.messages())
+        return run
+
+    def ours_raw() -> int:
+        with LogReader(path) as r:
+            return sum(1 for _ in r.raw_messages())
+
+    def mcap_indexed() -> int:
+        with open(path, "rb") as f:
+            return sum(1 for _ in make_reader(f).iter_messages(log_time_order=True))
+
+    def mcap_stream() -> int:
+        with open(path, "rb") as f:
+            return sum(1 for _ in NonSeekingReader(f, validate_crcs=True).iter_messages())
+
+    contenders: dict[str, Callable[[], int]] = {"raw read": raw, "LogReader read+decode": ours_decoded(),
+                  "LogReader raw_messages": ours_raw, "mcap make_reader (indexed)": mcap_indexed,
+                  "mcap NonSeekingReader (CRCs)": mcap_stream}
+    if baseline is not None:
+        contenders["baseline LogReader read+decode"] = ours_decoded(baseline.LogReader)
+    best = {k: float("inf") for k in contenders}
+    ratios: list[float] = []
+    for _ in range(repeat):
+        times = {}
+        for name, fn in contenders.items():
+            t0 = time.perf_counter()
+            count = fn()
+            times[name] = time.perf_counter() - t0
+            best[name] = min(best[name], times[name])
+            assert count == n, f"{name} read {count} of {n} messages"
+        if baseline is not None:
+            ratios.append(times["LogReader read+decode"] / times["baseline LogReader read+decode"])
+    best["n"] = n
+    best["MB"] = sum(sizes) / 1e6
+    if ratios:
+        best["vs baseline"] = float(np.median(ratios))
+    return best
+
+
+def main_read(path: str, repeat: int, ref: str | None, baseline: ModuleType | None = None) -> None:
+    if ref and baseline is None:
+        baseline = baseline_reader(ref)
+    best = bench_read(path, repeat=repeat, baseline=baseline)
+    n, mb, raw = int(best.pop("n")), best.pop("MB"), best["raw read"]
+    ratio = best.pop("vs baseline", None)
+    print(f"{path}: {n} messages, {mb:.1f} MB of payload; best of {repeat}, alternating")
+    for name, secs in best.items():
+        print(f"  {name:<32} {secs * 1e3:8.1f} ms  {n / secs:8.0f} msg/s  {secs / raw:5.2f}x raw")
+    if ratio is not None:
+        print(f"  read+decode vs {ref}: {ratio:.3f}x (median over rounds of the time ratio), "
+              f"{best['LogReader read+decode'] / best['baseline LogReader read+decode']:.3f}x (best times)")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=600)
     parser.add_argument("--compression", default="all", choices=["lz4", "zstd", "none", "all"])
     parser.add_argument("--repeat", type=int, default=3, help="best of N runs")
+    parser.add_argument("--read", metavar="LOG", default=None, help="only time reading this existing log")
+    parser.add_argument("--baseline", metavar="REF", default=None,
+                        help="also read the log(s) side by side with the LogReader of this git "
+                             "revision and the mcap package")
     args = parser.parse_args()
+    if args.read:
+        main_read(args.read, max(args.repeat, 1), args.baseline)
+        return
     frames = make_frames()
     print(f"{len(frames)} distinct JPEG frames, mean {np.mean([len(f) for f in frames]) / 1e3:.1f} KB")
     kinds = ["lz4", "zstd", "none"] if args.compression == "all" else [args.compression]
+    baseline = baseline_reader(args.baseline) if args.baseline else None
     with tempfile.TemporaryDirectory() as tmp:
         for kind in kinds:
             runs = [bench(frames, args.frames, kind, tmp) for _ in range(args.repeat)]
+            if baseline is not None:  # the same log, read side by side with the baseline and mcap
+                main_read(os.path.join(tmp, f"log_{kind}.mcap"), 7 * args.repeat, args.baseline, baseline)
             best = {k: min(r[k] for r in runs) for k in runs[0]}
             n, mb = best["n"], best["MB"]
             print(f"\n[{kind}] {n:.0f} frames, {mb:.1f} MB -> log file {best['file_MB']:.1f} MB "

@@ -359,8 +359,11 @@ class LogReader:
         self._first_ns: int | None = None
         self._last_ns: int | None = None
         crc_problem = None
-        if self._ranged is None or not indexed:
-            crc_problem = self._check_data_crc()  # local: a few ms per GB (ISA-L); streamed: read anyway
+        # the data-section CRC is checked where the whole data section is read (streaming, verify)
+        # and before chunks that carry no CRC of their own are trusted; an indexed open reads only
+        # CRC-checked chunks (the check would cost +18 % on read+decode, see README)
+        if not indexed or verify or any(isinstance(b, _Chunk) and b.crc == 0 for b in self._blocks):
+            crc_problem = self._check_data_crc()
         if (indexed and summary is not None and summary.counts is not None and not verify
                 and not self._problems and crc_problem is None):
             self._counts = dict(summary.counts)
@@ -584,7 +587,8 @@ class LogReader:
             (want,) = _U32.unpack_from(self._mm, end + 9)
             if want:
                 self._need(0, end)
-                got = crc32(self._mm[:end])
+                with memoryview(self._mm) as view:
+                    got = crc32(view[:end])
                 if got != want:
                     why = (f"the data section (bytes 0..{end}) does not match the CRC in its DataEnd "
                            f"record (damaged)")

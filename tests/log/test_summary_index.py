@@ -106,13 +106,13 @@ def _without_data_crc(data: bytearray) -> bytearray:
     return data
 
 
-def test_a_damaged_chunk_is_found_at_open_by_the_data_section_crc(tmp_path: Path) -> None:
+def test_a_damaged_chunk_is_found_on_verify_also_by_the_data_section_crc(tmp_path: Path) -> None:
     path = write_sample_log(tmp_path / "ok.mcap", n_frames=60, chunk_size_bytes=20_000)
     data = bytearray(path.read_bytes())
     data[len(data) // 2] ^= 0x40  # inside a chunk's compressed records
     bad = tmp_path / "flipped.mcap"
     bad.write_bytes(bytes(data))
-    with LogReader(bad) as r:
+    with LogReader(bad, verify=True) as r:
         assert not r.status.intact and r.status.verified
         chunk_problem, crc_problem = r.status.problems
         assert "damaged" in chunk_problem and "skipped" in chunk_problem and "lost" in chunk_problem
@@ -120,9 +120,11 @@ def test_a_damaged_chunk_is_found_at_open_by_the_data_section_crc(tmp_path: Path
         assert 0 < r.counts()[t.CAMERA_IMAGE] == len(list(r.messages([t.CAMERA_IMAGE]))) < 61
 
 
-def test_a_damaged_chunk_is_found_when_read_and_skipped(tmp_path: Path) -> None:
+@pytest.mark.parametrize("data_crc", [True, False], ids=["data-crc", "no-data-crc"])
+def test_a_damaged_chunk_is_found_when_read_and_skipped(tmp_path: Path, data_crc: bool) -> None:
     path = write_sample_log(tmp_path / "ok.mcap", n_frames=60, chunk_size_bytes=20_000)
-    data = _without_data_crc(bytearray(path.read_bytes()))
+    data = bytearray(path.read_bytes())
+    data = data if data_crc else _without_data_crc(data)
     data[len(data) // 2] ^= 0x40  # inside a chunk's compressed records
     bad = tmp_path / "flipped.mcap"
     bad.write_bytes(bytes(data))
