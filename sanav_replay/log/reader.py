@@ -207,6 +207,7 @@ class _Loose:
     end: int
     start_ns: int
     end_ns: int
+    channel_id: int = -1
 
 
 @dataclass
@@ -546,8 +547,8 @@ class LogReader:
                 elif op == OP_MESSAGE:
                     if length < _MSG.size:
                         raise _Damaged("message record shorter than its fields")
-                    _cid, _seq, log_ns, _pub = _MSG.unpack_from(mm, body)
-                    self._blocks.append(_Loose(pos, end, log_ns, log_ns))
+                    cid, _seq, log_ns, _pub = _MSG.unpack_from(mm, body)
+                    self._blocks.append(_Loose(pos, end, log_ns, log_ns, cid))
                 elif op == OP_SCHEMA:
                     s = _parse_schema(mm, body, end)
                     self._schemas.setdefault(s.id, s)
@@ -604,8 +605,12 @@ class LogReader:
         self._blocks = [b for b in self._blocks if id(b) not in keep]
         spans = _spans((b.offset, b.end) for b in dropped)
         shown = ", ".join(f"{a}..{b}" for a, b in spans[:5]) + (" ..." if len(spans) > 5 else "")
+        lost: dict[int, int] = {}
+        for b in dropped:
+            for cid, n in ({b.channel_id: 1} if isinstance(b, _Loose) else b.counts or {}).items():
+                lost[cid] = lost.get(cid, 0) + n
         return (f"{why}: {len(dropped)} records of messages no other CRC covers (bytes {shown}) "
-                "cannot be verified and were dropped")
+                f"cannot be verified and were dropped{self._lost_text(lost)}")
 
     def _resync(self, pos: int, limit: int, summary: _Summary | None) -> int | None:
         """The offset of the next plausible chunk after a damaged record, if any."""
@@ -738,15 +743,16 @@ class LogReader:
 
     def _mark_bad(self, chunk: _Chunk, reason: str) -> None:
         chunk.bad = reason
-        lost = ""
-        if chunk.counts:
-            per_topic = ", ".join(
-                f"{n} on {self._channels[c].topic if c in self._channels else f'channel {c}'}"
-                for c, n in chunk.counts.items())
-            lost = f"; lost {per_topic}"
         self._problems.append(
             f"chunk at byte {chunk.offset} (log time {chunk.start_ns}..{chunk.end_ns} ns) "
-            f"is damaged ({reason}) and was skipped{lost}")
+            f"is damaged ({reason}) and was skipped{self._lost_text(chunk.counts or {})}")
+
+    def _lost_text(self, counts: dict[int, int]) -> str:
+        """``'; lost 3 on /camera/image/compressed, ...'`` (empty without counts)."""
+        per_topic = ", ".join(
+            f"{n} on {self._channels[c].topic if c in self._channels else f'channel {c}'}"
+            for c, n in counts.items() if n)
+        return f"; lost {per_topic}" if per_topic else ""
 
     def _block_messages(self, block: _Chunk | _Loose, channel_ids: Container[int] | None,
                         record_defs: bool = False) -> list[_Record]:
