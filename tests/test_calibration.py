@@ -158,15 +158,15 @@ def test_cli_writes_a_calibration(tmp_path: Path, camera: OverheadCamera, board_
     assert np.abs(calib.floor_from_pixel(camera.project(grid)) - grid).max() < 0.01
 
     with pytest.raises(CalibrationError, match="found in 2 of 3 images") as info:
-        _run_cli([*map(str, paths[:2]), str(blank), "--out", str(out), "--floor-points", str(points)])
+        _run_cli([*map(str, paths[:2]), str(blank), "--out", str(out), "--floor-points", str(points), "--force"])
     assert info.value.exit_code == 3
     with pytest.raises(UsageError, match="exactly one of --floor-points"):
-        _run_cli([*map(str, paths), "--out", str(out)])
+        _run_cli([*map(str, paths), "--out", str(out), "--force"])
     with pytest.raises(UsageError, match="is not COLSxROWS"):
-        _run_cli([*map(str, paths), "--board", "9by6", "--out", str(out), "--floor-points", str(points)])
+        _run_cli([*map(str, paths), "--board", "9by6", "--out", str(out), "--floor-points", str(points), "--force"])
     points.write_text("[1, 2]")
     with pytest.raises(SanavError, match="floor points .* are invalid"):
-        _run_cli([*map(str, paths), "--out", str(out), "--floor-points", str(points)])
+        _run_cli([*map(str, paths), "--out", str(out), "--floor-points", str(points), "--force"])
 
 
 def test_one_point_fast_paths_equal_the_array_code_bit_for_bit() -> None:

@@ -18,6 +18,7 @@ from sanav_replay.calibration import (
     floor_homography,
 )
 from sanav_replay.errors import BadInputError, CalibrationError, UsageError
+from sanav_replay.log.output import refuse_existing
 
 HELP = "calibrate the overhead camera from checkerboard images and floor reference points"
 
@@ -43,6 +44,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--board", default="9x6", help="inner corners COLSxROWS (default 9x6)")
     parser.add_argument("--square", type=float, default=0.025, help="square side in metres (default 0.025)")
     parser.add_argument("--out", type=Path, required=True, help="calibration JSON to write")
+    parser.add_argument("--force", action="store_true", help="replace --out if it exists")
     parser.add_argument("--floor-points", type=Path, metavar="FILE", help="JSON of pixel / floor pairs")
     parser.add_argument("--floor-board", type=Path, metavar="IMAGE", help="image of a board lying on the floor")
     parser.add_argument("--floor-origin", metavar="X,Y[,DEG]", help="floor pose of the floor board's first corner")
@@ -93,6 +95,7 @@ def load_floor_points(path: Path) -> tuple[np.ndarray, np.ndarray]:
 
 
 def run(args: argparse.Namespace) -> int:
+    refuse_existing(args.out, force=args.force)  # before the work, not after it
     board = _parse_board(args.board)
     if args.square <= 0:
         raise UsageError(f"--square must be positive, got {args.square}")

@@ -16,6 +16,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("logs", nargs="+", help="MCAP log files, directories of them or URLs (s3://bucket/run.mcap)")
     parser.add_argument("--rrd", default=None,
                         help="write a Rerun recording: a .rrd file for one log, a directory for several")
+    parser.add_argument("--force", action="store_true", help="replace .rrd files that exist")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="NAME=VALUE",
                         help="override a recorded parameter, e.g. detection.threshold=180 (repeatable)")
     parser.add_argument("--from", dest="from_s", type=float, default=None, metavar="T",
@@ -106,12 +107,16 @@ def run(args: argparse.Namespace) -> int:
     from sanav_replay.batch import find_logs, run_batch
     from sanav_replay.config import PipelineConfig
     from sanav_replay.errors import EXIT_BAD_INPUT, SanavError
+    from sanav_replay.log.output import refuse_existing
 
     PipelineConfig().with_overrides(args.overrides)  # validate names and types before any work
     logs = find_logs(args.logs)
     kwargs = {"overrides": tuple(args.overrides), "from_s": args.from_s, "to_s": args.to_s,
               "realtime": args.realtime}
     rrds = rrd_paths(logs, args.rrd)
+    for rrd in rrds:  # before any replay runs
+        if rrd is not None:
+            refuse_existing(rrd, force=args.force)
     items = [(p, r) for p, r in zip(logs, rrds, strict=True)]
     if len(items) == 1 and args.scheduler is None and sys.stderr.isatty():
         results = [_replay_one_with_progress(items[0], kwargs)]

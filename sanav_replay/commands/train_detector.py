@@ -13,6 +13,7 @@ HELP = "train the robot's Haar cascade (Viola-Jones) from simulator renders and/
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, type=Path, help="cascade XML to write (e.g. robot_cascade.xml)")
+    parser.add_argument("--force", action="store_true", help="replace --out (and its _recipe.json) if they exist")
     parser.add_argument("--positives", type=Path, help="folder of robot crops (centred, window framing) to add")
     parser.add_argument("--negatives", type=Path, help="folder of robot-free images to mine negatives from")
     parser.add_argument("--recipe", type=Path,
@@ -27,6 +28,7 @@ def run(args: argparse.Namespace) -> int:
 
     from tqdm import tqdm
 
+    from sanav_replay.log.output import refuse_existing
     from sanav_replay.tracking.cascade_xml import write_cascade_xml
     from sanav_replay.tracking.detector import SHIPPED_RECIPE
     from sanav_replay.tracking.training_data import TrainingRecipe, train_from_recipe
@@ -41,6 +43,8 @@ def run(args: argparse.Namespace) -> int:
         recipe = replace(recipe, seed=int(args.seed))
     if args.out.suffix.lower() != ".xml":
         raise UsageError(f"--out {args.out} must end in .xml", hint="OpenCV reads cascades as XML")
+    for path in (args.out, args.out.with_name(args.out.stem + "_recipe.json")):
+        refuse_existing(path, force=args.force)
     bar = tqdm(total=recipe.boost.num_stages, unit="stage", disable=args.no_progress)
 
     def progress(report: object) -> None:

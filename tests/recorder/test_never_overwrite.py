@@ -99,3 +99,19 @@ def test_record_without_out_picks_a_timestamped_name(tmp_path: Path) -> None:
     (made,) = tmp_path.glob("*.mcap")
     assert re.fullmatch(r"sanav_\d{4}_\d\d_\d\d-\d\d_\d\d_\d\d(-\d+)?\.mcap", made.name)
     assert done.stdout.startswith(made.name) and LogReader(made).status.intact
+
+
+@pytest.mark.parametrize("command", ["calibrate", "train-detector", "replay"])
+def test_other_writing_commands_keep_an_existing_output(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                                         command: str) -> None:
+    existing = tmp_path / {"calibrate": "calib.json", "train-detector": "c.xml", "replay": "run.rrd"}[command]
+    existing.write_bytes(b"keep me")
+    argv = {
+        "calibrate": ["calibrate", str(tmp_path / "board.png"), "--floor-points", str(tmp_path / "p.json"),
+                      "--out", str(existing)],
+        "train-detector": ["train-detector", "--out", str(existing), "--no-progress"],
+        "replay": ["replay", str(write_sample_log(tmp_path / "run.mcap", n_frames=3)), "--rrd", str(existing)],
+    }[command]
+    code, _, err = run_cli(argv, capsys)
+    assert code == EXIT_USAGE and "already exists and was kept as it is" in err and "--force" in err
+    assert existing.read_bytes() == b"keep me"
