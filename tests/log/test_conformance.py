@@ -73,14 +73,17 @@ def read_all(reader: LogReader) -> dict[str, Any]:
 
 @pytest.mark.skipif(not FILES, reason=f"MCAP conformance inputs not found ({CONFORMANCE}): "
                                       "they live in the workspace's shared/ folder, not in the repo")
-@pytest.mark.parametrize("verify", [False, True], ids=["indexed", "verified"])
-def test_every_conformance_file_reads_exactly(verify: bool) -> None:
+@pytest.mark.parametrize(("verify", "ranged"), [(False, False), (True, False), (False, True)],
+                         ids=["default", "verified", "ranged-file-object"])
+def test_every_conformance_file_reads_exactly(verify: bool, ranged: bool) -> None:
+    """Both open modes (``LogReader(path)``, ``LogReader(path, verify=True)``), and an open
+    binary file (read with ranged reads, as remote logs are)."""
     assert len(FILES) == 416, f"expected the 416 conformance inputs, found {len(FILES)}"
     failures = []
     for path in FILES:
         want = expected(path)
         try:
-            with LogReader(path, verify=verify) as reader:
+            with open(path, "rb") as f, LogReader(f if ranged else path, verify=verify) as reader:
                 got = read_all(reader)
                 status = reader.status
         except Exception as err:  # noqa: BLE001 - collect every failure, report them together
