@@ -343,11 +343,10 @@ class LogReader:
         if not indexed:
             limit = self._footer_at if self._footer_at is not None else self.file_size
             self._bytes_readable = self._scan(8, limit, summary)
-            if summary is not None and summary.data_end != self._data_end_at and not self._problems:
-                self._problems.append(
-                    f"the summary contradicts the data section (it starts at byte {summary.data_end}, "
-                    f"the data section ends at byte {self._data_end_at}): it is not trusted and the "
-                    "data section was streamed")
+            reason = self._contradiction(summary) if summary is not None and not self._problems else None
+            if reason is not None:
+                self._problems.append(f"the summary contradicts the data section ({reason}): it is not "
+                                      "trusted and the data section was streamed")
                 summary = None
         if summary is not None:
             for s in summary.schemas:
@@ -387,6 +386,18 @@ class LogReader:
                 f"{self.path} ends after {self.file_size} bytes with no complete chunk: "
                 "nothing is readable (killed recording?)",
                 hint="record again; nothing was flushed before the recorder died")
+
+    def _contradiction(self, summary: _Summary) -> str | None:
+        """How a summary disagrees with the streamed data section (None: it does not)."""
+        if summary.data_end != self._data_end_at:
+            return f"it starts at byte {summary.data_end}, the data section ends at byte {self._data_end_at}"
+        chunks = {b.offset: b.end for b in self._blocks if isinstance(b, _Chunk)}
+        for i, chunk in enumerate(summary.chunks):
+            if chunk is None:
+                return f"chunk index {i} does not describe a chunk record"
+            if chunks.get(chunk.offset) != chunk.end:
+                return f"chunk index for byte {chunk.offset}: there is no such chunk"
+        return None
 
     def _reset_layout(self) -> None:
         """Forget what was learnt of the data section (before streaming it instead)."""
