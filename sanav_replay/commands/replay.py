@@ -107,7 +107,7 @@ def run(args: argparse.Namespace) -> int:
     from sanav_replay.batch import find_logs, run_batch
     from sanav_replay.config import PipelineConfig
     from sanav_replay.errors import EXIT_BAD_INPUT, SanavError
-    from sanav_replay.log.output import refuse_existing
+    from sanav_replay.log.output import file_size_text, refuse_existing
 
     PipelineConfig().with_overrides(args.overrides)  # validate names and types before any work
     logs = find_logs(args.logs)
@@ -139,7 +139,8 @@ def run(args: argparse.Namespace) -> int:
                 print(f"{Path(r.log).name}: damaged log, replayed what is readable: {r.damage}")
         for rr_ in rrds:
             if rr_ is not None and any(Path(rp.log).stem == Path(rr_).stem or len(rrds) == 1 for rp in reports):
-                print(f"rerun file: {rr_}")
+                size = f" ({file_size_text(rr_)})" if Path(rr_).is_file() else ""
+                print(f"rerun file: {rr_}{size}")
         for p, e in failures:
             print(f"sanav replay: error: {p}: {e}", file=sys.stderr)
     if failures:
