@@ -97,27 +97,23 @@ def _flip(data: bytes, pos: int, mask: int) -> bytes:
 
 needs_conformance = pytest.mark.skipif(not CONFORMANCE_FILES, reason="MCAP conformance inputs not found "
                                        "(they live in the workspace's shared/ folder, not in the repo)")
-_settings = settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 
 
-@needs_conformance
-@_settings
-@given(data=st.data())
-def test_conformance_files_flipped(tmp_path: Path, data: st.DataObject) -> None:
+def _damage_a_conformance_file(tmp_path: Path, data: st.DataObject) -> None:
     path = data.draw(st.sampled_from(CONFORMANCE_FILES))
     raw, _ = oracle(path)
     pos = data.draw(st.integers(0, len(raw) - 1))
-    check_damaged(path, _flip(raw, pos, data.draw(st.integers(1, 255))), tmp_path)
+    if data.draw(st.booleans(), label="truncate"):
+        check_damaged(path, raw[:pos], tmp_path, cut=pos)
+    else:
+        check_damaged(path, _flip(raw, pos, data.draw(st.integers(1, 255))), tmp_path)
 
 
 @needs_conformance
-@_settings
+@settings(max_examples=240, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(data=st.data())
-def test_conformance_files_truncated(tmp_path: Path, data: st.DataObject) -> None:
-    path = data.draw(st.sampled_from(CONFORMANCE_FILES))
-    raw, _ = oracle(path)
-    cut = data.draw(st.integers(0, len(raw) - 1))
-    check_damaged(path, raw[:cut], tmp_path, cut=cut)
+def test_conformance_files_flipped_or_truncated(tmp_path: Path, data: st.DataObject) -> None:
+    _damage_a_conformance_file(tmp_path, data)
 
 
 @pytest.fixture(scope="module")
@@ -146,10 +142,4 @@ def test_a_sample_log_flipped_or_truncated(tmp_path: Path, fresh_log: Path, ship
 @settings(max_examples=3000, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(data=st.data())
 def test_conformance_files_damaged_deep(tmp_path: Path, data: st.DataObject) -> None:
-    path = data.draw(st.sampled_from(CONFORMANCE_FILES))
-    raw, _ = oracle(path)
-    pos = data.draw(st.integers(0, len(raw) - 1))
-    if data.draw(st.booleans()):
-        check_damaged(path, raw[:pos], tmp_path, cut=pos)
-    else:
-        check_damaged(path, _flip(raw, pos, data.draw(st.integers(1, 255))), tmp_path)
+    _damage_a_conformance_file(tmp_path, data)
