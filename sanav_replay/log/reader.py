@@ -11,6 +11,18 @@ says where the data ends. A chunk whose bytes are damaged (CRC mismatch, undecom
 is skipped and reported; the rest of the file is still read. Errors are one line:
 :class:`NotMcapError`, :class:`TruncatedLogError` (nothing readable) or
 :class:`CorruptLogError` (nothing intact), each with what to do.
+
+Integrity: the summary's CRC is checked at open (the indexed open also checks that every chunk
+index points at a chunk record matching it, on a local file), a chunk's CRC when it is
+decompressed, an attachment's when it is read, and DataEnd's data-section CRC whenever the
+whole data section is read (streaming, ``verify``): messages no checked CRC covers are then
+dropped, with their byte ranges, if it does not match. A summary that contradicts the data
+section is not trusted: the file is streamed and ``status.problems`` says so. Every valid file
+of the official MCAP conformance suite reads exactly (tests/log/test_conformance.py).
+
+Record fields are parsed by the `mcap` package (``mcap.records``); the record walk, the chunk
+and message loop and the indexing are this module's (2-9x faster than the package's readers,
+and they keep what is readable of a damaged file: README, "Reading logs right").
 """
 
 from __future__ import annotations
@@ -145,7 +157,8 @@ class LogStatus:
     """What of the file is readable."""
 
     complete: bool
-    """The file has a valid footer and summary (it was closed properly)."""
+    """The file ends with a valid footer and magic (it was closed properly; a summary section is
+    optional)."""
     message_count: int
     """Readable messages."""
     first_log_time_ns: int | None

@@ -99,7 +99,9 @@ class LogWriter:
     """Write one sanav MCAP log. Use as a context manager; ``close()`` writes the summary.
 
     Args:
-        path: output file (overwritten).
+        path: output file (overwritten: commands claim it first with
+            :func:`sanav_replay.log.output.claim_output`, which refuses an existing file
+            without ``--force`` and locks it for the run).
         compression: chunk compression, "lz4" (default), "zstd" or "none".
         chunk_size_bytes: a chunk is written out when its uncompressed records exceed this.
         flush_interval_s: the open chunk is written out when its first message is this old;
