@@ -1,7 +1,8 @@
 """Logs -> the analysis tables: the recorded streams of each run, measured per run.
 
 Reads what a run recorded (the shape-aware plan, the KLT and Kalman tracks, ground truth
-when simulated) and computes the chapter's per-run metrics with :mod:`analysis.metrics`.
+when simulated) and computes the chapter's per-run metrics with :mod:`sanav_replay.metrics`. Nodes a run did not
+get as far as are marked not reached and carry no error (a stopped run is not scored on them).
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from analysis.tables import (
     make_table,
 )
 from sanav_replay import metrics
+from sanav_replay.log.topics import EVENT_GOAL_REACHED
 from sanav_replay.replay import RecordedRun, load_log
 
 
@@ -42,18 +44,29 @@ def tables_from_run(run: RecordedRun) -> AnalysisTables:
     stamps_s = np.array([(f.stamp_ns - run.frames[0].stamp_ns) / 1e9 for f in run.frames])
     nodes = run.plans.get("shape_aware")
 
+    reached_goal = any(e.kind == EVENT_GOAL_REACHED for e in run.events)
+    executed = run.truth[:, :2] if run.truth is not None else run.kf_xy_m
+    n_reached = (metrics.nodes_reached(nodes, executed, reached_goal=reached_goal)
+                 if nodes is not None and len(nodes) else 0)
     node_parts = []
     if nodes is not None and len(nodes):
+        reached = np.arange(len(nodes)) < n_reached
         for tracker, track in ((Tracker.KLT, run.klt_xy_m), (Tracker.KF, run.kf_xy_m)):
-            ne = metrics.path_node_errors(nodes, track, run.task.map_size_m)
-            ok = ne.matched_frame >= 0
-            tx = np.where(ok, track[np.clip(ne.matched_frame, 0, None), 0], np.nan)
-            ty = np.where(ok, track[np.clip(ne.matched_frame, 0, None), 1], np.nan)
+            # nodes not reached are not scored: match and measure on the reached prefix only
+            ne = metrics.path_node_errors(nodes[:n_reached], track, run.task.map_size_m)
+            frame = np.full(len(nodes), -1, dtype=np.int64)
+            frame[:n_reached] = ne.matched_frame
+            ok = frame >= 0
+            tx = np.where(ok, track[np.clip(frame, 0, None), 0], np.nan)
+            ty = np.where(ok, track[np.clip(frame, 0, None), 1], np.nan)
+            pad = np.full(len(nodes) - n_reached, np.nan)
             node_parts.append(make_table(TableName.NODE_ERRORS, {
                 **keys, NodeErrorsCol.TRACKER: str(tracker), NodeErrorsCol.NODE: np.arange(len(nodes)),
                 NodeErrorsCol.NODE_X_M: nodes[:, 0], NodeErrorsCol.NODE_Y_M: nodes[:, 1],
                 NodeErrorsCol.TRACK_X_M: tx, NodeErrorsCol.TRACK_Y_M: ty,
-                NodeErrorsCol.ERROR_PCT: ne.error_pct, NodeErrorsCol.ERROR_M: ne.error_m,
+                NodeErrorsCol.ERROR_PCT: np.concatenate([ne.error_pct, pad]),
+                NodeErrorsCol.ERROR_M: np.concatenate([ne.error_m, pad]),
+                NodeErrorsCol.REACHED: reached,
             }))
     node_errors = concat_tables(TableName.NODE_ERRORS, node_parts) if node_parts else empty_table(TableName.NODE_ERRORS)
 
@@ -89,13 +102,13 @@ def tables_from_run(run: RecordedRun) -> AnalysisTables:
         changes = metrics.node_heading_changes_deg(nodes, run.task.start_heading_rad)
         headings = headings_table(scenario, changes)
 
-    reached = any(e.kind == "goal_reached" for e in run.events)
     runs = make_table(TableName.RUNS, {
         RunsCol.RUN_ID: [rid], RunsCol.SCENARIO: [scenario], RunsCol.TRIAL: [trial],
         RunsCol.SEED: [int(run.run.get("seed", "-1") or -1)],
         RunsCol.MAP_U_M: [run.task.map_size_m[0]], RunsCol.MAP_V_M: [run.task.map_size_m[1]],
-        RunsCol.REACHED_GOAL: [reached], RunsCol.N_FRAMES: [len(run.frames)],
+        RunsCol.REACHED_GOAL: [reached_goal], RunsCol.N_FRAMES: [len(run.frames)],
         RunsCol.DURATION_S: [float(stamps_s[-1]) if len(stamps_s) else 0.0],
+        RunsCol.NODES_REACHED: [n_reached], RunsCol.NODES_TOTAL: [0 if nodes is None else len(nodes)],
     })
     return AnalysisTables(node_errors=node_errors, frames=frames, paths=paths, headings=headings, runs=runs)
 

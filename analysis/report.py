@@ -26,7 +26,15 @@ from pathlib import Path
 import pandas as pd
 
 from analysis.figures import FigureFile
-from analysis.stats import AnalysisStats, ErrorStat, Summary, VelocityUnit, heading_table
+from analysis.stats import (
+    AnalysisStats,
+    ErrorStat,
+    PairedComparison,
+    ScenarioOverview,
+    Summary,
+    VelocityUnit,
+    heading_table,
+)
 from analysis.tables import AnalysisTables, Tracker
 from sanav_replay import __version__
 from sanav_replay.errors import BadInputError
@@ -34,7 +42,7 @@ from sanav_replay.text_table import format_text_table
 
 NA = "-"
 """How an unavailable number is printed."""
-_TEST_NAMES = {"wilcoxon": "Wilcoxon signed-rank test", "t": "paired t-test"}
+_TEST_NAMES = {"wilcoxon": "exact Wilcoxon signed-rank test over trials", "t": "paired t-test over trials"}
 
 
 @dataclass(frozen=True)
@@ -86,6 +94,25 @@ def fmt_ci(s: Summary, digits: int = 2) -> str:
     return f"[{fmt(s.ci95_low, digits)}, {fmt(s.ci95_high, digits)}]"
 
 
+def fmt_values(s: Summary, digits: int = 2) -> str:
+    """The samples themselves (kept when n < 5), else min / max."""
+    if s.values:
+        return ", ".join(fmt(v, digits) for v in s.values)
+    return NA if s.min is None else f"{fmt(s.min, digits)} / {fmt(s.max, digits)}"
+
+
+def fmt_completion(o: ScenarioOverview) -> str:
+    """e.g. '3/3 goal' or '2/3 goal; 5 nodes not reached'."""
+    goal = NA if o.n_reached_goal is None else f"{o.n_reached_goal}/{o.n_trials} goal"
+    missed = o.nodes_not_reached
+    return goal + (f"; {missed} nodes not reached" if missed else "")
+
+
+def fmt_trial_completion(o: ScenarioOverview, trial: int | None) -> str:
+    c = None if trial is None else o.completion_of(trial)
+    return NA if c is None else c.text
+
+
 def _yes_no(b: bool | None) -> str:
     return NA if b is None else ("yes" if b else "no")
 
@@ -95,8 +122,8 @@ def _yes_no(b: bool | None) -> str:
 
 
 SUMMARY_HEADERS = (
-    "scenario", "trials", "KLT err %", "KLT 95% CI", "KF err %", "KF 95% CI",
-    "KLT-KF pp", "p (Wilcoxon)", "plans same", "x-track mean m", "x-track max m",
+    "scenario", "trials", "completion", "KLT err %", "KLT 95% CI", "KF err %", "KF 95% CI",
+    "KLT-KF pp", "p (t, trials)", "plans same", "x-track mean m", "x-track max m",
 )
 
 
@@ -109,7 +136,7 @@ def summary_rows(stats: AnalysisStats) -> list[list[str]]:
         paired = stats.paired_for(s)
         traj = stats.trajectory_for(s).summary
         rows.append([
-            s, str(o.n_trials), fmt_mean_std(klt), fmt_ci(klt), fmt_mean_std(kf), fmt_ci(kf),
+            s, str(o.n_trials), fmt_completion(o), fmt_mean_std(klt), fmt_ci(klt), fmt_mean_std(kf), fmt_ci(kf),
             fmt(paired.improvement.mean), fmt_p(paired.reported_pvalue),
             _yes_no(stats.plan_for(s).identical), fmt(traj.mean, 3), fmt(traj.max, 3),
         ])
@@ -121,9 +148,10 @@ def summary_text(stats: AnalysisStats) -> str:
     if not stats.overview:
         return "no scenarios analysed"
     text = format_text_table(SUMMARY_HEADERS, summary_rows(stats))
-    legend = ("err %: eq. 5.14 error, mean +- std over trials of each trial's mean over its nodes; "
-              "KLT-KF pp: mean paired difference (positive = KF better); x-track: cross-track "
-              "deviation of executed paths from the first trial's")
+    legend = ("err %: eq. 5.14 error, mean +- std over trials of each trial's mean over the nodes it "
+              "reached (CI of the geometric mean, log scale); KLT-KF pp: mean over trials of the paired "
+              "difference (positive = KF better), p: paired t-test with the trial as the unit; x-track: "
+              "cross-track deviation of executed paths from the first trial's")
     lines = textwrap.wrap(legend, width=100)
     lines += [wrapped for n in stats.notes()
               for wrapped in textwrap.wrap(f"note: {n}", width=100, subsequent_indent="      ")]
@@ -173,20 +201,49 @@ def _table(headers: Sequence[str], rows: Sequence[Sequence[str]]) -> _Table:
 
 
 def _node_rows(errors: Sequence[ErrorStat], scenario: str) -> list[list[str]]:
-    by = {(e.tracker, e.node): e.summary for e in errors if e.scenario == scenario}
+    by = {(e.tracker, e.node): e for e in errors if e.scenario == scenario}
     nodes = sorted({n for (_, n) in by if n is not None})
     rows = []
     for node in [*nodes, None]:
         klt, kf = by.get((Tracker.KLT.value, node)), by.get((Tracker.KF.value, node))
         rows.append([
             "overall" if node is None else str(node),
-            NA if klt is None else str(klt.n),
-            NA if klt is None else fmt_mean_std(klt), NA if klt is None else fmt_ci(klt),
-            NA if klt is None else f"{fmt(klt.min)} / {fmt(klt.max)}",
-            NA if kf is None else fmt_mean_std(kf), NA if kf is None else fmt_ci(kf),
-            NA if kf is None else f"{fmt(kf.min)} / {fmt(kf.max)}",
+            NA if kf is None else str(kf.summary.n), NA if kf is None else str(kf.not_reached),
+            *(c for e in (klt, kf) for c in (
+                (NA, NA, NA) if e is None else (fmt_mean_std(e.summary), fmt_ci(e.summary), fmt_values(e.summary)))),
         ])
     return rows
+
+
+NODE_HEADERS = ("node", "n", "not reached", "KLT mean +- std", "KLT 95% CI", "KLT trials (min / max if n >= 5)",
+                "KF mean +- std", "KF 95% CI", "KF trials (min / max if n >= 5)")
+
+
+def _paired_blocks(p: PairedComparison, o: ScenarioOverview) -> list[_Block]:
+    """KF against KLT: the trials' own values first, then the tests over trials."""
+    klt = dict(zip(p.trials, p.klt_trial_means, strict=True))
+    kf = dict(zip(p.trials, p.kf_trial_means, strict=True))
+    trial_rows = [[str(t), fmt_trial_completion(o, t), fmt(klt.get(t)), fmt(kf.get(t)),
+                   NA if t not in klt else fmt(klt[t] - kf[t])] for t in o.trials]
+    dz = NA if p.effect_dz is None else (
+        fmt(p.effect_dz) + ("" if p.effect_dz_ci95_low is None
+                            else f" [{fmt(p.effect_dz_ci95_low)}, {fmt(p.effect_dz_ci95_high)}]"))
+    return [
+        _Heading("KF over KLT, the trial as the unit", 3),
+        _Para("Each trial's mean error over the nodes it reached is one sample; d = KLT - KF per trial "
+              "(positive = KF better). Reported: the paired t-test over trials (the trials are the "
+              "independent units; nodes of one trial share its run). The exact Wilcoxon signed-rank test "
+              "over trials is listed as the assumption-free check (with n trials its smallest p is "
+              "2 / 2^n, 0.25 for 3). d_z = mean(d) / sd(d) with its exact noncentral-t 95% CI. The "
+              "within-trial permutation test flips KF/KLT labels node by node inside each trial: more "
+              "power, but it asks whether KF and KLT differ on these runs, not on runs in general."),
+        _table(["trial", "completion", "KLT mean %", "KF mean %", "KLT-KF pp"], trial_rows),
+        _table(["trials", "node pairs", "KLT-KF mean pp", "95% CI pp", "relative %", "d_z [95% CI]",
+                "t", "p (t, reported)", "W", "p (exact Wilcoxon)", "p (within-trial perm.)"],
+               [[str(p.n_trials), str(p.n_pairs), fmt(p.improvement.mean), fmt_ci(p.improvement),
+                 fmt(p.relative_improvement_pct, 1), dz, fmt(p.t_statistic), fmt_p(p.t_pvalue),
+                 fmt(p.wilcoxon_statistic, 1), fmt_p(p.wilcoxon_pvalue), fmt_p(p.permutation_pvalue)]]),
+    ]
 
 
 def _blocks(tables: AnalysisTables, stats: AnalysisStats, figures: Sequence[_Figure],
@@ -195,10 +252,12 @@ def _blocks(tables: AnalysisTables, stats: AnalysisStats, figures: Sequence[_Fig
         _Heading("sanav-replay analysis report", 1),
         _Para(f"{len(stats.overview)} scenario(s), {len(tables.runs)} run(s); sanav-replay {__version__}. "
               f"Error % is eq. 5.14: 100 * ||p_path - p_track|| / sqrt(U V) at each shape-aware path node. "
-              f"Confidence intervals are two-sided {stats.confidence:.0%} Student-t intervals of the mean "
-              f"over trials; the reported KF-vs-KLT test is the {_TEST_NAMES.get(stats.reported_test, stats.reported_test)} over "
-              f"matched (trial, node) pairs (the paired t-test is listed alongside); pairs from one trial are "
-              f"not independent, so read its p-values as optimistic. Cross-track deviations are distances "
+              f"Nodes a run stopped before are 'not reached': counted, never scored. The trial is the "
+              f"experimental unit: error intervals are two-sided {stats.confidence:.0%} Student-t intervals on "
+              f"the log scale over the trials (the CI of the geometric mean; errors cannot be negative), with "
+              f"the trials' own values listed when fewer than 5; the reported KF-vs-KLT test is the "
+              f"{_TEST_NAMES.get(stats.reported_test, stats.reported_test)} of the per-trial mean errors "
+              f"(see each scenario for the other tests and why). Cross-track deviations are distances "
               f"of each executed (KF) sample to the first trial's executed path; they are autocorrelated "
               f"along the path, so they get no CI."),
         _Heading("Summary"),
@@ -216,16 +275,10 @@ def _blocks(tables: AnalysisTables, stats: AnalysisStats, figures: Sequence[_Fig
               _Para(f"Trials {', '.join(map(str, o.trials))} on a {o.map_size_m[0]:g} x {o.map_size_m[1]:g} m map"
                     + ("" if o.n_reached_goal is None else f"; {o.n_reached_goal} of {o.n_trials} reached the goal")
                     + "." + "".join(f" Note: {n}." for n in o.notes))]
-        b += [_Heading("Error % per node (over the trials that have the node)", 3),
-              _table(["node", "n", "KLT mean +- std", "KLT 95% CI", "KLT min / max",
-                      "KF mean +- std", "KF 95% CI", "KF min / max"], _node_rows(stats.errors, s))]
+        b += [_Heading("Error % per node (over the trials that reached the node)", 3),
+              _table(NODE_HEADERS, _node_rows(stats.errors, s))]
+        b += _paired_blocks(stats.paired_for(s), o)
         p = stats.paired_for(s)
-        b += [_Heading("KF over KLT", 3),
-              _table(["pairs", "KLT mean %", "KF mean %", "KLT-KF mean pp", "95% CI pp", "relative %",
-                      "t", "p (t-test)", "W", "p (Wilcoxon, reported)"],
-                     [[str(p.n_pairs), fmt(p.klt_mean_pct), fmt(p.kf_mean_pct), fmt(p.improvement.mean),
-                       fmt_ci(p.improvement), fmt(p.relative_improvement_pct, 1), fmt(p.t_statistic),
-                       fmt_p(p.t_pvalue), fmt(p.wilcoxon_statistic, 1), fmt_p(p.wilcoxon_pvalue)]])]
         if p.note:
             b.append(_Para(f"Note: {p.note}."))
         q = stats.plan_for(s)
@@ -236,18 +289,22 @@ def _blocks(tables: AnalysisTables, stats: AnalysisStats, figures: Sequence[_Fig
                     + f"; node counts {', '.join(map(str, q.node_counts)) or NA}"
                     + (f"; largest node offset {fmt(q.max_node_offset_m, 3)} m" if q.max_node_offset_m else "")
                     + "." + (f" Note: {q.note}." if q.note else "")),
-              _table(["trial vs reference", "samples", "cross-track mean m", "std m", "max m"],
+              _table(["trial vs reference", "completion", "samples", "cross-track mean m", "std m", "max m"],
                      [[("all" if t.trial is None else str(t.trial)) + f" vs {t.reference_trial}",
+                       fmt_trial_completion(o, t.trial) if t.trial is not None else fmt_completion(o),
                        str(t.summary.n), fmt(t.summary.mean, 4), fmt(t.summary.std, 4), fmt(t.summary.max, 4)]
                       for t in traj])]
         vel_rows = []
         for v in (v for v in stats.velocities if v.scenario == s and v.unit == VelocityUnit.M_S.value):
             per_frame = stats.velocity_for(s, VelocityUnit.M_PER_FRAME, v.trial).summary
-            vel_rows.append(["all (trial means)" if v.trial is None else str(v.trial), str(v.summary.n),
+            vel_rows.append(["all (trial means)" if v.trial is None else str(v.trial),
+                             fmt_completion(o) if v.trial is None else fmt_trial_completion(o, v.trial),
+                             str(v.summary.n),
                              fmt_mean_std(v.summary, 3), fmt_ci(v.summary, 3), fmt(v.summary.max, 3),
                              fmt_mean_std(per_frame, 4)])
         b += [_Heading("Velocity", 3),
-              _table(["trial", "n", "mean +- std m/s", "95% CI m/s", "max m/s", "mean +- std m/frame"], vel_rows)]
+              _table(["trial", "completion", "n", "mean +- std m/s", "95% CI m/s", "max m/s", "mean +- std m/frame"],
+                     vel_rows)]
         b += [f for f in figures if f.scenario == s]
     notes = stats.notes()
     if notes:

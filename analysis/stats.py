@@ -2,18 +2,19 @@
 
 What is computed, per scenario (``compute_stats``):
 
-- **Tracking error** (eq. 5.14, percent of sqrt(U V)) for KLT and KF:
-  *per node* -- over the trials that have that node (trials may have different node counts;
-  ``n`` says how many contributed); *overall* -- each trial's mean error over its nodes is one
-  sample, summarised over the trials (the trial is the independent unit, so the CI is a CI of the
-  trial-mean error). Summaries hold n, mean, std (ddof = 1), min, max and a two-sided 95 %
-  Student-t confidence interval of the mean: mean +- t(0.975, n - 1) * std / sqrt(n).
-  With one sample there is no std and no CI: the fields are None and the note says so.
-- **KF over KLT improvement**: differences d = e_KLT - e_KF over matched (trial, node) pairs
-  (positive = KF better). Both a paired t-test and a Wilcoxon signed-rank test (two-sided) are
-  computed; the **Wilcoxon test is the reported one** (``reported_test``), because node errors
-  are skewed and bounded below by 0, so normality of d is not assumed. Caveat (stated in the
-  reports): pairs from the same trial are not independent, so the p-values are optimistic.
+- **Tracking error** (eq. 5.14, percent of sqrt(U V)) for KLT and KF, over the nodes each run
+  REACHED (nodes a stopped run never got to are "not reached": counted, never scored):
+  *per node* -- over the trials that reached that node (``n`` says how many); *overall* -- each
+  trial's mean error over its reached nodes is one sample, summarised over the trials (the trial
+  is the independent unit). Errors cannot be negative, so their 95 % interval is the Student-t
+  interval on the log scale (the CI of the geometric mean, always > 0; ``ci_method``). With
+  fewer than 5 samples the samples themselves are kept (``values``) and shown beside the CI.
+- **KF over KLT** with the TRIAL as the unit (:mod:`analysis.inference`): d_j = KLT mean - KF
+  mean of trial j (positive = KF better); paired t-test over the trials (**reported**: with 3-5
+  trials the exact Wilcoxon signed-rank test, listed alongside, cannot go below 2 / 2^n), the mean
+  difference with its t-CI, the effect size d_z with its exact noncentral-t CI, and a
+  within-trial permutation test (node labels flipped within trials) for the sharper question
+  "do KF and KLT differ on these runs".
 - **Plan repeatability**: the shape-aware plans (cell-centroid nodes) of all trials compared
   exactly with the first trial's (same node count and bit-identical coordinates).
 - **Trajectory repeatability**: for each later trial, the cross-track deviation of every sample
@@ -32,7 +33,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from enum import StrEnum
 from typing import Any
 
@@ -40,6 +41,13 @@ import numpy as np
 import pandas as pd
 from scipy import stats as sps
 
+from analysis.inference import (
+    CONFIDENCE,
+    SHOW_VALUES_BELOW,
+    paired_trial_tests,
+    positive_interval,
+    within_trial_permutation,
+)
 from analysis.tables import (
     AnalysisTables,
     FramesCol,
@@ -55,11 +63,8 @@ from analysis.tables import (
 from sanav_replay.errors import BadInputError
 from sanav_replay.metrics import distance_to_polyline_m
 
-CONFIDENCE = 0.95
-"""Two-sided confidence level of every CI here (the field names say CI95)."""
-
-REPORTED_TEST = "wilcoxon"
-"""The paired test whose p-value is reported: Wilcoxon signed-rank (the t-test is kept alongside)."""
+REPORTED_TEST = "t"
+"""The paired test whose p-value is reported: paired t over trials (exact Wilcoxon alongside)."""
 
 
 class Statistic(StrEnum):
@@ -98,20 +103,27 @@ class Summary:
     ci95_low: float | None = None
     ci95_high: float | None = None
     note: str = ""
+    ci_method: str = ""
+    """How the CI was made: 't' (mean +- t s / sqrt n) or 'log-t' (geometric mean, positive data)."""
+    values: tuple[float, ...] = ()
+    """The samples themselves when n < 5 (reports show them beside the interval)."""
 
     def get(self, stat: Statistic | str) -> float | int | None:
         value: float | int | None = getattr(self, Statistic(stat).value)
         return value
 
     def to_dict(self) -> dict[str, Any]:
-        return {f.name: getattr(self, f.name) for f in fields(self)}
+        d = {f.name: getattr(self, f.name) for f in fields(self)}
+        d["values"] = list(self.values)
+        return d
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> Summary:
         return cls(
             n=int(data["n"]),
             **{s.value: _num(data.get(s.value)) for s in Statistic if s is not Statistic.N},
-            note=str(data.get("note", "")),
+            note=str(data.get("note", "")), ci_method=str(data.get("ci_method", "")),
+            values=tuple(float(v) for v in data.get("values", ())),
         )
 
     def merge(self, other: Summary, *, ci: bool = True) -> Summary:
@@ -149,18 +161,29 @@ def _from_moments(n: int, mean: float, std: float | None, lo: float, hi: float, 
     return Summary(n=n, mean=mean, std=std, min=lo, max=hi, ci95_low=mean - half, ci95_high=mean + half)
 
 
-def summarize(values: Iterable[float] | np.ndarray, *, ci: bool = True, unit: str = "sample") -> Summary:
+def summarize(values: Iterable[float] | np.ndarray, *, ci: bool = True, unit: str = "sample",
+              positive: bool = False) -> Summary:
     """Summarise samples; NaN samples are dropped (and not counted in n).
 
     ``unit`` names the sample in notes ('trial', 'frame', ...). ``ci=False`` leaves the CI None
-    (for autocorrelated samples where a CI of the mean would mislead).
+    (for autocorrelated samples where a CI of the mean would mislead). ``positive``: the quantity
+    cannot be negative (an error): the CI is the log-scale t-interval of the geometric mean
+    (``analysis.inference.positive_interval``), falling back to the t-interval clipped at 0 when a
+    sample is 0. Fewer than ``SHOW_VALUES_BELOW`` samples are kept in ``values``.
     """
     x = np.asarray(list(values) if not isinstance(values, np.ndarray) else values, dtype=float).reshape(-1)
     x = x[np.isfinite(x)]
     if x.size == 0:
         return Summary(n=0, note=f"no {unit}s with a value")
     std = float(np.std(x, ddof=1)) if x.size > 1 else None
-    return _from_moments(int(x.size), float(np.mean(x)), std, float(x.min()), float(x.max()), ci=ci, unit=unit)
+    out = _from_moments(int(x.size), float(np.mean(x)), std, float(x.min()), float(x.max()), ci=ci, unit=unit)
+    kept = tuple(float(v) for v in x) if x.size < SHOW_VALUES_BELOW else ()
+    if positive and out.ci95_low is not None and out.ci95_high is not None:
+        log_ci = positive_interval(x, CONFIDENCE)
+        if log_ci is not None:
+            return replace(out, ci95_low=log_ci[0], ci95_high=log_ci[1], ci_method="log-t", values=kept)
+        return replace(out, ci95_low=max(0.0, out.ci95_low), ci_method="t, clipped at 0", values=kept)
+    return replace(out, ci_method="t" if out.ci95_low is not None else "", values=kept)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -174,28 +197,35 @@ class ErrorStat:
     scenario: str
     tracker: str
     node: int | None
-    """0-based node index; None for the overall row (samples = per-trial mean over nodes)."""
+    """0-based node index; None for the overall row (samples = per-trial mean over reached nodes)."""
     summary: Summary
+    not_reached: int = 0
+    """Trials whose plan has the node but that stopped before it (overall: such (trial, node) pairs)."""
 
     def to_dict(self) -> dict[str, Any]:
         return {"scenario": self.scenario, "tracker": self.tracker, "node": self.node,
-                "summary": self.summary.to_dict()}
+                "summary": self.summary.to_dict(), "not_reached": self.not_reached}
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> ErrorStat:
         return cls(str(d["scenario"]), str(d["tracker"]), None if d["node"] is None else int(d["node"]),
-                   Summary.from_dict(d["summary"]))
+                   Summary.from_dict(d["summary"]), int(d.get("not_reached", 0)))
 
 
 @dataclass(frozen=True)
 class PairedComparison:
-    """KF against KLT over matched (trial, node) pairs of one scenario; d = e_KLT - e_KF, percent.
+    """KF against KLT with the trial as the unit; d_j = KLT mean - KF mean of trial j, percent points.
 
-    ``improvement`` summarises d (positive mean = KF better) with its 95 % t-CI.
-    ``relative_improvement_pct`` = 100 * mean(d) / mean(e_KLT). Tests are two-sided.
+    Trial means are over the nodes the trial reached. ``improvement`` summarises d over the
+    trials (positive mean = KF better) with its 95 % t-CI and, for n < 5, the trials' values.
+    ``relative_improvement_pct`` = 100 * mean(d) / mean(KLT trial means). Tests are two-sided:
+    ``t_*`` paired t over trials, ``wilcoxon_*`` exact signed-rank over trials, ``effect_dz*``
+    the standardised mean difference with its exact CI, ``permutation_pvalue`` the within-trial
+    (node-label) permutation test. ``n_pairs`` counts the (trial, node) pairs behind the means.
     """
 
     scenario: str
+    n_trials: int
     n_pairs: int
     klt_mean_pct: float | None
     kf_mean_pct: float | None
@@ -205,6 +235,15 @@ class PairedComparison:
     t_pvalue: float | None
     wilcoxon_statistic: float | None
     wilcoxon_pvalue: float | None
+    effect_dz: float | None = None
+    effect_dz_ci95_low: float | None = None
+    effect_dz_ci95_high: float | None = None
+    permutation_pvalue: float | None = None
+    trials: tuple[int, ...] = ()
+    """Trials in the comparison, ascending."""
+    klt_trial_means: tuple[float, ...] = ()
+    """Per trial (order of ``trials``): KLT mean error over the nodes reached, percent."""
+    kf_trial_means: tuple[float, ...] = ()
     reported_test: str = REPORTED_TEST
     note: str = ""
 
@@ -215,17 +254,25 @@ class PairedComparison:
     def to_dict(self) -> dict[str, Any]:
         d = {f.name: getattr(self, f.name) for f in fields(self)}
         d["improvement"] = self.improvement.to_dict()
+        for k in ("trials", "klt_trial_means", "kf_trial_means"):
+            d[k] = list(d[k])
         return d
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> PairedComparison:
         return cls(
-            scenario=str(d["scenario"]), n_pairs=int(d["n_pairs"]),
+            scenario=str(d["scenario"]), n_trials=int(d.get("n_trials", 0)), n_pairs=int(d["n_pairs"]),
             klt_mean_pct=_num(d["klt_mean_pct"]), kf_mean_pct=_num(d["kf_mean_pct"]),
             improvement=Summary.from_dict(d["improvement"]),
             relative_improvement_pct=_num(d["relative_improvement_pct"]),
             t_statistic=_num(d["t_statistic"]), t_pvalue=_num(d["t_pvalue"]),
             wilcoxon_statistic=_num(d["wilcoxon_statistic"]), wilcoxon_pvalue=_num(d["wilcoxon_pvalue"]),
+            effect_dz=_num(d.get("effect_dz")), effect_dz_ci95_low=_num(d.get("effect_dz_ci95_low")),
+            effect_dz_ci95_high=_num(d.get("effect_dz_ci95_high")),
+            permutation_pvalue=_num(d.get("permutation_pvalue")),
+            trials=tuple(int(t) for t in d.get("trials", ())),
+            klt_trial_means=tuple(float(v) for v in d.get("klt_trial_means", ())),
+            kf_trial_means=tuple(float(v) for v in d.get("kf_trial_means", ())),
             reported_test=str(d.get("reported_test", REPORTED_TEST)), note=str(d.get("note", "")),
         )
 
@@ -315,6 +362,28 @@ class VelocityStat:
 
 
 @dataclass(frozen=True)
+class TrialCompletion:
+    """How far one trial got: shape-aware path nodes reached of its total, and whether it ended at the goal."""
+
+    trial: int
+    nodes_reached: int
+    nodes_total: int
+    reached_goal: bool
+
+    @property
+    def text(self) -> str:
+        """e.g. 'goal, 12/12 nodes' or 'stopped, 7/12 nodes'."""
+        return f"{'goal' if self.reached_goal else 'stopped'}, {self.nodes_reached}/{self.nodes_total} nodes"
+
+    def to_dict(self) -> dict[str, Any]:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> TrialCompletion:
+        return cls(int(d["trial"]), int(d["nodes_reached"]), int(d["nodes_total"]), bool(d["reached_goal"]))
+
+
+@dataclass(frozen=True)
 class ScenarioOverview:
     """Trials of a scenario and how many reached the goal (None when the runs table lacks it)."""
 
@@ -323,21 +392,32 @@ class ScenarioOverview:
     map_size_m: tuple[float, float]
     n_reached_goal: int | None = None
     notes: tuple[str, ...] = ()
+    completion: tuple[TrialCompletion, ...] = ()
+    """How far each trial got, in trial order (empty when the runs table lacks the columns)."""
 
     @property
     def n_trials(self) -> int:
         return len(self.trials)
 
+    def completion_of(self, trial: int) -> TrialCompletion | None:
+        return next((c for c in self.completion if c.trial == trial), None)
+
+    @property
+    def nodes_not_reached(self) -> int:
+        return sum(c.nodes_total - c.nodes_reached for c in self.completion)
+
     def to_dict(self) -> dict[str, Any]:
         return {"scenario": self.scenario, "trials": list(self.trials), "map_size_m": list(self.map_size_m),
-                "n_reached_goal": self.n_reached_goal, "notes": list(self.notes)}
+                "n_reached_goal": self.n_reached_goal, "notes": list(self.notes),
+                "completion": [c.to_dict() for c in self.completion]}
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> ScenarioOverview:
         u, v = d["map_size_m"]
         return cls(str(d["scenario"]), tuple(int(t) for t in d["trials"]), (float(u), float(v)),
                    None if d.get("n_reached_goal") is None else int(d["n_reached_goal"]),
-                   tuple(str(n) for n in d.get("notes", ())))
+                   tuple(str(n) for n in d.get("notes", ())),
+                   tuple(TrialCompletion.from_dict(c) for c in d.get("completion", ())))
 
 
 @dataclass(frozen=True)
@@ -469,7 +549,8 @@ class AnalysisStats:
     def to_frames(self) -> dict[str, pd.DataFrame]:
         """The statistics as flat tables (one per result kind) for CSV / Parquet / printing."""
         def summ(s: Summary) -> dict[str, Any]:
-            return {st.value: s.get(st) for st in Statistic} | {"note": s.note}
+            return ({st.value: s.get(st) for st in Statistic}
+                    | {"ci_method": s.ci_method, "values": ",".join(f"{v:.6g}" for v in s.values), "note": s.note})
 
         def frame(rows: list[dict[str, Any]], int_cols: Sequence[str] = ()) -> pd.DataFrame:
             df = pd.DataFrame(rows)
@@ -486,10 +567,13 @@ class AnalysisStats:
             "overview": frame([{"scenario": o.scenario, "n_trials": o.n_trials,
                                 "trials": ",".join(map(str, o.trials)),
                                 "map_u_m": o.map_size_m[0], "map_v_m": o.map_size_m[1],
-                                "n_reached_goal": o.n_reached_goal, "notes": "; ".join(o.notes)}
+                                "n_reached_goal": o.n_reached_goal,
+                                "completion": "; ".join(f"trial {c.trial}: {c.text}" for c in o.completion),
+                                "nodes_not_reached": o.nodes_not_reached, "notes": "; ".join(o.notes)}
                                for o in self.overview], ["n_reached_goal"]),
             "error_stats": frame([{"scenario": e.scenario, "tracker": e.tracker,
-                                   "scope": "overall" if e.node is None else "node", "node": e.node}
+                                   "scope": "overall" if e.node is None else "node", "node": e.node,
+                                   "not_reached": e.not_reached}
                                   | summ(e.summary) for e in self.errors], ["node", "n"]),
             "paired_tests": frame([{"scenario": p.scenario, "n_pairs": p.n_pairs,
                                     "klt_mean_pct": p.klt_mean_pct, "kf_mean_pct": p.kf_mean_pct,
@@ -497,10 +581,15 @@ class AnalysisStats:
                                     "improvement_std_pct": p.improvement.std,
                                     "improvement_ci95_low_pct": p.improvement.ci95_low,
                                     "improvement_ci95_high_pct": p.improvement.ci95_high,
+                                    "trial_differences_pct": ",".join(f"{v:.4g}" for v in p.improvement.values),
+                                    "n_trials": p.n_trials,
                                     "relative_improvement_pct": p.relative_improvement_pct,
                                     "t_statistic": p.t_statistic, "t_pvalue": p.t_pvalue,
                                     "wilcoxon_statistic": p.wilcoxon_statistic,
                                     "wilcoxon_pvalue": p.wilcoxon_pvalue,
+                                    "effect_dz": p.effect_dz, "effect_dz_ci95_low": p.effect_dz_ci95_low,
+                                    "effect_dz_ci95_high": p.effect_dz_ci95_high,
+                                    "permutation_pvalue": p.permutation_pvalue,
                                     "reported_test": p.reported_test, "reported_pvalue": p.reported_pvalue,
                                     "note": p.note} for p in self.paired]),
             "plan_repeatability": frame([{"scenario": q.scenario, "n_trials": q.n_trials,
@@ -523,57 +612,77 @@ class AnalysisStats:
 # computations
 
 
-def error_stats(node_errors: pd.DataFrame, scenario: str) -> tuple[ErrorStat, ...]:
-    """Per-node and overall error summaries of one scenario, KLT then KF (nodes ascending)."""
+def _reached_rows(node_errors: pd.DataFrame, scenario: str) -> pd.DataFrame:
+    """The scenario's node errors at reached nodes (tables without the column count every node)."""
     ne = validate_table(node_errors, TableName.NODE_ERRORS)
     ne = ne[ne[NodeErrorsCol.SCENARIO] == scenario]
+    if NodeErrorsCol.REACHED.value in ne.columns:
+        ne = ne[ne[NodeErrorsCol.REACHED]]
+    return ne
+
+
+def error_stats(node_errors: pd.DataFrame, scenario: str) -> tuple[ErrorStat, ...]:
+    """Per-node and overall error summaries of one scenario, KLT then KF (nodes ascending).
+
+    Only reached nodes count; the per-node n is the number of trials that reached the node.
+    """
+    every = validate_table(node_errors, TableName.NODE_ERRORS)
+    every = every[every[NodeErrorsCol.SCENARIO] == scenario]
+    missed = (every[~every[NodeErrorsCol.REACHED]] if NodeErrorsCol.REACHED.value in every.columns
+              else every.iloc[:0])
+    ne = _reached_rows(node_errors, scenario)
     out: list[ErrorStat] = []
     for tracker in Tracker:
         rows = ne[ne[NodeErrorsCol.TRACKER] == tracker.value]
-        for node, grp in rows.groupby(NodeErrorsCol.NODE.value, sort=True):
-            out.append(ErrorStat(scenario, tracker.value, int(node),  # type: ignore[call-overload]
-                                 summarize(grp[NodeErrorsCol.ERROR_PCT], unit="trial")))
-        # overall: one sample per trial = that trial's mean over its nodes
+        miss = missed[missed[NodeErrorsCol.TRACKER] == tracker.value]
+        miss_by_node = miss.groupby(NodeErrorsCol.NODE.value).size()
+        for node in sorted(set(rows[NodeErrorsCol.NODE]) | set(miss[NodeErrorsCol.NODE])):
+            grp = rows[rows[NodeErrorsCol.NODE] == node]
+            out.append(ErrorStat(scenario, tracker.value, int(node),
+                                 summarize(grp[NodeErrorsCol.ERROR_PCT], unit="trial", positive=True),
+                                 int(miss_by_node.get(node, 0))))
+        # overall: one sample per trial = that trial's mean over its reached nodes
         trial_means = rows.groupby(NodeErrorsCol.TRIAL.value, sort=True)[NodeErrorsCol.ERROR_PCT.value].mean()
-        out.append(ErrorStat(scenario, tracker.value, None, summarize(trial_means.to_numpy(), unit="trial")))
+        out.append(ErrorStat(scenario, tracker.value, None,
+                             summarize(trial_means.to_numpy(), unit="trial", positive=True), len(miss)))
     return tuple(out)
 
 
-def paired_comparison(node_errors: pd.DataFrame, scenario: str) -> PairedComparison:
-    """KF against KLT over the scenario's (trial, node) pairs that have both errors (see module doc)."""
-    ne = validate_table(node_errors, TableName.NODE_ERRORS)
-    ne = ne[ne[NodeErrorsCol.SCENARIO] == scenario]
+def trial_pairs(node_errors: pd.DataFrame, scenario: str) -> pd.DataFrame:
+    """(trial, node) rows with both trackers' errors at reached nodes: columns run_id, trial,
+    node, error_pct_klt, error_pct_kf."""
+    ne = _reached_rows(node_errors, scenario)
     keys = [NodeErrorsCol.RUN_ID.value, NodeErrorsCol.TRIAL.value, NodeErrorsCol.NODE.value]
     klt = ne[ne[NodeErrorsCol.TRACKER] == Tracker.KLT.value][[*keys, NodeErrorsCol.ERROR_PCT.value]]
     kf = ne[ne[NodeErrorsCol.TRACKER] == Tracker.KF.value][[*keys, NodeErrorsCol.ERROR_PCT.value]]
-    pairs = klt.merge(kf, on=keys, suffixes=("_klt", "_kf")).dropna()
-    e_klt = pairs["error_pct_klt"].to_numpy(dtype=float)
-    e_kf = pairs["error_pct_kf"].to_numpy(dtype=float)
-    d = e_klt - e_kf
-    n = int(d.size)
-    notes: list[str] = []
-    t_stat = t_p = w_stat = w_p = None
-    if n < 2:
-        notes.append(f"{n} matched (trial, node) pair(s): no paired test")
-    else:
-        if np.all(d == d[0]):
-            notes.append("all differences equal: the t statistic is undefined")
-        else:
-            t = sps.ttest_rel(e_klt, e_kf)
-            t_stat, t_p = _num(t.statistic), _num(t.pvalue)
-        if np.all(d == 0.0):
-            notes.append("all differences zero: no Wilcoxon test")
-        else:
-            w = sps.wilcoxon(e_klt, e_kf, zero_method="wilcox", alternative="two-sided")
-            w_stat, w_p = _num(w.statistic), _num(w.pvalue)
-    klt_mean = _num(e_klt.mean()) if n else None
-    improvement = summarize(d, unit="pair")
+    return klt.merge(kf, on=keys, suffixes=("_klt", "_kf")).dropna()
+
+
+def paired_comparison(node_errors: pd.DataFrame, scenario: str) -> PairedComparison:
+    """KF against KLT with one paired sample per trial (see the module doc and the class doc)."""
+    pairs = trial_pairs(node_errors, scenario)
+    by_trial = pairs.groupby(NodeErrorsCol.TRIAL.value, sort=True)
+    means = by_trial[["error_pct_klt", "error_pct_kf"]].mean()
+    trials = tuple(int(t) for t in means.index)
+    tests = paired_trial_tests(means["error_pct_klt"].to_numpy(), means["error_pct_kf"].to_numpy())
+    d_nodes = [(g["error_pct_klt"] - g["error_pct_kf"]).to_numpy(dtype=float) for _, g in by_trial]
+    perm = within_trial_permutation(d_nodes) if len(pairs) else None
+    improvement = summarize(np.asarray(tests.d), unit="trial")
+    klt_mean = _num(means["error_pct_klt"].mean()) if len(means) else None
     rel = (None if klt_mean is None or klt_mean == 0.0 or improvement.mean is None
            else 100.0 * improvement.mean / klt_mean)
+    lo, hi = tests.effect_dz_ci if tests.effect_dz_ci is not None else (None, None)
     return PairedComparison(
-        scenario=scenario, n_pairs=n, klt_mean_pct=klt_mean, kf_mean_pct=_num(e_kf.mean()) if n else None,
-        improvement=improvement, relative_improvement_pct=rel, t_statistic=t_stat, t_pvalue=t_p,
-        wilcoxon_statistic=w_stat, wilcoxon_pvalue=w_p, note="; ".join(notes),
+        scenario=scenario, n_trials=tests.n, n_pairs=len(pairs), klt_mean_pct=klt_mean,
+        kf_mean_pct=_num(means["error_pct_kf"].mean()) if len(means) else None,
+        improvement=replace(improvement, values=tests.d if tests.n < SHOW_VALUES_BELOW else ()),
+        relative_improvement_pct=rel,
+        t_statistic=_num(tests.t_statistic), t_pvalue=_num(tests.t_pvalue),
+        wilcoxon_statistic=_num(tests.wilcoxon_statistic), wilcoxon_pvalue=_num(tests.wilcoxon_pvalue),
+        effect_dz=_num(tests.effect_dz), effect_dz_ci95_low=_num(lo), effect_dz_ci95_high=_num(hi),
+        permutation_pvalue=_num(perm), trials=trials,
+        klt_trial_means=tuple(float(v) for v in means["error_pct_klt"]),
+        kf_trial_means=tuple(float(v) for v in means["error_pct_kf"]), note=tests.note,
     )
 
 
@@ -662,7 +771,19 @@ def _overview(tables: AnalysisTables, scenario: str) -> ScenarioOverview:
     no_errors = [t for t in trials if t not in set(ne[NodeErrorsCol.TRIAL])]
     if no_errors:
         notes.append(f"trials {', '.join(map(str, no_errors))} have no node errors")
-    return ScenarioOverview(scenario, trials, tables.map_size_m(scenario), reached, tuple(notes))
+    completion: list[TrialCompletion] = []
+    if {RunsCol.NODES_REACHED.value, RunsCol.NODES_TOTAL.value} <= set(runs.columns):
+        for row in runs.sort_values(RunsCol.TRIAL.value).itertuples(index=False):
+            r = row._asdict()
+            completion.append(TrialCompletion(int(r[RunsCol.TRIAL.value]), int(r[RunsCol.NODES_REACHED.value]),
+                                              int(r[RunsCol.NODES_TOTAL.value]),
+                                              bool(r.get(RunsCol.REACHED_GOAL.value, False))))
+        partial = [c for c in completion if c.nodes_reached < c.nodes_total]
+        if partial:
+            notes.append("nodes not reached (not scored): " + ", ".join(
+                f"trial {c.trial}: {c.nodes_total - c.nodes_reached} of {c.nodes_total}" for c in partial))
+    return ScenarioOverview(scenario, trials, tables.map_size_m(scenario), reached, tuple(notes),
+                            tuple(completion))
 
 
 def compute_stats(tables: AnalysisTables) -> AnalysisStats:

@@ -80,6 +80,7 @@ class NodeErrorsCol(StrEnum):
     TRACK_Y_M = "track_y_m"
     ERROR_PCT = "error_pct"
     ERROR_M = "error_m"
+    REACHED = "reached"
 
 
 class FramesCol(StrEnum):
@@ -127,6 +128,8 @@ class RunsCol(StrEnum):
     REACHED_GOAL = "reached_goal"
     N_FRAMES = "n_frames"
     DURATION_S = "duration_s"
+    NODES_REACHED = "nodes_reached"
+    NODES_TOTAL = "nodes_total"
 
 
 @dataclass(frozen=True)
@@ -185,6 +188,9 @@ SCHEMAS: Mapping[TableName, TableSchema] = {
             _c(NodeErrorsCol.ERROR_PCT, "float",
                "eq. 5.14: 100 * ||p_path - p_track|| / sqrt(U * V), percent", nullable=True),
             _c(NodeErrorsCol.ERROR_M, "float", "||p_path - p_track||, m", nullable=True),
+            _c(NodeErrorsCol.REACHED, "bool",
+               "the run got as far as the node; errors of nodes not reached are NaN (never scored)",
+               required=False),
         ),
         row="run x node x tracker",
     ),
@@ -241,6 +247,8 @@ SCHEMAS: Mapping[TableName, TableSchema] = {
             _c(RunsCol.REACHED_GOAL, "bool", "the run ended at the goal", required=False),
             _c(RunsCol.N_FRAMES, "int", "number of camera frames", required=False),
             _c(RunsCol.DURATION_S, "float", "run duration, s", required=False),
+            _c(RunsCol.NODES_REACHED, "int", "shape-aware path nodes the run got as far as", required=False),
+            _c(RunsCol.NODES_TOTAL, "int", "nodes of the run's shape-aware path", required=False),
         ),
         row="run",
     ),

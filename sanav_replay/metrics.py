@@ -204,3 +204,43 @@ def distance_to_polyline_m(points_xy_m: np.ndarray, polyline_xy_m: np.ndarray, *
         diff = ap - t[..., None] * ab[None, :, :]
         out[s:s + chunk] = np.sqrt(np.min(np.einsum("nmj,nmj->nm", diff, diff), axis=1))
     return out
+
+
+REACH_TOLERANCE_M = 0.15
+"""A node counts as reached when the run's progress along the node polyline comes within this
+of it (m): half the source's 0.30 m robot body."""
+
+
+def nodes_reached(nodes_xy_m: ArrayLike, executed_xy_m: ArrayLike, *, reached_goal: bool,
+                  tolerance_m: float = REACH_TOLERANCE_M) -> int:
+    """How many leading path nodes a run got as far as (nodes 0 .. k-1 reached, the rest not).
+
+    A run that reached the goal reached every node. Otherwise every finite sample of the
+    executed trajectory (ground truth when known, else the KF track) is projected onto the
+    node polyline; the run's progress is the largest arc length of those projections that
+    lie within ``2 * tolerance_m`` of the polyline, and node i is reached iff its arc length
+    s_i <= progress + tolerance_m. Nodes not reached are never scored (no error, not counted).
+    """
+    nodes = _xy(nodes_xy_m, "nodes_xy_m")
+    if reached_goal or len(nodes) == 0:
+        return len(nodes)
+    track = _xy(executed_xy_m, "executed_xy_m")
+    track = track[np.all(np.isfinite(track), axis=1)]
+    if len(track) == 0:
+        return 0
+    s_nodes = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(nodes, axis=0).T))])
+    if len(nodes) == 1:
+        near = np.hypot(*(track - nodes[0]).T).min() <= tolerance_m
+        return int(near)
+    a, ab = nodes[:-1], np.diff(nodes, axis=0)
+    ab2 = np.einsum("ij,ij->i", ab, ab)
+    safe = np.where(ab2 > 0.0, ab2, 1.0)
+    ap = track[:, None, :] - a[None, :, :]                                        # (T, M-1, 2)
+    t = np.clip(np.einsum("tmj,mj->tm", ap, ab) / safe, 0.0, 1.0) * (ab2 > 0.0)
+    dist = np.hypot(*np.moveaxis(ap - t[..., None] * ab[None, :, :], -1, 0))      # (T, M-1)
+    arc = s_nodes[:-1][None, :] + t * np.sqrt(ab2)[None, :]
+    close = dist <= 2.0 * tolerance_m
+    if not close.any():
+        return 0
+    progress = float(arc[close].max())
+    return int(np.sum(s_nodes <= progress + tolerance_m))

@@ -152,12 +152,20 @@ def _damage_text(status: Any) -> str:
 
 @dataclass(frozen=True)
 class NodeErrors:
-    """Eq. 5.14 per shape-aware path node, % of sqrt(U*V)."""
+    """Eq. 5.14 per shape-aware path node the run reached, % of sqrt(U*V).
+
+    The tuples hold the reached nodes 0 .. len - 1 only; ``nodes_total - len(kf_pct)`` nodes
+    were not reached and are not scored."""
 
     klt_pct: tuple[float, ...]
     kf_pct: tuple[float, ...]
     klt_truth_rmse_m: float
     kf_truth_rmse_m: float
+    nodes_total: int = 0
+
+    @property
+    def nodes_reached(self) -> int:
+        return len(self.kf_pct)
 
 
 @dataclass(frozen=True)
@@ -216,6 +224,7 @@ class _Collector:
         self.plans: dict[str, np.ndarray] = {}
         self.no_path_reason = ""
         self.events: list[str] = []
+        self.reached_goal = False
 
     def add(self, i: int, step: StepResult) -> None:
         self.stamps[i] = step.stamp_ns
@@ -237,6 +246,7 @@ class _Collector:
                 if step.planning.smoothed is not None:
                     self.plans["smoothed"] = np.asarray(step.planning.smoothed.xy_m, dtype=float)
         self.events.extend(f"{step.frame_index}: {e.kind}: {e.text}" for e in step.events)
+        self.reached_goal |= any(e.kind == t.EVENT_GOAL_REACHED for e in step.events)
 
 
 def replay_log(
@@ -322,7 +332,8 @@ def replay_log(
     nodes = collector.plans.get("shape_aware")
     if nodes is not None and len(nodes):
         truth = run.truth[idx, :2] if run.truth is not None else None
-        node_errors = _node_errors(nodes, collector.klt, collector.kf, truth, run.task.map_size_m)
+        node_errors = _node_errors(nodes, collector.klt, collector.kf, truth, run.task.map_size_m,
+                                   reached_goal=collector.reached_goal)
     n = len(selected)
     timing = {
         "load_s": t_load - t0,
@@ -343,14 +354,17 @@ def replay_log(
 
 
 def _node_errors(nodes: np.ndarray, klt: np.ndarray, kf: np.ndarray, truth: np.ndarray | None,
-                 map_size_m: tuple[float, float]) -> NodeErrors:
-    klt_pct = metrics.node_errors_pct(nodes, klt, map_size_m)
-    kf_pct = metrics.node_errors_pct(nodes, kf, map_size_m)
+                 map_size_m: tuple[float, float], *, reached_goal: bool) -> NodeErrors:
+    """Errors at the nodes the run got as far as (nodes not reached are never scored)."""
+    k = metrics.nodes_reached(nodes, truth if truth is not None else kf, reached_goal=reached_goal)
+    klt_pct = metrics.node_errors_pct(nodes[:k], klt, map_size_m)
+    kf_pct = metrics.node_errors_pct(nodes[:k], kf, map_size_m)
     klt_rmse = kf_rmse = float("nan")
     if truth is not None:
         klt_rmse = metrics.rmse_m(klt, truth)
         kf_rmse = metrics.rmse_m(kf, truth)
-    return NodeErrors(tuple(float(v) for v in klt_pct), tuple(float(v) for v in kf_pct), klt_rmse, kf_rmse)
+    return NodeErrors(tuple(float(v) for v in klt_pct), tuple(float(v) for v in kf_pct), klt_rmse, kf_rmse,
+                      nodes_total=len(nodes))
 
 
 def _log_recorded_static(sink: Any, run: RecordedRun) -> None:

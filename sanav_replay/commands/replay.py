@@ -85,6 +85,7 @@ def summary_table(reports: list[Any], failures: list[tuple[Any, Any]] | None = N
         ne = r.node_errors
         rows.append([
             log_name(r.log), str(r.frames), r.state,
+            f"{ne.nodes_reached}/{ne.nodes_total}" if ne else "-",
             f"{obst.recorded_count}/{obst.replayed_count} {_fmt(obst.mean_iou, 3)}" if obst else "-",
             "yes" if r.plans_identical else "no",
             _fmt(max((p.hausdorff_m for p in r.plans if math.isfinite(p.hausdorff_m)), default=float("nan"))),
@@ -94,12 +95,12 @@ def summary_table(reports: list[Any], failures: list[tuple[Any, Any]] | None = N
             f"{_fmt(float(sum(ne.kf_pct) / len(ne.kf_pct)), 2)}/{_fmt(max(ne.kf_pct), 2)}" if ne and ne.kf_pct else "-",
             _fmt(r.timing.get("frames_per_s"), 0),
         ])
-    headers = ["log", "frames", "state", "obstacles rec/rep IoU", "plans same", "Hausdorff m",
+    headers = ["log", "frames", "state", "nodes reached", "obstacles rec/rep IoU", "plans same", "Hausdorff m",
                "wheels max|d| rad/s", "KF rms d m", "KLT err % mean/max", "KF err % mean/max", "frames/s"]
     if failures:
         headers.append("error")
         rows = [[*row, ""] for row in rows]
-        rows += [[log_name(p), "-", "FAILED", *["-"] * 8, str(e)] for p, e in failures]
+        rows += [[log_name(p), "-", "FAILED", *["-"] * 9, str(e)] for p, e in failures]
     return format_text_table(headers, rows)
 
 

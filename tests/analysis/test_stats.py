@@ -94,13 +94,34 @@ def stats(synthetic: Synthetic) -> AnalysisStats:
     return compute_stats(synthetic.tables)
 
 
+def _log_t(values: list[float], t975: float) -> tuple[float, float]:
+    """By hand: the 95 % CI of the geometric mean, exp(mean(log x) +- t s_log / sqrt(n))."""
+    lx = np.log(values)
+    half = t975 * lx.std(ddof=1) / math.sqrt(len(values))
+    return math.exp(lx.mean() - half), math.exp(lx.mean() + half)
+
+
 def test_per_node_error_case1(stats: AnalysisStats) -> None:
     klt = stats.error("case1", "klt", 0).summary  # trials: 30, 31, 32
     assert (klt.n, klt.mean, klt.std, klt.min, klt.max) == (3, 31.0, 1.0, 30.0, 32.0)
-    assert klt.ci95_low == approx(31.0 - T975_DF2 / math.sqrt(3))
+    # errors cannot be negative: the interval is on the log scale, and n < 5 keeps the values
+    assert (klt.ci95_low, klt.ci95_high) == pytest.approx(_log_t([30, 31, 32], T975_DF2), rel=1e-12)
+    assert klt.ci_method == "log-t" and klt.values == (30.0, 31.0, 32.0)
     kf = stats.error("case1", "kf", 4).summary  # 6 + 4 % 3 + 2 (t - 1): 7, 9, 11
     assert (kf.n, kf.mean, kf.std) == (3, 9.0, 2.0)
-    assert kf.ci95_high == approx(9.0 + T975_DF2 * 2.0 / math.sqrt(3))
+    assert kf.ci95_high == approx(_log_t([7, 9, 11], T975_DF2)[1])
+
+
+def test_error_intervals_stay_positive_where_the_t_interval_would_not() -> None:
+    values = [0.05, 0.4, 1.2]  # a skewed, small error: the t-interval of the mean goes below 0
+    t_low = float(np.mean(values)) - T975_DF2 * float(np.std(values, ddof=1)) / math.sqrt(3)
+    assert t_low < 0
+    s = summarize(values, positive=True, unit="trial")
+    assert s.ci95_low is not None and s.ci95_high is not None
+    assert 0 < s.ci95_low < min(values) and s.ci95_high > max(values)
+    zero = summarize([0.0, 0.4, 1.2], positive=True)  # no log scale at 0: clipped t-interval
+    assert zero.ci95_low == 0.0 and zero.ci_method == "t, clipped at 0"
+    assert summarize(np.arange(1.0, 7.0), positive=True).values == ()  # n >= 5: no values listed
 
 
 def test_overall_error_is_over_trial_means(stats: AnalysisStats) -> None:
@@ -113,7 +134,7 @@ def test_unequal_node_counts_per_node_n(stats: AnalysisStats) -> None:
     node9 = stats.error("case2", "klt", 9).summary  # only trials 1, 2: 39.5, 41.5
     assert (node9.n, node9.mean) == (2, 40.5)
     assert node9.std == approx(math.sqrt(2.0))
-    assert node9.ci95_low == approx(40.5 - T975_DF1 * math.sqrt(2.0) / math.sqrt(2.0))
+    assert node9.ci95_low == approx(_log_t([39.5, 41.5], T975_DF1)[0])
     assert stats.error("case2", "klt", 8).summary.n == 3
     # overall: trial means 37.25, 39.25 and (trial 3, nodes 0..8) 41.0
     s = stats.error("case2", "klt").summary
@@ -137,24 +158,30 @@ def test_one_trial_scenario_has_no_ci_and_says_so(stats: AnalysisStats) -> None:
 
 
 def test_paired_comparison_case1_by_hand(stats: AnalysisStats) -> None:
+    """The trial is the unit: one difference per trial, d_t = mean_n (24 + n - n % 3 - (t - 1))."""
     p = stats.paired_for("case1")
-    d = np.array([24 + n - n % 3 - (t - 1) for t in (1, 2, 3) for n in range(10)], dtype=float)
-    assert p.n_pairs == 30
+    d = np.array([np.mean([24 + n - n % 3 - (t - 1) for n in range(10)]) for t in (1, 2, 3)])
+    assert d == pytest.approx([27.6, 26.6, 25.6])
+    assert p.n_trials == 3 and p.n_pairs == 30 and p.trials == (1, 2, 3)
     assert p.klt_mean_pct == approx(35.5) and p.kf_mean_pct == approx(8.9)
-    assert p.improvement.mean == approx(26.6)
+    assert p.improvement.mean == approx(26.6) and p.improvement.values == pytest.approx(tuple(d))
     assert p.relative_improvement_pct == approx(100 * 26.6 / 35.5)
-    t_by_hand = d.mean() / (d.std(ddof=1) / math.sqrt(d.size))
+    t_by_hand = d.mean() / (d.std(ddof=1) / math.sqrt(3))
     assert p.t_statistic == pytest.approx(t_by_hand, rel=1e-9)
+    assert p.effect_dz == pytest.approx(d.mean() / d.std(ddof=1), rel=1e-9)
+    assert p.effect_dz_ci95_low is not None and p.effect_dz_ci95_low < p.effect_dz < (p.effect_dz_ci95_high or 0)
     assert p.wilcoxon_statistic == 0.0  # every difference is positive: no negative ranks
-    assert p.wilcoxon_pvalue is not None and p.wilcoxon_pvalue < 1e-4
-    assert p.reported_test == "wilcoxon" and p.reported_pvalue == p.wilcoxon_pvalue
+    assert p.wilcoxon_pvalue == pytest.approx(0.25)  # exact, 3 trials: the smallest possible p
+    assert p.reported_test == "t" and p.reported_pvalue == p.t_pvalue
+    # within-trial label flips: 30 positive node differences, Monte Carlo floor 1 / (B + 1)
+    assert p.permutation_pvalue is not None and p.permutation_pvalue < 1e-3
 
 
 def test_paired_comparison_with_one_pair_reports_no_test(synthetic: Synthetic) -> None:
     ne = synthetic.tables.node_errors
     one = ne[(ne[NodeErrorsCol.SCENARIO] == "widegap") & (ne[NodeErrorsCol.NODE] == 0)]
     p = paired_comparison(one, "widegap")
-    assert p.n_pairs == 1 and p.t_pvalue is None and p.wilcoxon_pvalue is None
+    assert p.n_pairs == 1 and p.n_trials == 1 and p.t_pvalue is None and p.wilcoxon_pvalue is None
     assert "no paired test" in p.note
 
 
@@ -212,7 +239,7 @@ def test_velocity_by_hand() -> None:
 
 def test_json_round_trip(stats: AnalysisStats) -> None:
     text = stats.to_json()
-    assert "NaN" not in text and json.loads(text)["reported_test"] == "wilcoxon"
+    assert "NaN" not in text and json.loads(text)["reported_test"] == "t"
     assert AnalysisStats.from_json(text) == stats
     assert Summary.from_dict(stats.errors[0].summary.to_dict()) == stats.errors[0].summary
     with pytest.raises(BadInputError, match="not valid"):
