@@ -206,9 +206,12 @@ def distance_to_polyline_m(points_xy_m: np.ndarray, polyline_xy_m: np.ndarray, *
     return out
 
 
-REACH_TOLERANCE_M = 0.15
+REACH_TOLERANCE_M = 0.05
 """A node counts as reached when the run's progress along the node polyline comes within this
-of it (m): half the source's 0.30 m robot body."""
+of it (m)."""
+
+ON_PATH_M = 0.30
+"""Trajectory samples farther than this from the node polyline (m) do not count as progress."""
 
 
 def nodes_reached(nodes_xy_m: ArrayLike, executed_xy_m: ArrayLike, *, reached_goal: bool,
@@ -216,10 +219,10 @@ def nodes_reached(nodes_xy_m: ArrayLike, executed_xy_m: ArrayLike, *, reached_go
     """How many leading path nodes a run got as far as (nodes 0 .. k-1 reached, the rest not).
 
     A run that reached the goal reached every node. Otherwise every finite sample of the
-    executed trajectory (ground truth when known, else the KF track) is projected onto the
-    node polyline; the run's progress is the largest arc length of those projections that
-    lie within ``2 * tolerance_m`` of the polyline, and node i is reached iff its arc length
-    s_i <= progress + tolerance_m. Nodes not reached are never scored (no error, not counted).
+    executed trajectory (ground truth when known, else the KF track) is projected onto its
+    NEAREST segment of the node polyline; the run's progress is the largest arc length of
+    those projections within ``ON_PATH_M`` of the polyline, and node i is reached iff its arc
+    length s_i <= progress + tolerance_m. Nodes not reached are never scored.
     """
     nodes = _xy(nodes_xy_m, "nodes_xy_m")
     if reached_goal or len(nodes) == 0:
@@ -239,8 +242,10 @@ def nodes_reached(nodes_xy_m: ArrayLike, executed_xy_m: ArrayLike, *, reached_go
     t = np.clip(np.einsum("tmj,mj->tm", ap, ab) / safe, 0.0, 1.0) * (ab2 > 0.0)
     dist = np.hypot(*np.moveaxis(ap - t[..., None] * ab[None, :, :], -1, 0))      # (T, M-1)
     arc = s_nodes[:-1][None, :] + t * np.sqrt(ab2)[None, :]
-    close = dist <= 2.0 * tolerance_m
+    nearest = np.argmin(dist, axis=1)
+    rows = np.arange(len(track))
+    close = dist[rows, nearest] <= ON_PATH_M
     if not close.any():
         return 0
-    progress = float(arc[close].max())
+    progress = float(arc[rows, nearest][close].max())
     return int(np.sum(s_nodes <= progress + tolerance_m))

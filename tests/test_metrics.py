@@ -93,3 +93,25 @@ def test_distance_to_polyline() -> None:
     assert metrics.distance_to_polyline_m(pts[:1], line[:1]) == pytest.approx([math.hypot(0.5, 0.2)])
     with pytest.raises(BadInputError, match="empty polyline"):
         metrics.distance_to_polyline_m(pts, np.zeros((0, 2)))
+
+
+LINE = np.column_stack([np.linspace(0.0, 2.0, 11), np.zeros(11)])  # nodes every 0.2 m along x
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.floats(0.0, 2.0), st.floats(-0.2, 0.2))
+def test_nodes_reached_is_the_prefix_up_to_the_stop(stop_x: float, offset_y: float) -> None:
+    track = np.column_stack([np.linspace(0.0, stop_x, 50), np.full(50, offset_y)])
+    k = metrics.nodes_reached(LINE, track, reached_goal=False)
+    assert k == int(np.sum(LINE[:, 0] <= stop_x + metrics.REACH_TOLERANCE_M))
+    assert metrics.nodes_reached(LINE, track, reached_goal=True) == len(LINE)
+
+
+def test_nodes_reached_ignores_later_segments_nearby_and_off_path_samples() -> None:
+    # a U-turn path: out along y = 0, back along y = 0.25; the robot stops half-way out
+    nodes = np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0], [2.0, 0.25], [1.0, 0.25], [0.0, 0.25]])
+    track = np.column_stack([np.linspace(0.0, 1.1, 30), np.zeros(30)])
+    assert metrics.nodes_reached(nodes, track, reached_goal=False) == 2  # not the return leg's nodes
+    far = np.array([[5.0, 5.0], [np.nan, np.nan]])
+    assert metrics.nodes_reached(nodes, far, reached_goal=False) == 0
+    assert metrics.nodes_reached(nodes[:1], track, reached_goal=False) == 1
