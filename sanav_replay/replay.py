@@ -154,18 +154,20 @@ def _damage_text(status: Any) -> str:
 class NodeErrors:
     """Eq. 5.14 per shape-aware path node the run reached, % of sqrt(U*V).
 
-    The tuples hold the reached nodes 0 .. len - 1 only; ``nodes_total - len(kf_pct)`` nodes
-    were not reached and are not scored."""
+    The tuples hold the scored nodes ``first_node`` .. ``nodes_reached - 1`` only: nodes the run
+    did not reach are not scored (and a window replay starts at the first node not passed
+    before its start)."""
 
     klt_pct: tuple[float, ...]
     kf_pct: tuple[float, ...]
     klt_truth_rmse_m: float
     kf_truth_rmse_m: float
     nodes_total: int = 0
+    first_node: int = 0
 
     @property
     def nodes_reached(self) -> int:
-        return len(self.kf_pct)
+        return self.first_node + len(self.kf_pct)
 
 
 @dataclass(frozen=True)
@@ -189,6 +191,9 @@ class ReplayReport:
     complete_log: bool
     damage: str
     timing: dict[str, float] = field(default_factory=dict)
+    seeded_frames: int = 0
+    """Frames before ``--from`` run through the pipeline (not compared) so that the window starts
+    from the recorded obstacles, plan and tracker state; 0 with ``replan`` or without a window."""
 
     def to_dict(self, *, with_timing: bool = True) -> dict[str, Any]:
         data = asdict(self)
@@ -233,6 +238,10 @@ class _Collector:
         if step.track.klt_xy_m is not None:
             self.klt[i] = step.track.klt_xy_m
         self.kf[i] = step.track.kf_xy_m
+        self.seed(step)
+
+    def seed(self, step: StepResult) -> None:
+        """What a frame before the window contributes: obstacles, plans, events (no series)."""
         if step.obstacles is not None and self.obstacles is None:
             self.obstacles = step.floor_obstacles
         if step.planning is not None and not self.plans and not self.no_path_reason:
@@ -258,8 +267,17 @@ def replay_log(
     rrd_path: str | Path | None = None,
     realtime: bool = False,
     on_frame: Callable[[int, int], None] | None = None,
+    replan: bool = False,
 ) -> ReplayReport:
-    """Replay one log; ``from_s``/``to_s`` are seconds from the log's first frame."""
+    """Replay one log; ``from_s``/``to_s`` are seconds from the log's first frame.
+
+    A window (``from_s``) starts from the state the run had at ``from_s``: the frames before it
+    go through the pipeline first (not compared, not logged), so the obstacles, the plan, the
+    follower's progress and the tracker (features, filters) are the recorded ones at T (the
+    pipeline is deterministic; with ``overrides`` they are the overridden run's state at T).
+    ``replan=True`` starts a fresh pipeline at ``from_s`` instead: it senses and plans from the
+    pose at T, so plans and wheel commands differ from the recording by design.
+    """
     t0 = time.perf_counter()
     run = load_log(path)
     base_config = run.config
@@ -283,6 +301,10 @@ def replay_log(
             sink.log_truth_obstacles(run.obstacles_truth)
         _log_recorded_static(sink, run)
     collector = _Collector(len(selected))
+    seed_frames = [] if replan or lo is None else list(range(selected[0]))  # the frames before T
+    for i in seed_frames:
+        collector.seed(pipeline.step(gray_from_jpeg(run.frames[i].data), run.frames[i].stamp_ns))
+    t_seeded = time.perf_counter()
     decode_s = 0.0
     step_s = 0.0
     rerun_s = 0.0
@@ -332,11 +354,15 @@ def replay_log(
     nodes = collector.plans.get("shape_aware")
     if nodes is not None and len(nodes):
         truth = run.truth[idx, :2] if run.truth is not None else None
+        # a window scores the nodes it passes: those reached by its end but not before it
+        before = run.truth[:selected[0], :2] if run.truth is not None else run.kf_xy_m[:selected[0]]
+        first = metrics.nodes_reached(nodes, before, reached_goal=False) if selected[0] > 0 else 0
         node_errors = _node_errors(nodes, collector.klt, collector.kf, truth, run.task.map_size_m,
-                                   reached_goal=collector.reached_goal)
+                                   reached_goal=collector.reached_goal, first_node=first)
     n = len(selected)
     timing = {
         "load_s": t_load - t0,
+        "seed_s": t_seeded - t_load,
         "decode_s": decode_s,
         "pipeline_s": step_s,
         "rerun_s": rerun_s,
@@ -349,22 +375,24 @@ def replay_log(
         no_path_reason=collector.no_path_reason, events=tuple(collector.events), overrides=tuple(overrides),
         obstacles=obstacles_cmp, plans=plans, series=series, node_errors=node_errors,
         replayed_plans={k: v.round(9).tolist() for k, v in collector.plans.items() if k != "smoothed"},
-        complete_log=run.complete, damage=run.damage, timing=timing,
+        complete_log=run.complete, damage=run.damage, timing=timing, seeded_frames=len(seed_frames),
     )
 
 
 def _node_errors(nodes: np.ndarray, klt: np.ndarray, kf: np.ndarray, truth: np.ndarray | None,
-                 map_size_m: tuple[float, float], *, reached_goal: bool) -> NodeErrors:
-    """Errors at the nodes the run got as far as (nodes not reached are never scored)."""
+                 map_size_m: tuple[float, float], *, reached_goal: bool, first_node: int = 0) -> NodeErrors:
+    """Errors at the nodes ``first_node`` .. the last the run got as far as (nodes not reached
+    are never scored; a window starts at the first node it has not passed before T)."""
     k = metrics.nodes_reached(nodes, truth if truth is not None else kf, reached_goal=reached_goal)
-    klt_pct = metrics.node_errors_pct(nodes[:k], klt, map_size_m)
-    kf_pct = metrics.node_errors_pct(nodes[:k], kf, map_size_m)
+    k = max(k, first_node)
+    klt_pct = metrics.node_errors_pct(nodes[first_node:k], klt, map_size_m)
+    kf_pct = metrics.node_errors_pct(nodes[first_node:k], kf, map_size_m)
     klt_rmse = kf_rmse = float("nan")
     if truth is not None:
         klt_rmse = metrics.rmse_m(klt, truth)
         kf_rmse = metrics.rmse_m(kf, truth)
     return NodeErrors(tuple(float(v) for v in klt_pct), tuple(float(v) for v in kf_pct), klt_rmse, kf_rmse,
-                      nodes_total=len(nodes))
+                      nodes_total=len(nodes), first_node=first_node)
 
 
 def _log_recorded_static(sink: Any, run: RecordedRun) -> None:

@@ -20,7 +20,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="NAME=VALUE",
                         help="override a recorded parameter, e.g. detection.threshold=180 (repeatable)")
     parser.add_argument("--from", dest="from_s", type=float, default=None, metavar="T",
-                        help="start at T seconds after the first frame")
+                        help="compare from T seconds after the first frame on, starting from the run's recorded "
+                             "state at T (the frames before T are run first, not compared)")
+    parser.add_argument("--replan", action="store_true",
+                        help="with --from: start a fresh pipeline at T instead (senses and plans from the pose at T, "
+                             "so plans and wheel commands differ from the recording)")
     parser.add_argument("--to", dest="to_s", type=float, default=None, metavar="T",
                         help="stop at T seconds after the first frame")
     parser.add_argument("--realtime", action="store_true", help="pace frames at their recorded rate")
@@ -85,7 +89,8 @@ def summary_table(reports: list[Any], failures: list[tuple[Any, Any]] | None = N
         ne = r.node_errors
         rows.append([
             log_name(r.log), str(r.frames), r.state,
-            f"{ne.nodes_reached}/{ne.nodes_total}" if ne else "-",
+            (f"{ne.first_node}-{ne.nodes_reached - 1}/{ne.nodes_total}" if ne.first_node
+             else f"{ne.nodes_reached}/{ne.nodes_total}") if ne else "-",
             f"{obst.recorded_count}/{obst.replayed_count} {_fmt(obst.mean_iou, 3)}" if obst else "-",
             "yes" if r.plans_identical else "no",
             _fmt(max((p.hausdorff_m for p in r.plans if math.isfinite(p.hausdorff_m)), default=float("nan"))),
@@ -113,7 +118,7 @@ def run(args: argparse.Namespace) -> int:
     PipelineConfig().with_overrides(args.overrides)  # validate names and types before any work
     logs = find_logs(args.logs)
     kwargs = {"overrides": tuple(args.overrides), "from_s": args.from_s, "to_s": args.to_s,
-              "realtime": args.realtime}
+              "realtime": args.realtime, "replan": args.replan}
     rrds = rrd_paths(logs, args.rrd)
     for rrd in rrds:  # before any replay runs
         if rrd is not None:
