@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from analysis.figures import MapGeometry
+from analysis.figures import BlockedGap, MapGeometry
 from analysis.tables import (
     AnalysisTables,
     FramesCol,
@@ -27,7 +27,8 @@ from analysis.tables import (
     make_table,
 )
 from sanav_replay import metrics
-from sanav_replay.log.topics import EVENT_GOAL_REACHED
+from sanav_replay.log.topics import EVENT_GOAL_REACHED, EVENT_NO_PATH
+from sanav_replay.planning.shape_aware import compute_gaps
 from sanav_replay.replay import RecordedRun, load_log
 
 
@@ -109,15 +110,43 @@ def tables_from_run(run: RecordedRun) -> AnalysisTables:
         RunsCol.REACHED_GOAL: [reached_goal], RunsCol.N_FRAMES: [len(run.frames)],
         RunsCol.DURATION_S: [float(stamps_s[-1]) if len(stamps_s) else 0.0],
         RunsCol.NODES_REACHED: [n_reached], RunsCol.NODES_TOTAL: [0 if nodes is None else len(nodes)],
+        RunsCol.NO_PATH_REASON: [no_path_reason(run)],
     })
     return AnalysisTables(node_errors=node_errors, frames=frames, paths=paths, headings=headings, runs=runs)
 
 
+def no_path_reason(run: RecordedRun) -> str:
+    """The planner's no-path reason as the run recorded it ('' when it found a path)."""
+    return next((e.text for e in run.events if e.kind == EVENT_NO_PATH), "")
+
+
+def start_xy_m(run: RecordedRun) -> tuple[float, float] | None:
+    """Where the robot started: the first true position, else the first tracked one."""
+    for xy in (run.truth[:, :2] if run.truth is not None else None, run.kf_xy_m):
+        if xy is not None:
+            ok = np.flatnonzero(np.all(np.isfinite(xy), axis=1))
+            if len(ok):
+                return float(xy[ok[0], 0]), float(xy[ok[0], 1])
+    return None
+
+
+def blocked_gaps(run: RecordedRun) -> tuple[BlockedGap, ...]:
+    """The planner's gap report on the obstacles the run detected: the gaps too narrow to pass."""
+    if run.obstacles is None:
+        return ()
+    gaps, _ = compute_gaps(run.obstacles, run.task.map_size_m, run.config.robot, run.config.planner)
+    return tuple(BlockedGap(tuple(map(float, g.points_m[0])), tuple(map(float, g.points_m[1])),  # type: ignore[arg-type]
+                            float(g.width_m), g.describe()) for g in gaps if not g.passable)
+
+
 def tables_from_log(path: str | Path) -> tuple[AnalysisTables, MapGeometry]:
-    """Tables of one log plus its map geometry (obstacles as recorded, truth when present)."""
+    """Tables of one log plus its map geometry: obstacles (truth when present, else as detected),
+    the task's goal, the start, and for a run without a path the gaps that block it."""
     run = load_log(path)
     obstacles = run.obstacles_truth or run.obstacles or ()
-    geometry = MapGeometry(run.task.map_size_m, tuple(o.corners_m() for o in obstacles))
+    geometry = MapGeometry(run.task.map_size_m, tuple(o.corners_m() for o in obstacles),
+                           goal_xy_m=run.task.goal_xy_m, start_xy_m=start_xy_m(run),
+                           blocked_gaps=blocked_gaps(run) if no_path_reason(run) else ())
     return tables_from_run(run), geometry
 
 

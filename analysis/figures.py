@@ -43,7 +43,20 @@ TRACKER_STYLE = {
     Tracker.KF: {"color": "#1f77b4", "marker": "s", "label": "Kalman filter (KF)"},
 }
 TRIAL_COLORS = ("#1b9e77", "#d95f02", "#7570b3", "#e7298a", "#66a61e", "#e6ab02", "#a6761d", "#666666")
+TRIAL_DASHES: tuple[object, ...] = ("-", (0, (6, 3)), (0, (1, 2)), (0, (6, 2, 1, 2)), (0, (3, 3)))
+TRIAL_MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*")
 ERROR_AXIS_LABEL = "error (% of $\\sqrt{U\\,V}$, eq. 5.14)"
+
+
+@dataclass(frozen=True)
+class BlockedGap:
+    """A gap too narrow for the robot, from the planner's gap report: closest points (floor m)."""
+
+    a_xy_m: tuple[float, float]
+    b_xy_m: tuple[float, float]
+    width_m: float
+    label: str
+    """e.g. '0.21 m between obstacles 1 and 2'."""
 
 
 @dataclass(frozen=True)
@@ -54,6 +67,12 @@ class MapGeometry:
     """(U, V): map length along x and breadth along y, m."""
     obstacle_corners_m: tuple[np.ndarray, ...] = ()
     """Each obstacle's corners, an array of shape (4, 2) (e.g. ``Obstacle.corners_m()``)."""
+    goal_xy_m: tuple[float, float] | None = None
+    """The task's goal (drawn there, not at the last plan node: that is a cell centroid)."""
+    start_xy_m: tuple[float, float] | None = None
+    """Where the robot started (truth, else the first tracked position)."""
+    blocked_gaps: tuple[BlockedGap, ...] = ()
+    """Gaps the planner reported closed (drawn when there is no path)."""
 
     def __post_init__(self) -> None:
         u, v = self.map_size_m
@@ -186,6 +205,19 @@ def fig_paths_on_map(paths: pd.DataFrame, geometry: MapGeometry, out_path: Path 
     The plans drawn are the first trial's; a later trial whose shape-aware plan differs gets
     its own dashed line. Equal aspect, axes in metres.
     """
+    u, v = geometry.map_size_m
+    fig = _new_figure(8.6, 8.0 * v / u + 1.9)
+    ax = fig.subplots()
+    draw_paths_on_map(ax, paths, geometry, scenario=scenario, show_truth=show_truth)
+    handles, labels = ax.get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", fontsize=8, ncols=3, frameon=False)
+    return _save(fig, out_path)
+
+
+def draw_paths_on_map(ax: Axes, paths: pd.DataFrame, geometry: MapGeometry, *, scenario: str,
+                      show_truth: bool = False) -> Axes:
+    """The map of :func:`fig_paths_on_map` on ``ax``: line labels name what each line is
+    ('goal', 'start', 'executed (KF), trial N', 'gap too narrow for the robot')."""
     rows = _rows_of(paths, TableName.PATHS, scenario)
 
     def xy(kind: PathKind, trial: int) -> np.ndarray:
@@ -193,8 +225,6 @@ def fig_paths_on_map(paths: pd.DataFrame, geometry: MapGeometry, out_path: Path 
         return p.sort_values(PathsCol.SEQ.value)[[PathsCol.X_M.value, PathsCol.Y_M.value]].to_numpy(float)
 
     u, v = geometry.map_size_m
-    fig = _new_figure(8.6, 8.0 * v / u + 1.9)
-    ax = fig.subplots()
     ax.add_patch(Rectangle((0, 0), u, v, facecolor="#f7f7f7", edgecolor="black", linewidth=1.5, zorder=0))
     for i, corners in enumerate(geometry.obstacle_corners_m):
         ax.add_patch(Polygon(np.asarray(corners), closed=True, facecolor="0.45", edgecolor="0.2",
@@ -215,25 +245,71 @@ def fig_paths_on_map(paths: pd.DataFrame, geometry: MapGeometry, out_path: Path 
                        label=f"shape-aware plan (trial {t}, differs)", zorder=4)
     for i, t in enumerate(trials):
         color = TRIAL_COLORS[i % len(TRIAL_COLORS)]
-        _plot_path(ax, xy(PathKind.EXECUTED_KF, t), color=color, linewidth=1.2,
+        executed = xy(PathKind.EXECUTED_KF, t)
+        # trials usually overlap within millimetres: each gets its own dash pattern and marker,
+        # markers staggered along the path so they do not sit on one another
+        every = max(1, len(executed) // 12)
+        _plot_path(ax, executed, color=color, linewidth=1.4, linestyle=TRIAL_DASHES[i % len(TRIAL_DASHES)],
+                   marker=TRIAL_MARKERS[i % len(TRIAL_MARKERS)], markersize=6, markerfacecolor="none",
+                   markevery=(min(len(executed) - 1, i * every // max(len(trials), 1)), every) if len(executed) else None,
                    label=f"executed (KF), trial {t}", zorder=5)
         if show_truth:
             _plot_path(ax, xy(PathKind.TRUTH, t), color=color, linewidth=0.8, linestyle=":",
                        label=f"ground truth, trial {t}", zorder=5)
     ref = plan if len(plan) else astar
-    if len(ref):
-        ax.plot(*ref[0], marker="^", markersize=11, color="black", linestyle="none", label="start", zorder=6)
-        ax.plot(*ref[-1], marker="*", markersize=15, color="gold", markeredgecolor="black",
+    start = geometry.start_xy_m if geometry.start_xy_m is not None else (tuple(ref[0]) if len(ref) else None)
+    goal = geometry.goal_xy_m if geometry.goal_xy_m is not None else (tuple(ref[-1]) if len(ref) else None)
+    if start is not None:
+        ax.plot(*start, marker="^", markersize=11, color="black", linestyle="none", label="start", zorder=6)
+    if goal is not None:
+        ax.plot(*goal, marker="*", markersize=15, color="gold", markeredgecolor="black",
                 linestyle="none", label="goal", zorder=6)
+    for k, g in enumerate(geometry.blocked_gaps):
+        (xa, ya), (xb, yb) = g.a_xy_m, g.b_xy_m
+        ax.plot([xa, xb], [ya, yb], color="red", linewidth=3.0, solid_capstyle="butt", zorder=7,
+                label="gap too narrow for the robot" if k == 0 else "_nolegend_")
+        ax.annotate(f"{g.width_m:.2f} m", ((xa + xb) / 2, (ya + yb) / 2), xytext=(6, 6),
+                    textcoords="offset points", fontsize=9, color="red", fontweight="bold", zorder=8,
+                    bbox={"facecolor": "white", "edgecolor": "red", "alpha": 0.85, "pad": 1.5})
     ax.set_xlim(-0.05, u + 0.05)
     ax.set_ylim(-0.05, v + 0.05)
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.grid(True, alpha=0.25)
-    handles, labels = ax.get_legend_handles_labels()
-    fig.legend(handles, labels, loc="outside lower center", fontsize=8, ncols=3, frameon=False)
-    ax.set_title(f"{scenario}: plans and executed paths on the {u:g} x {v:g} m map", fontsize=12)
+    ax.set_title(f"{scenario}: " + ("no path: obstacles, start, goal and the blocking gaps"
+                                    if geometry.blocked_gaps and not len(plan) else "plans and executed paths")
+                 + f" on the {u:g} x {v:g} m map", fontsize=12)
+    return ax
+
+
+def fig_trial_deviation(paths: pd.DataFrame, out_path: Path | str, *, scenario: str) -> Path:
+    """How far each later trial's executed (KF) path runs from the first trial's, mm, along the
+    path (0 = start, 1 = end): the differences the map cannot show at its scale."""
+    from sanav_replay.metrics import distance_to_polyline_m
+
+    rows = _rows_of(paths, TableName.PATHS, scenario)
+    ex = rows[rows[PathsCol.KIND] == PathKind.EXECUTED_KF.value]
+    tracks = {int(t): g.sort_values(PathsCol.SEQ.value)[[PathsCol.X_M.value, PathsCol.Y_M.value]].to_numpy(float)
+              for t, g in ex.groupby(PathsCol.TRIAL.value, sort=True)}
+    trials = sorted(tracks)
+    if len(trials) < 2:
+        raise BadInputError(f"{scenario}: {len(trials)} executed path(s): nothing to compare")
+    ref = trials[0]
+    fig = _new_figure(8.0, 3.4)
+    ax = fig.subplots()
+    for i, t in enumerate(trials[1:], start=1):
+        d_mm = 1000.0 * distance_to_polyline_m(tracks[t], tracks[ref])
+        along = np.linspace(0.0, 1.0, len(d_mm))
+        ax.plot(along, d_mm, color=TRIAL_COLORS[i % len(TRIAL_COLORS)],
+                linestyle=TRIAL_DASHES[i % len(TRIAL_DASHES)], linewidth=1.5,
+                label=f"trial {t} vs trial {ref}: mean {d_mm.mean():.1f}, max {d_mm.max():.1f} mm")
+    ax.set_xlabel("fraction of the executed path (0 = start, 1 = end)")
+    ax.set_ylabel("cross-track distance (mm)")
+    ax.set_ylim(bottom=0.0)
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="upper left", fontsize=8)
+    ax.set_title(f"{scenario}: executed paths against trial {ref}'s", fontsize=12)
     return _save(fig, out_path)
 
 
@@ -327,6 +403,14 @@ def render_figures(tables: AnalysisTables, out_dir: Path | str, *,
                 fig_paths_on_map(tables.paths, geometry, out / f"{scenario}_paths.png", scenario=scenario),
                 f"{scenario}: A* and shape-aware plans and the executed (KF) paths of every trial{note}.",
                 scenario))
+            executed = tables.paths[(tables.paths[PathsCol.SCENARIO] == scenario)
+                                    & (tables.paths[PathsCol.KIND] == PathKind.EXECUTED_KF.value)]
+            if executed[PathsCol.TRIAL].nunique() >= 2:
+                figs.append(FigureFile(
+                    f"{scenario}_trial_deviation",
+                    fig_trial_deviation(tables.paths, out / f"{scenario}_trial_deviation.png", scenario=scenario),
+                    f"{scenario}: distance of each trial's executed path from the first trial's (mm).",
+                    scenario))
         if scenario in node_scen:
             figs.append(FigureFile(
                 f"{scenario}_error_vs_node",

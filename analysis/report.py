@@ -35,7 +35,7 @@ from analysis.stats import (
     VelocityUnit,
     heading_table,
 )
-from analysis.tables import AnalysisTables, Tracker
+from analysis.tables import AnalysisTables, RunsCol, Tracker
 from sanav_replay import __version__
 from sanav_replay.errors import BadInputError
 from sanav_replay.text_table import format_text_table
@@ -185,6 +185,7 @@ class _Figure:
     abs_path: Path
     caption: str
     scenario: str | None
+    name: str = ""
 
 
 @dataclass(frozen=True)
@@ -263,18 +264,35 @@ def _blocks(tables: AnalysisTables, stats: AnalysisStats, figures: Sequence[_Fig
         _Heading("Summary"),
         _table(SUMMARY_HEADERS, summary_rows(stats)),
     ]
-    b += [f for f in figures if f.scenario not in stats.scenarios]
+    # Table 5.1 is a text table below (its image, figures/headings.png, is too wide for the page)
+    b += [f for f in figures if f.scenario not in stats.scenarios and f.name != "headings"]
     wide = heading_table(tables.headings)
     if not wide.empty:
+        # one row per node, one column per scenario: fits the page however many nodes a path has
+        tall = wide.T
         b += [_Heading("Heading change per node (Table 5.1)", 3),
-              _table(["scenario", *wide.columns], [[str(i), *map(str, r)] for i, r in zip(
-                  wide.index, wide.to_numpy().tolist(), strict=True)])]
+              _table(["node", *map(str, tall.columns)],
+                     [[str(i).replace("Node ", ""), *map(str, r)] for i, r in zip(
+                         tall.index, tall.to_numpy().tolist(), strict=True)])]
     for o in stats.overview:
         s = o.scenario
         b += [_Heading(f"Scenario {s}"),
               _Para(f"Trials {', '.join(map(str, o.trials))} on a {o.map_size_m[0]:g} x {o.map_size_m[1]:g} m map"
                     + ("" if o.n_reached_goal is None else f"; {o.n_reached_goal} of {o.n_trials} reached the goal")
                     + "." + "".join(f" Note: {n}." for n in o.notes))]
+        reasons = _no_path_reasons(tables, s)
+        if reasons and len(reasons) == o.n_trials:
+            # nothing was planned or tracked along a path: say why and show the map, no empty tables
+            b += [_Heading("No path", 3),
+                  _Para("The planner found no feasible path for the robot"
+                        + (f" in every trial: {reasons[0]}." if len(set(reasons)) == 1
+                           else ": " + "; ".join(f"trial {t}: {r}" for t, r in zip(o.trials, reasons, strict=True)) + ".")
+                        + " The map below shows the obstacles, the start, the goal and the gaps the planner "
+                          "reports as too narrow (red, with their widths).")]
+            b += [f for f in figures if f.scenario == s and f.name == f"{s}_paths"]
+            continue
+        if reasons:
+            b.append(_Para(f"Note: {len(reasons)} of {o.n_trials} trials found no path: " + "; ".join(reasons) + "."))
         b += [_Heading("Error % per node (over the trials that reached the node)", 3),
               _table(NODE_HEADERS, _node_rows(stats.errors, s))]
         b += _paired_blocks(stats.paired_for(s), o)
@@ -313,6 +331,14 @@ def _blocks(tables: AnalysisTables, stats: AnalysisStats, figures: Sequence[_Fig
     return b
 
 
+def _no_path_reasons(tables: AnalysisTables, scenario: str) -> list[str]:
+    """The no-path reason of each trial of the scenario that had one (trial order)."""
+    runs = tables.runs[tables.runs[RunsCol.SCENARIO] == scenario].sort_values(RunsCol.TRIAL.value)
+    if RunsCol.NO_PATH_REASON.value not in runs.columns:
+        return []
+    return [str(r) for r in runs[RunsCol.NO_PATH_REASON.value] if str(r)]
+
+
 def _md_escape(text: str) -> str:
     return text.replace("|", "\\|")
 
@@ -338,8 +364,9 @@ def _to_markdown(blocks: Sequence[_Block]) -> str:
 
 _CSS = """
 body { font-family: system-ui, sans-serif; max-width: 1200px; margin: 2em auto; padding: 0 1em; color: #222; }
-table { border-collapse: collapse; margin: 0.5em 0 1em; font-size: 0.9em; }
-th, td { border: 1px solid #ccc; padding: 3px 8px; text-align: right; }
+table { border-collapse: collapse; margin: 0.5em 0 1em; font-size: 0.85em; max-width: 100%; }
+th, td { border: 1px solid #ccc; padding: 3px 6px; text-align: right; }
+th { white-space: normal; vertical-align: bottom; } td { white-space: nowrap; }
 th { background: #f0f0f0; } td:first-child, th:first-child { text-align: left; }
 figure { margin: 1em 0; } figure img { max-width: 100%; border: 1px solid #ddd; }
 figcaption { font-style: italic; color: #555; }
@@ -420,7 +447,7 @@ def write_report(out_dir: Path | str, tables: AnalysisTables, stats: AnalysisSta
         if src != dst:
             shutil.copyfile(src, dst)
         fig_paths.append(dst)
-        fig_blocks.append(_Figure(f"figures/{dst.name}", dst, f.caption, f.scenario))
+        fig_blocks.append(_Figure(f"figures/{dst.name}", dst, f.caption, f.scenario, f.name))
 
     blocks = _blocks(tables, stats, fig_blocks, links)
     md = out / "report.md"

@@ -130,6 +130,7 @@ class RunsCol(StrEnum):
     DURATION_S = "duration_s"
     NODES_REACHED = "nodes_reached"
     NODES_TOTAL = "nodes_total"
+    NO_PATH_REASON = "no_path_reason"
 
 
 @dataclass(frozen=True)
@@ -249,6 +250,8 @@ SCHEMAS: Mapping[TableName, TableSchema] = {
             _c(RunsCol.DURATION_S, "float", "run duration, s", required=False),
             _c(RunsCol.NODES_REACHED, "int", "shape-aware path nodes the run got as far as", required=False),
             _c(RunsCol.NODES_TOTAL, "int", "nodes of the run's shape-aware path", required=False),
+            _c(RunsCol.NO_PATH_REASON, "str", "why the planner found no path ('' when it found one)",
+               required=False),
         ),
         row="run",
     ),

@@ -142,8 +142,9 @@ class TrackerParams:
     """Side of the square crop around the predicted position searched by Viola-Jones."""
     vj_size_tolerance: float = 0.2
     """Window sides within +-this fraction of the expected one (from the calibration) are scanned."""
-    vj_full_frame_after_lost_frames: int = 1
-    """When lost for this many frames, search the whole frame instead of the predicted crop."""
+    vj_full_frame_after_lost_s: float = 0.0
+    """Search the whole frame instead of the predicted crop once the robot has been lost for
+    longer than this, s (0: from the second frame without a measurement on, at any frame rate)."""
     klt_max_corners: int = 40
     klt_quality_level: float = 0.01
     klt_min_distance_px: int = 3
@@ -155,8 +156,8 @@ class TrackerParams:
     """Forward-backward round-trip error above which a KLT point is dropped."""
     klt_min_points: int = 6
     """Re-detect with Viola-Jones when fewer KLT points survive."""
-    redetect_every_frames: int = 30
-    """Re-detect with Viola-Jones every N frames even when KLT is healthy."""
+    redetect_interval_s: float = 1.0
+    """Re-detect with Viola-Jones this long after the last detection even when KLT is healthy, s."""
     kalman_model: Literal["cv", "unicycle"] = "cv"
     """'cv' = constant velocity (KalmanFilter); 'unicycle' = prediction from wheel commands (EKF)."""
     kalman_process_noise: float = 0.05
@@ -205,8 +206,11 @@ class PipelineConfig:
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> PipelineConfig:
-        """Build from a (possibly partial) nested dict; unknown keys are an error."""
-        return _from_dict(cls, data, prefix="")
+        """Build from a (possibly partial) nested dict; unknown keys are an error.
+
+        Tracker settings that older logs stored per frame are converted (``LEGACY_TRACKER``).
+        """
+        return _from_dict(cls, _upgrade_legacy(data), prefix="")
 
     @classmethod
     def from_json(cls, text: str) -> PipelineConfig:
@@ -224,6 +228,34 @@ class PipelineConfig:
                 )
             cfg = _set_dotted(cfg, name.strip(), raw.strip())
         return cfg
+
+
+LEGACY_TRACKER: Mapping[str, str] = {
+    "redetect_every_frames": "redetect_interval_s",
+    "vj_full_frame_after_lost_frames": "vj_full_frame_after_lost_s",
+}
+"""Per-frame tracker settings of logs written before they were in seconds -> today's names."""
+
+
+def _upgrade_legacy(data: Mapping[str, Any]) -> Mapping[str, Any]:
+    """Convert per-frame tracker settings with the log's own frame rate (camera.fps_nominal):
+    every N frames -> N / fps s; full frame after N lost frames -> (N - 1) / fps s."""
+    tracker = data.get("tracker") if isinstance(data, Mapping) else None
+    if not isinstance(tracker, Mapping) or not any(k in tracker for k in LEGACY_TRACKER):
+        return data
+    camera = data.get("camera")
+    fps = _coerce(camera.get("fps_nominal", CameraParams.fps_nominal) if isinstance(camera, Mapping)
+                  else CameraParams.fps_nominal, float, "camera.fps_nominal")
+    if fps <= 0:
+        raise ConfigError(f"camera.fps_nominal={fps} must be positive to convert per-frame tracker settings")
+    new = {k: v for k, v in tracker.items() if k not in LEGACY_TRACKER}
+    if "redetect_every_frames" in tracker:
+        frames = _coerce(tracker["redetect_every_frames"], int, "tracker.redetect_every_frames")
+        new.setdefault("redetect_interval_s", frames / fps)
+    if "vj_full_frame_after_lost_frames" in tracker:
+        frames = _coerce(tracker["vj_full_frame_after_lost_frames"], int, "tracker.vj_full_frame_after_lost_frames")
+        new.setdefault("vj_full_frame_after_lost_s", max(0, frames - 1) / fps)
+    return {**data, "tracker": new}
 
 
 def parameter_names() -> list[str]:

@@ -49,3 +49,26 @@ def test_metadata_round_trip(threshold: int, margin: float, shape: bool) -> None
         [f"detection.threshold={threshold}", f"planner.margin_m={margin!r}", f"planner.shape_aware={shape}"])
     assert unflatten_config(flatten_config(cfg)) == cfg
     assert PipelineConfig.from_json(cfg.to_json()) == cfg
+
+
+@pytest.mark.parametrize("fps, every, lost, interval_s, lost_s", [
+    ("30.0", "30", "1", 1.0, 0.0),
+    ("10.0", "10", "1", 1.0, 0.0),
+    ("15.0", "45", "4", 3.0, 0.2),
+])
+def test_logs_with_per_frame_tracker_settings_still_read(fps: str, every: str, lost: str,
+                                                         interval_s: float, lost_s: float) -> None:
+    """Logs written before the tracker settings were in seconds store frame counts in sanav.config."""
+    flat = flatten_config(PipelineConfig())
+    for new in ("tracker.redetect_interval_s", "tracker.vj_full_frame_after_lost_s"):
+        del flat[new]
+    flat |= {"camera.fps_nominal": fps, "tracker.redetect_every_frames": every,
+             "tracker.vj_full_frame_after_lost_frames": lost}
+    cfg = unflatten_config(flat)
+    assert cfg.tracker.redetect_interval_s == pytest.approx(interval_s)
+    assert cfg.tracker.vj_full_frame_after_lost_s == pytest.approx(lost_s)
+    assert cfg.camera.fps_nominal == float(fps)
+    with pytest.raises(ConfigError, match="redetect_every_frames='x' is not a valid int"):
+        unflatten_config(flat | {"tracker.redetect_every_frames": "x"})
+    with pytest.raises(ConfigError, match="must be positive"):
+        unflatten_config(flat | {"camera.fps_nominal": "0"})

@@ -6,9 +6,9 @@ Per frame (``step``):
    filter and the unicycle EKF driven by the wheel commands sent on the previous step;
 2. KLT: forward-backward LK of the previous frame's marker features on a crop around the
    previous position; the measurement is the previous centre + median displacement;
-3. re-detect with the cascade when fewer than ``klt_min_points`` survive, every
-   ``redetect_every_frames`` frames, and every frame while lost (in a crop around the
-   prediction, the whole frame once lost for ``vj_full_frame_after_lost_frames``); a
+3. re-detect with the cascade when fewer than ``klt_min_points`` survive, ``redetect_interval_s``
+   after the last detection, and every frame while lost (in a crop around the prediction, the
+   whole frame once lost for longer than ``vj_full_frame_after_lost_s``); a
    detection's window centre replaces the KLT measurement and new features are selected;
 4. gate the measurement (Mahalanobis distance to the published filter's prediction at most
    ``kalman_gate_sigma``) and update both filters with it, in floor metres
@@ -38,6 +38,8 @@ from sanav_replay.tracking.training_data import MARKER_DISC_DIAMETER_M
 from sanav_replay.world import Pose2D
 
 _NAN2 = np.array([math.nan, math.nan])
+_STAMP_TOL_S = 1e-6
+"""Slack on time comparisons (frame stamps are integer ns; 1 s at 10 fps is 10 x 0.1 s)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -82,8 +84,9 @@ class RobotTracker:
         self._points = np.zeros((0, 2), dtype=np.float32)
         self._center_px: tuple[float, float] | None = None
         self._last_stamp_ns: int | None = None
-        self._since_detection = 0
-        self._lost_frames = 0
+        self._last_detection_ns: int | None = None
+        self._last_measured_ns: int | None = None
+        self._prev_stamp_ns: int | None = None
         self.history_cv: list[FilterStep] = []
         self.history_ekf: list[FilterStep] = []
 
@@ -113,6 +116,7 @@ class RobotTracker:
             raise ValueError(f"step expects a (H, W) uint8 gray frame, got {gray.shape} {gray.dtype}")
         p = self.params
         dt = 0.0 if self._last_stamp_ns is None else max(0.0, (int(stamp_ns) - self._last_stamp_ns) * 1e-9)
+        self._prev_stamp_ns = self._last_stamp_ns
         self._last_stamp_ns = int(stamp_ns)
         if self._cv is not None and self._ekf is not None:
             self._cv.predict(dt)
@@ -136,14 +140,19 @@ class RobotTracker:
                 if dt > 0.0:
                     a, b = self.calibration.floor_from_pixel([self._center_px, klt_px])
                     klt_velocity_m_s = (b - a) / dt
-        self._since_detection += 1
+        since_detection_s = (math.inf if self._last_detection_ns is None
+                             else (int(stamp_ns) - self._last_detection_ns) * 1e-9)
+        # lost for: from the last frame with a measurement to the previous frame (0: it had one)
+        lost_s = (0.0 if self._last_measured_ns is None or self._prev_stamp_ns is None
+                  else (self._prev_stamp_ns - self._last_measured_ns) * 1e-9)
+        crop_while_lost = lost_s <= p.vj_full_frame_after_lost_s + _STAMP_TOL_S
 
         # Viola-Jones when KLT is short of points, periodically, and while lost
         detection: Detection | None = None
         z_m: np.ndarray | None = None  # the measurement in floor metres (of meas_px below)
-        if klt_px is None or self._since_detection >= p.redetect_every_frames:
-            near = klt_px or (predicted_px if self._lost_frames < p.vj_full_frame_after_lost_frames else None)
-            if near is None and self._lost_frames < p.vj_full_frame_after_lost_frames:
+        if klt_px is None or since_detection_s >= p.redetect_interval_s - _STAMP_TOL_S:
+            near = klt_px or (predicted_px if crop_while_lost else None)
+            if near is None and crop_while_lost:
                 near = self._center_px
             ref = near or (gray.shape[1] / 2.0, gray.shape[0] / 2.0)
             for det in self.detector.detect(gray, self._marker_diameter_px(ref), center_px=near):
@@ -157,7 +166,7 @@ class RobotTracker:
         if detection is not None:
             meas_px, status = detection.center_px, "redetected"
             klt_points = select_features(gray, detection.bbox_px, p)
-            self._since_detection = 0
+            self._last_detection_ns = int(stamp_ns)
         elif klt_px is not None:
             z_try = self.calibration.floor_from_pixel(klt_px)[0]
             if self._gate_ok(z_try):
@@ -179,11 +188,10 @@ class RobotTracker:
                     self._ekf.update(z_m)
             self._points = klt_points
             self._center_px = meas_px
-            self._lost_frames = 0
+            self._last_measured_ns = int(stamp_ns)
         else:
             self._points = np.zeros((0, 2), dtype=np.float32)
             klt_points = self._points
-            self._lost_frames += 1
         self._prev_gray = gray.copy()
         return self._output(status, detection, klt_points, meas_px, z_m)
 

@@ -8,11 +8,16 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 import pytest
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
 from matplotlib.image import imread
+from matplotlib.lines import Line2D
 
 from analysis.figures import (
     DPI,
+    BlockedGap,
     MapGeometry,
+    draw_paths_on_map,
     fig_error_vs_node,
     fig_heading_table,
     fig_paths_on_map,
@@ -42,7 +47,8 @@ def ink_fraction(path: Path) -> float:
 def test_every_figure_is_rendered(rendered: Rendered) -> None:
     names = {f.name for f in rendered.figures}
     expected = {"error_summary", "headings"} | {
-        f"{s}_{kind}" for s in ("case1", "case2", "widegap") for kind in ("paths", "error_vs_node", "velocity")}
+        f"{s}_{kind}" for s in ("case1", "case2", "widegap") for kind in ("paths", "error_vs_node", "velocity")} | {
+        "case1_trial_deviation", "case2_trial_deviation"}  # widegap has one trial: nothing to compare
     assert names == expected
     for f in rendered.figures:
         assert f.path.is_file() and f.caption
@@ -86,3 +92,35 @@ def test_map_without_obstacles_still_draws(synthetic: Synthetic, tmp_path: Path)
     out = fig_paths_on_map(synthetic.tables.paths, MapGeometry((3.6, 2.4)), tmp_path / "m.png",
                            scenario="case1", show_truth=True)
     assert ink_fraction(out) > 0.01
+
+
+def _map_axes(synthetic: Synthetic, geometry: MapGeometry, scenario: str = "case1") -> Axes:
+    fig = Figure()
+    return draw_paths_on_map(fig.subplots(), synthetic.tables.paths, geometry, scenario=scenario)
+
+
+def _line(ax: Axes, label: str) -> Line2D:
+    return next(line for line in ax.get_lines() if line.get_label() == label)
+
+
+def test_goal_is_drawn_at_the_tasks_goal_not_the_last_node(synthetic: Synthetic) -> None:
+    ax = _map_axes(synthetic, MapGeometry((3.6, 2.4), goal_xy_m=(3.2, 0.6), start_xy_m=(0.4, 1.2)))
+    assert np.allclose(np.ravel(_line(ax, "goal").get_xydata()), [3.2, 0.6])
+    assert np.allclose(np.ravel(_line(ax, "start").get_xydata()), [0.4, 1.2])
+    last_node = synthetic.tables.paths.query("kind == 'shape_aware' and trial == 1").sort_values("seq").iloc[-1]
+    assert not np.allclose([last_node["x_m"], last_node["y_m"]], [3.2, 0.6])
+
+
+def test_trials_paths_are_distinguishable(synthetic: Synthetic) -> None:
+    ax = _map_axes(synthetic, MapGeometry((3.6, 2.4)))
+    lines = [line for line in ax.get_lines() if str(line.get_label()).startswith("executed (KF), trial")]
+    # marker, colour and dash pattern (matplotlib keeps the pattern privately) differ per trial
+    styles = [(line.get_marker(), line.get_color(), repr(line._dash_pattern)) for line in lines]  # type: ignore[attr-defined]
+    assert len(styles) == 3 and all(len(set(x)) == 3 for x in zip(*styles, strict=True))
+
+
+def test_blocked_gap_is_drawn_with_its_width(synthetic: Synthetic) -> None:
+    gap = BlockedGap((1.8, 1.0), (1.8, 1.21), 0.21, "0.21 m between obstacles 1 and 2")
+    ax = _map_axes(synthetic, MapGeometry((3.6, 2.4), blocked_gaps=(gap,)))
+    assert np.allclose(_line(ax, "gap too narrow for the robot").get_xydata(), [[1.8, 1.0], [1.8, 1.21]])
+    assert "0.21 m" in [t.get_text() for t in ax.texts]
