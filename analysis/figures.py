@@ -337,7 +337,7 @@ def fig_heading_table(headings: pd.DataFrame, out_path: Path | str) -> Path:
 
 
 def fig_error_summary(stats: AnalysisStats, out_path: Path | str) -> Path:
-    """Overall error per scenario, KLT and KF bars: mean over trials with its 95 % t-CI whisker."""
+    """Overall error per scenario, KLT and KF bars: mean over trials with its 95 % CI whisker (log-t)."""
     scenarios = stats.scenarios
     if not scenarios:
         raise BadInputError("no scenarios in the statistics", hint="compute_stats on non-empty tables")
@@ -363,7 +363,7 @@ def fig_error_summary(stats: AnalysisStats, out_path: Path | str) -> Path:
                         fontsize=7, color="white")
     ax.set_xticks(x, list(scenarios))
     ax.set_ylabel(ERROR_AXIS_LABEL)
-    ax.set_xlabel("scenario (n = trials; whiskers: 95 % t-CI of the trial-mean error)")
+    ax.set_xlabel("scenario (n = trials; whiskers: 95 % CI over trials, t on the log scale)")
     ax.grid(True, axis="y", alpha=0.3)
     ax.legend(loc="upper right", fontsize=8)
     ax.set_title("Mean tracking error per scenario", fontsize=12)
@@ -384,7 +384,7 @@ def render_figures(tables: AnalysisTables, out_dir: Path | str, *,
     figs: list[FigureFile] = []
     if stats is not None and stats.scenarios:
         figs.append(FigureFile("error_summary", fig_error_summary(stats, out / "error_summary.png"),
-                               "Mean tracking error per scenario, KLT vs KF, with 95 % t-CI over trials."))
+                               "Mean tracking error per scenario, KLT vs KF, with the 95 % CI over trials (log-scale t-interval)."))
     if not tables.headings.empty:
         figs.append(FigureFile("headings", fig_heading_table(tables.headings, out / "headings.png"),
                                "Heading change at each node of the shape-aware path (Table 5.1)."))

@@ -156,18 +156,23 @@ class TrackerParams:
     """Forward-backward round-trip error above which a KLT point is dropped."""
     klt_min_points: int = 6
     """Re-detect with Viola-Jones when fewer KLT points survive."""
-    redetect_interval_s: float = 1.0
-    """Re-detect with Viola-Jones this long after the last detection even when KLT is healthy, s."""
+    redetect_interval_s: float = 0.5
+    """Re-detect with Viola-Jones this long after the last detection even when KLT is healthy, s
+    (chosen with the process and displacement noise below on the selection seeds of
+    ``benchmarks/tracker_fps.py``: they hold at 10, 15 and 30 fps)."""
     kalman_model: Literal["cv", "unicycle"] = "cv"
     """'cv' = constant velocity (KalmanFilter); 'unicycle' = prediction from wheel commands (EKF)."""
-    kalman_process_noise: float = 0.05
-    """Process noise spectral density (m^2/s^3 for 'cv')."""
+    kalman_process_noise: float = 0.01
+    """Process noise spectral density of the 'cv' filter, m^2/s^3 (white acceleration noise; the
+    per-step covariance follows from each frame's dt, so the setting does not depend on the fps)."""
     kalman_measurement_noise_m: float = 0.01
     """Standard deviation of the KLT position measurement, metres."""
     kalman_detection_noise_m: float = 0.006
     """Standard deviation of a re-detected (Viola-Jones window centre) position, metres."""
-    kalman_klt_displacement_noise_px: float = 0.2
-    """Std of one frame's median KLT displacement (px); the 'cv' filter takes it as a velocity."""
+    kalman_klt_displacement_noise_px: float = 0.1
+    """Std of one median KLT displacement measurement between two frames, px (an error of the
+    feature positions, not a rate); the 'cv' filter takes displacement / dt as a velocity with
+    std this * (m per px) / dt."""
     kalman_gate_sigma: float = 5.0
     """Measurements farther than this many sigmas (Mahalanobis) from the prediction are rejected."""
     kalman_initial_position_sigma_m: float = 0.05

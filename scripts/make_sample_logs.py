@@ -17,12 +17,9 @@ ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "sample_logs"
 FPS = "10"
 JPEG_QUALITY = 50
-# Tracker tuned for 10 fps: re-detect once a second (the default 30 frames is 1 s at 30 fps) and
-# trust the KLT displacement more; with these the KF beats KLT against ground truth in every trial.
-TRACKER_AT_10_FPS = ["tracker.redetect_every_frames=10", "tracker.kalman_process_noise=0.01",
-                     "tracker.kalman_klt_displacement_noise_px=0.1"]
-COMMON = ["--fps", FPS, "--set", f"camera.jpeg_quality={JPEG_QUALITY}",
-          *(arg for name in TRACKER_AT_10_FPS for arg in ("--set", name)), "--quiet"]
+# Every other parameter is the default: the tracker's settings are in physical units (seconds,
+# noise densities) and hold at 10, 15 and 30 fps (README, "Tracker settings across frame rates").
+COMMON = ["--fps", FPS, "--set", f"camera.jpeg_quality={JPEG_QUALITY}", "--quiet"]
 RUNS = [
     ("case1", 3, []),
     ("case2", 3, []),
