@@ -338,9 +338,11 @@ def fig_heading_table(headings: pd.DataFrame, out_path: Path | str) -> Path:
 
 def fig_error_summary(stats: AnalysisStats, out_path: Path | str) -> Path:
     """Overall error per scenario, KLT and KF bars: mean over trials with its 95 % CI whisker (log-t)."""
-    scenarios = stats.scenarios
+    # scenarios without any error (no path planned) have no bars to draw
+    scenarios = tuple(s for s in stats.scenarios if any(
+        stats.error(s, t).summary.n for t in Tracker))
     if not scenarios:
-        raise BadInputError("no scenarios in the statistics", hint="compute_stats on non-empty tables")
+        raise BadInputError("no scenarios with errors in the statistics", hint="compute_stats on non-empty tables")
     fig = _new_figure(max(5.0, 1.6 + 1.6 * len(scenarios)), 4.2)
     ax = fig.subplots()
     x = np.arange(len(scenarios), dtype=float)
@@ -368,6 +370,10 @@ def fig_error_summary(stats: AnalysisStats, out_path: Path | str) -> Path:
     ax.legend(loc="upper right", fontsize=8)
     ax.set_title("Mean tracking error per scenario", fontsize=12)
     return _save(fig, out_path)
+
+
+def _has_plan(paths: pd.DataFrame, scenario: str) -> bool:
+    return bool(((paths[PathsCol.SCENARIO] == scenario) & (paths[PathsCol.KIND] == PathKind.SHAPE_AWARE.value)).any())
 
 
 def render_figures(tables: AnalysisTables, out_dir: Path | str, *,
@@ -401,7 +407,9 @@ def render_figures(tables: AnalysisTables, out_dir: Path | str, *,
             figs.append(FigureFile(
                 f"{scenario}_paths",
                 fig_paths_on_map(tables.paths, geometry, out / f"{scenario}_paths.png", scenario=scenario),
-                f"{scenario}: A* and shape-aware plans and the executed (KF) paths of every trial{note}.",
+                (f"{scenario}: no path: the obstacles, the start, the goal and the gaps the planner reports "
+                 f"too narrow{note}." if geometry.blocked_gaps and not _has_plan(tables.paths, scenario) else
+                 f"{scenario}: A* and shape-aware plans and the executed (KF) paths of every trial{note}."),
                 scenario))
             executed = tables.paths[(tables.paths[PathsCol.SCENARIO] == scenario)
                                     & (tables.paths[PathsCol.KIND] == PathKind.EXECUTED_KF.value)]

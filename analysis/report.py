@@ -324,7 +324,10 @@ def _blocks(tables: AnalysisTables, stats: AnalysisStats, figures: Sequence[_Fig
               _table(["trial", "completion", "n", "mean +- std m/s", "95% CI m/s", "max m/s", "mean +- std m/frame"],
                      vel_rows)]
         b += [f for f in figures if f.scenario == s]
-    notes = stats.notes()
+    # a scenario without any path has said why in its own section; its other notes are noise
+    no_path = {o.scenario for o in stats.overview
+               if len(_no_path_reasons(tables, o.scenario)) == o.n_trials > 0}
+    notes = [n for n in stats.notes() if n.split(" ", 1)[0].rstrip(":") not in no_path]
     if notes:
         b += [_Heading("Notes"), _Para(" ".join(f"{n}." for n in notes))]
     b += [_Heading("Data files"), _Links(tuple(table_links))]

@@ -43,6 +43,8 @@ def test_no_path_section_shows_the_map_and_no_empty_tables(report_md: str) -> No
     assert re.search(r"gaps? of 0\.21 m between obstacles", sec)
     assert "figures/nopath_paths.png" in sec
     assert "Error % per node" not in sec and "KF over KLT" not in sec and "nopath_velocity" not in sec
+    assert "nopath: no path: the obstacles, the start, the goal" in sec  # the map's caption
+    assert "nopath KF vs KLT" not in report_md and "nopath: trials 1 have no node errors" not in report_md
 
 
 def test_table_5_1_has_one_row_per_node(report_md: str) -> None:
