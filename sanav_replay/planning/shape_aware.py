@@ -44,6 +44,15 @@ from numba import njit
 
 from sanav_replay.config import PlannerParams, RobotParams
 from sanav_replay.errors import NoPathError
+from sanav_replay.planning.anyangle import (
+    GAP_NODE_SLACK_M,
+    AnyAngleResult,
+    anyangle_search,
+    build_roadmap,
+    segment_clear,
+    shortcut,
+    turn_clear,
+)
 from sanav_replay.planning.astar import (
     DIRECTIONS,
     STEP_COST,
@@ -71,6 +80,7 @@ from sanav_replay.planning.grid import (
     rectangle_corners,
     rotation_summary,
     wall_polygons,
+    wrap_angle_rad,
 )
 from sanav_replay.world import Obstacle, Pose2D
 
@@ -79,6 +89,10 @@ HEADINGS_RAD = np.arange(8) * (math.pi / 4.0)
 
 
 # --------------------------------------------------------------------------- gaps
+
+CONTACT_M = 0.005
+"""Obstacles closer than this (metres) to each other or to a wall touch: one wall, no gap
+(detected boxes touching a wall come out a few millimetres off it; no body fits there)."""
 
 
 @dataclass(frozen=True)
@@ -158,7 +172,7 @@ def compute_gaps(obstacles: Sequence[Obstacle], map_size_m: tuple[float, float],
 
     def add(ia: int, poly_a: np.ndarray, poly_b: np.ndarray, id_b: int, boundary: str) -> None:
         d = polygon_distance_m(poly_a, poly_b)
-        if d <= GEOM_EPS_M or d > horizon:
+        if d <= CONTACT_M or d > horizon:  # touching (a wall contact is not a gap) or too far
             return
         pa, pb = closest_points_m(poly_a, poly_b)
         passable = d > limit_block + GEOM_EPS_M
@@ -512,20 +526,23 @@ def _check_ends(obstacles: Sequence[Obstacle], grid: Grid, start: Pose2D, goal_x
                 raise NoPathError(f"{label} inside an obstacle: ({xy[0]:.2f}, {xy[1]:.2f}) m is inside obstacle {o.id}")
 
 
-def _no_path_reason(layers: BodyLayers, bridges: Sequence[Bridge], gaps: Sequence[Gap], grid: Grid, start_rc: tuple[int, int],
-                    start_h: int, goal_rc: tuple[int, int], start_reached: np.ndarray, robot: RobotParams,
-                    planner: PlannerParams) -> str:
+def _no_path_reason(layers: BodyLayers, bridges: Sequence[Bridge], gaps: Sequence[Gap], grid: Grid,
+                    start_rc: tuple[int, int], start_h: int, goal_rc: tuple[int, int], start_reached: np.ndarray,
+                    robot: RobotParams, planner: PlannerParams) -> tuple[str, NoPathCertificate]:
+    """The reason text and its certificate, from the finest lattice searched."""
     packed = pack_polygons(list(layers.polygons))
     body = f"{robot.length_m:.2f} x {robot.breadth_m:.2f} m body"
     sr, sc = start_rc
     gr, gc = goal_rc
+    cell = grid.cell_size_m
     first_moves = [d for d in range(8) if layers.move_ok[d, sr, sc] and (d == start_h or layers.rotate_ok[sr, sc])]
     if not first_moves:
         x, y = grid.world_from_cell(sr, sc)
         footprint = rectangle_corners((x, y), float(HEADINGS_RAD[start_h]), robot.length_m, robot.breadth_m)
         _, k = clearance_m(footprint, *packed)
         return (f"start too close to {_names(layers.labels, k)}: the robot's {body} cannot leave "
-                f"({x:.2f}, {y:.2f}) m with {planner.margin_m / 2:.3f} m clearance")
+                f"({x:.2f}, {y:.2f}) m with {planner.margin_m / 2:.3f} m clearance",
+                NoPathCertificate((), cell, False))
     rows, cols = grid.shape
     entries = [d for d in range(8)
                if 0 <= gr - DIRECTIONS[d, 0] < rows and 0 <= gc - DIRECTIONS[d, 1] < cols
@@ -535,37 +552,138 @@ def _no_path_reason(layers: BodyLayers, bridges: Sequence[Bridge], gaps: Sequenc
         footprint = rectangle_corners((x, y), 0.0, robot.length_m, robot.breadth_m)
         _, k = clearance_m(footprint, *packed)
         return (f"goal too close to {_names(layers.labels, k)}: the robot's {body} does not fit at "
-                f"({x:.2f}, {y:.2f}) m with {planner.margin_m / 2:.3f} m clearance")
+                f"({x:.2f}, {y:.2f}) m with {planner.margin_m / 2:.3f} m clearance",
+                NoPathCertificate((), cell, False))
     goal_reached = reachable_cells(layers, [(gr, gc, h) for h in range(8)])
-    reach = robot.circumradius_m + planner.margin_m + 2.0 * grid.cell_size_m
+    reach = robot.circumradius_m + planner.margin_m + 2.0 * cell
 
     def borders_both(polygon: np.ndarray) -> bool:
-        near = rasterize_within([polygon], grid.shape, grid.cell_size_m, reach)
+        near = rasterize_within([polygon], grid.shape, cell, reach)
         return bool((near & start_reached).any() and (near & goal_reached).any())
 
-    separating = [b for b in bridges if borders_both(b.polygon_m)]
-    open_gaps = [g for g in gaps if g.passable and borders_both(np.array(g.points_m))]
-    if separating and not open_gaps:
-        return "goal enclosed: " + _closed_gap_text(separating, robot, planner)
-    if open_gaps:
-        names = " and ".join(g.describe() for g in open_gaps)
-        return (f"goal unreachable: the open gap of {names} is wider than robot {robot.footprint_m:.2f} m "
-                f"+ margin {planner.margin_m:.2f} m, but no {grid.cell_size_m:g} m cell centroids let the "
-                f"{body} pass it and turn in place (turning circle radius {robot.circumradius_m:.3f} m "
-                f"+ {planner.margin_m / 2:.3f} m)"
-                + (f"; the other way is closed: {_closed_gap_text(separating, robot, planner)}" if separating else ""))
-    return (f"goal unreachable: no path on {grid.cell_size_m:g} m cells keeps the robot's {body} "
-            f"{planner.margin_m / 2:.3f} m clear of obstacles and walls (passages too narrow for the body "
-            f"at these cell centroids, or no room to turn in place: radius {robot.circumradius_m:.3f} m "
-            f"+ {planner.margin_m / 2:.3f} m)")
+    separating = tuple(b for b in bridges if borders_both(b.polygon_m))
+    if separating:
+        return ("goal enclosed: " + _closed_gap_text(separating, robot, planner),
+                NoPathCertificate(tuple(b.gap for b in separating), cell, False))
+    return (f"goal unreachable: no straight passage keeps the robot's {body} {planner.margin_m / 2:.3f} m clear "
+            f"of obstacles and walls between places where its turning circle (radius {robot.circumradius_m:.3f} m "
+            f"+ {planner.margin_m / 2:.3f} m) fits, on the any-angle roadmap or the heading lattice down to "
+            f"{cell:g} m", NoPathCertificate((), cell, True))
+
+
+class PlanNoPathError(NoPathError):
+    """No path, with the :class:`NoPathCertificate` that shows why (tests verify it)."""
+
+    def __init__(self, what: str, certificate: NoPathCertificate, *, hint: str = "") -> None:
+        super().__init__(what, hint=hint)
+        self.certificate = certificate
+
+
+@dataclass(frozen=True)
+class NoPathCertificate:
+    """Why the body cannot reach the goal.
+
+    ``closed_gaps``: the gaps narrower than ``M + margin`` (their bridges) that border both
+    the region the body reaches from the start and the region it reaches from the goal, on
+    the finest lattice searched (``cell_size_m``). Empty when the goal region is closed by
+    obstacles and walls alone or by room to turn (``turn_blocked``).
+    """
+
+    closed_gaps: tuple[Gap, ...]
+    cell_size_m: float
+    turn_blocked: bool
+
+
+REFINE_MIN_CELL_M = 0.03
+"""Finest lattice the fallback search refines to when the any-angle roadmap finds no path."""
+
+
+def _plain_taut(plain_rc: np.ndarray, layers: BodyLayers, grid: Grid, start: Pose2D, goal_xy_m: tuple[float, float],
+                robot: RobotParams, planner: PlannerParams) -> np.ndarray | None:
+    """The feasible plain path from the true start to the true goal, string-pulled; None if it cannot be joined."""
+    nodes = grid.world_from_cells(plain_rc)
+    pts = np.vstack([np.asarray(start.xy_m)[None, :], nodes[1:-1], np.asarray(goal_xy_m)[None, :]]) \
+        if len(nodes) >= 2 else np.array([start.xy_m, goal_xy_m])
+    packed = pack_polygons(list(layers.polygons))
+    radius = robot.circumradius_m + planner.margin_m / 2.0
+    can_turn = np.array([turn_clear(p, radius_m=radius, packed=packed) for p in pts])
+    taut = shortcut(pts, can_turn=can_turn, start_heading_rad=start.theta_rad, length_m=robot.length_m,
+                    breadth_m=robot.breadth_m, clearance_m=planner.margin_m / 2.0, packed=packed)
+    return taut if path_feasible(taut, start.theta_rad, robot, planner, packed) else None
+
+
+def path_feasible(nodes_xy_m: np.ndarray, start_heading_rad: float, robot: RobotParams, planner: PlannerParams,
+                  packed: tuple[np.ndarray, np.ndarray]) -> bool:
+    """Does a polyline obey the shape rule: every segment's swept body and every turn's circle clear?"""
+    pts = np.asarray(nodes_xy_m, dtype=np.float64).reshape(-1, 2)
+    clearance = planner.margin_m / 2.0
+    radius = robot.circumradius_m + clearance
+    heading = start_heading_rad
+    for i in range(len(pts) - 1):
+        d = pts[i + 1] - pts[i]
+        if float(np.hypot(*d)) <= GEOM_EPS_M:
+            continue
+        new = math.atan2(d[1], d[0])
+        turn = abs(float(wrap_angle_rad(new - heading)))
+        if turn > 1e-7 and not turn_clear(pts[i], radius_m=radius, packed=packed):
+            return False
+        if not segment_clear(pts[i], pts[i + 1], length_m=robot.length_m, breadth_m=robot.breadth_m,
+                             clearance_m=clearance, packed=packed):
+            return False
+        heading = new
+    return True
+
+
+def _anyangle_plan(polys: Sequence[np.ndarray], n_corner_polys: int, gaps: Sequence[Gap], start: Pose2D,
+                   goal_xy_m: tuple[float, float], map_size_m: tuple[float, float], robot: RobotParams,
+                   planner: PlannerParams) -> AnyAngleResult | None:
+    clearance = planner.margin_m / 2.0
+    radius = robot.circumradius_m + clearance
+    narrow = [(np.array(g.points_m[0]), np.array(g.points_m[1])) for g in gaps
+              if g.passable and g.width_m < 2.0 * radius + GAP_NODE_SLACK_M]
+    roadmap = build_roadmap(start.xy_m, start.theta_rad, goal_xy_m, polys, polys[:n_corner_polys], map_size_m,
+                            narrow, turn_radius_m=radius)
+    # turn cost: turn_cost_per_45deg cell lengths per 45 degrees, as in the lattice search
+    per_rad = planner.turn_cost_per_45deg * planner.cell_size_m / (math.pi / 4.0)
+    return anyangle_search(roadmap, start.theta_rad, length_m=robot.length_m, breadth_m=robot.breadth_m,
+                           clearance_m=clearance, turn_cost_m_per_rad=per_rad)
+
+
+def _lattice_plan(obstacles: Sequence[Obstacle], bridges: Sequence[Bridge], gaps: Sequence[Gap], grid0: Grid,
+                  layers0: BodyLayers, start: Pose2D, goal_xy_m: tuple[float, float], robot: RobotParams,
+                  planner: PlannerParams) -> tuple[np.ndarray, int]:
+    """The heading lattice at the planner's cells, then halved down to REFINE_MIN_CELL_M; raises with a certificate."""
+    grid, layers = grid0, layers0
+    start_h = heading_index(start.theta_rad)
+    while True:
+        start_rc = grid.cell_from_world(start.xy_m)
+        goal_rc = grid.cell_from_world(goal_xy_m)
+        start_reached = reachable_cells(layers, [(start_rc[0], start_rc[1], start_h)])
+        if start_reached[goal_rc]:
+            result = shape_aware_search(layers, start_rc, start_h, goal_rc, planner.turn_cost_per_45deg)
+            if result is not None:
+                return grid.world_from_cells(result.path_rc), result.expansions
+        finer = grid.cell_size_m / 2.0
+        if finer < REFINE_MIN_CELL_M - GEOM_EPS_M:
+            reason, cert = _no_path_reason(layers, bridges, gaps, grid, start_rc, start_h, goal_rc, start_reached,
+                                           robot, planner)
+            raise PlanNoPathError(reason, cert)
+        grid = grid_from_obstacles(obstacles, grid.map_size_m, finer)
+        layers = body_layers(grid, obstacles, bridges, robot, planner)
 
 
 def plan_paths(obstacles: Sequence[Obstacle], map_size_m: tuple[float, float], start: Pose2D,
                goal_xy_m: tuple[float, float], robot: RobotParams, planner: PlannerParams) -> PlanResult:
     """Plain A*, the body check, and the shape-aware re-plan when the body cannot follow.
 
-    All positions in floor metres. Raises :class:`NoPathError` naming the reason when the
-    robot cannot reach the goal (start or goal outside the map or inside an obstacle, goal
+    All positions in floor metres. Step 1 is plain A* on the cells. When its path is
+    feasible for the body it is kept (joined to the true start and goal and string-pulled
+    through the nodes where the body may turn). Otherwise the re-plan is the any-angle
+    search of :mod:`sanav_replay.planning.anyangle` from the true start pose to the true
+    goal; when its roadmap has no path, the heading lattice at the planner's cells and then
+    finer ones (down to :data:`REFINE_MIN_CELL_M`). Raises :class:`PlanNoPathError` (a
+    :class:`NoPathError`) naming the reason and carrying its certificate when the robot
+    cannot reach the goal (start or goal outside the map or inside an obstacle, goal
     enclosed by gaps narrower than ``M + margin``, no room for the body).
     """
     obstacles = tuple(obstacles)
@@ -603,10 +721,14 @@ def plan_paths(obstacles: Sequence[Obstacle], map_size_m: tuple[float, float], s
         else:
             why = _body_violation(plain.path_rc, start_h, layers, grid, robot, planner)
         if not why:
-            return PlanResult(shape_aware_xy_m=astar_xy, replanned=False,
+            followed = _plain_taut(plain.path_rc, layers, grid, start, goal_xy_m, robot, planner)
+            if followed is None:
+                followed = astar_xy
+            f_count, f_total = rotation_summary(followed, start.theta_rad)
+            return PlanResult(shape_aware_xy_m=followed, replanned=False,
                               reason="plain A* path is feasible for the robot's body; no re-plan",
-                              shape_aware_length_m=plain_stats["astar_length_m"],  # type: ignore[arg-type]
-                              shape_aware_rotations=count, shape_aware_rotation_deg=total,
+                              shape_aware_length_m=path_length_m(followed),
+                              shape_aware_rotations=f_count, shape_aware_rotation_deg=f_total,
                               **plain_stats, **common)  # type: ignore[arg-type]
     else:
         why = f"plain A* found no path ({plain_error})"
@@ -619,17 +741,14 @@ def plan_paths(obstacles: Sequence[Obstacle], map_size_m: tuple[float, float], s
                           shape_aware_rotation_deg=plain_stats["astar_rotation_deg"],  # type: ignore[arg-type]
                           **plain_stats, **common)  # type: ignore[arg-type]
 
-    # fail fast: is the goal reachable by the body at all?
-    start_reached = reachable_cells(layers, [(start_rc[0], start_rc[1], start_h)])
-    if not start_reached[goal_rc]:
-        raise NoPathError(_no_path_reason(layers, bridges, gaps, grid, start_rc, start_h, goal_rc, start_reached,
-                                          robot, planner))
-    result = shape_aware_search(layers, start_rc, start_h, goal_rc, planner.turn_cost_per_45deg)
-    if result is None:  # cannot happen after the flood fill; kept as a guard
-        raise NoPathError("goal unreachable for the robot's body")
-    nodes = grid.world_from_cells(result.path_rc)
+    n_corner = len(obstacles) + len(bridges)
+    found = _anyangle_plan(layers.polygons, n_corner, gaps, start, goal_xy_m, grid.map_size_m, robot, planner)
+    if found is not None:
+        nodes, expansions = found.path_xy_m, found.expansions
+    else:
+        nodes, expansions = _lattice_plan(obstacles, bridges, gaps, grid, layers, start, goal_xy_m, robot, planner)
     count, total = rotation_summary(nodes, start.theta_rad)
     return PlanResult(shape_aware_xy_m=nodes, replanned=True, reason=why,
                       shape_aware_length_m=path_length_m(nodes), shape_aware_rotations=count,
-                      shape_aware_rotation_deg=total, shape_aware_expansions=result.expansions,
+                      shape_aware_rotation_deg=total, shape_aware_expansions=expansions,
                       **plain_stats, **common)  # type: ignore[arg-type]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import pytest
@@ -13,9 +14,9 @@ from sanav_replay.cli import main
 def test_plan_prints_both_plans_and_the_reason(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["plan", "--scenario", "case2"]) == 0
     out = capsys.readouterr().out
-    assert "plain A*: 2.909 m" in out and "shape-aware: 3.675 m" in out
+    assert "plain A*: 2.909 m" in out and "shape-aware: 3.701 m" in out
     assert "re-planned: plain A* path passes the 0.32 m gap between obstacles 1 and 2" in out
-    assert "45 CW" in out
+    assert re.search(r"^ +1 +0\.40 +0\.50 +\d+ CCW$", out, re.MULTILINE)  # the turn from the start heading
 
 
 def test_plan_json(capsys: pytest.CaptureFixture[str]) -> None:

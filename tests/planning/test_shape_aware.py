@@ -110,9 +110,9 @@ def _check_plan(plan, smoothed, obstacles, size, planner) -> None:  # type: igno
     assert np.all(np.diff(smoothed.xy_m, axis=0).__abs__().sum(axis=1) >= 0)
     steps = np.hypot(*np.diff(smoothed.xy_m, axis=0).T)
     assert steps.max() <= SmoothingParams().sample_spacing_m + 1e-9
-    # every node is a cell centroid
-    frac = plan.shape_aware_xy_m / planner.cell_size_m - 0.5
-    assert np.allclose(frac, np.round(frac), atol=1e-9)
+    # the plan runs from the true start to the true goal
+    assert np.allclose(plan.shape_aware_xy_m[0], plan.start.xy_m, atol=1e-12)
+    assert np.allclose(plan.shape_aware_xy_m[-1], plan.goal_xy_m, atol=1e-12)
     _assert_smoothed_path_clear(smoothed.xy_m, smoothed.heading_rad, obstacles, size, planner.margin_m)
     for gap in plan.gaps:
         if not gap.passable:

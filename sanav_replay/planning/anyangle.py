@@ -1,0 +1,448 @@
+"""Any-angle shape-aware search over continuous turning points (pipeline step 3).
+
+The robot follows a polyline: it drives straight along each segment with its heading
+along the segment and turns in place at the vertices. Under the shape rule (SPEC "The
+shape rule, exactly", clearance ``c = margin / 2``, circumscribed radius ``R``):
+
+* a *segment* a -> b is feasible iff the swept body, the rectangle ``(|ab| + L) x B``
+  along ab centred at (a + b) / 2, keeps distance >= c from every obstacle, closed-gap
+  bridge and wall (:func:`segment_clear`, exact convex-polygon distances);
+* a *vertex* (turn in place) is feasible iff its turning circle keeps c, i.e. the point
+  is >= R + c from everything (:func:`turn_clear`); the start needs this only when the
+  first segment leaves it off its heading, the goal never (its heading is free).
+
+The search is a lazy A* (Euclidean heuristic, exact edge checks only on the edges it
+pops) on a roadmap of turning points built from the geometry, not from a grid:
+
+1. the true start pose and the true goal;
+2. around every obstacle / bridge corner, points at ``R + c + ROAD_EPS_M`` along the
+   outward normals of its two edges and :data:`CORNER_SAMPLES` directions between them
+   (the grown obstacles' corners: where shortest paths bend);
+3. for every open gap narrower than ``2 (R + c) + GAP_NODE_SLACK_M`` (where the body
+   cannot turn, so it must pass straight): the passage lines through the middle of the
+   closest-point segment at :data:`GAP_ANGLES_DEG` to its perpendicular, with a node on
+   each side where the turning circle first fits;
+4. where the start (or goal) is too tight to turn, the points along the start heading
+   (or along :data:`END_RAYS` rays from the goal) where the turning circle first fits.
+
+What is complete, independent of any grid: every open gap (``d > M + margin``) between
+two convex obstacles (or an obstacle and a wall) has a straight passage through it, the
+line through the middle of the closest-point segment perpendicular to it: both obstacles
+lie beyond the two parallel lines at ``d / 2`` from it (separating-line argument), so the
+body of breadth B on that line keeps ``(d - B) / 2 >= margin / 2`` from both. Its nodes
+are placed exactly (bisection to 0.1 mm), so no gap is missed because of where it lies.
+Where a resolution still matters: a passage whose perpendicular line is blocked by a
+*third* obstacle right behind the gap needs one of the sampled angles; the approach to a
+start or goal inside a tight pocket needs one of the sampled rays; corridors longer than
+a gap and narrower than the turning circle are passed along their sampled lines only.
+When this roadmap finds no path, :func:`sanav_replay.planning.shape_aware.plan_paths`
+falls back to the heading lattice refined down to ``REFINE_MIN_CELL_M``.
+
+Memory: O(nodes) for the roadmap and O(nodes^2) for the lazy open list in the worst case
+(a few MB at 1000 nodes); no per-cell state.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from sanav_replay.planning.grid import (
+    GEOM_EPS_M,
+    _bounds,
+    _convex_distance,
+    _point_polygon_distance,
+    pack_polygons,
+)
+
+ROAD_EPS_M = 2e-3
+"""How far outside the turning circle's limit roadmap nodes are placed (metres)."""
+
+CORNER_SAMPLES = 3
+"""Directions sampled at each polygon corner between its two edge normals (plus the normals)."""
+
+GAP_ANGLES_DEG = (0.0, -10.0, 10.0, -20.0, 20.0, -35.0, 35.0)
+"""Angles of the passage lines through a narrow gap, from the perpendicular of its closest-point segment."""
+
+GAP_NODE_SLACK_M = 0.10
+"""Open gaps up to ``2 (R + c)`` plus this get passage nodes (wider ones are handled by corner nodes)."""
+
+END_RAYS = 48
+"""Rays around a goal too tight to turn at, searched for approach nodes."""
+
+RAY_MAX_M = 3.0
+"""How far along a ray the first turning point is searched (metres)."""
+
+
+@dataclass(frozen=True)
+class Roadmap:
+    """Turning points (floor metres) and what the edge checks need."""
+
+    nodes_xy_m: np.ndarray
+    """(N, 2); node 0 is the start, node 1 the goal."""
+    polys: np.ndarray
+    nverts: np.ndarray
+    start_can_turn: bool
+
+
+@dataclass(frozen=True)
+class AnyAngleResult:
+    path_xy_m: np.ndarray
+    """(K, 2) from the true start to the true goal."""
+    length_m: float
+    expansions: int
+    """Roadmap nodes closed by the search."""
+    edge_checks: int
+    nodes: int
+
+
+# --------------------------------------------------------------------------- exact checks
+
+
+@njit(cache=True)
+def _swept(ax: float, ay: float, bx: float, by: float, length: float, breadth: float) -> np.ndarray:
+    dx = bx - ax
+    dy = by - ay
+    n = math.sqrt(dx * dx + dy * dy)
+    out = np.empty((4, 2))
+    if n <= 0.0:
+        ux, uy = 1.0, 0.0
+    else:
+        ux, uy = dx / n, dy / n
+    hl = 0.5 * (n + length)
+    hb = 0.5 * breadth
+    cx, cy = 0.5 * (ax + bx), 0.5 * (ay + by)
+    # corners (-hl, -hb), (hl, -hb), (hl, hb), (-hl, hb) in the segment frame, CCW
+    sx = (-hl, hl, hl, -hl)
+    sy = (-hb, -hb, hb, hb)
+    for i in range(4):
+        out[i, 0] = cx + sx[i] * ux - sy[i] * uy
+        out[i, 1] = cy + sx[i] * uy + sy[i] * ux
+    return out
+
+
+@njit(cache=True)
+def _shape_clear(shape: np.ndarray, polys: np.ndarray, nverts: np.ndarray, clearance: float) -> bool:
+    sx0, sy0, sx1, sy1 = _bounds(shape, shape.shape[0])
+    for k in range(polys.shape[0]):
+        px0, py0, px1, py1 = _bounds(polys[k], nverts[k])
+        gx = max(0.0, max(px0 - sx1, sx0 - px1))
+        gy = max(0.0, max(py0 - sy1, sy0 - py1))
+        if gx * gx + gy * gy >= clearance * clearance:
+            continue
+        if _convex_distance(shape, shape.shape[0], polys[k], nverts[k]) < clearance - 1e-9:
+            return False
+    return True
+
+
+@njit(cache=True)
+def _segment_clear(ax: float, ay: float, bx: float, by: float, length: float, breadth: float,
+                   clearance: float, polys: np.ndarray, nverts: np.ndarray) -> bool:
+    return _shape_clear(_swept(ax, ay, bx, by, length, breadth), polys, nverts, clearance)
+
+
+@njit(cache=True)
+def _point_clear(px: float, py: float, radius: float, polys: np.ndarray, nverts: np.ndarray) -> bool:
+    for k in range(polys.shape[0]):
+        x0, y0, x1, y1 = _bounds(polys[k], nverts[k])
+        if px < x0 - radius or px > x1 + radius or py < y0 - radius or py > y1 + radius:
+            continue
+        if _point_polygon_distance(px, py, polys[k], nverts[k]) < radius - 1e-9:
+            return False
+    return True
+
+
+@njit(cache=True)
+def _points_clear(pts: np.ndarray, radius: float, polys: np.ndarray, nverts: np.ndarray) -> np.ndarray:
+    out = np.empty(pts.shape[0], dtype=np.bool_)
+    for i in range(pts.shape[0]):
+        out[i] = _point_clear(pts[i, 0], pts[i, 1], radius, polys, nverts)
+    return out
+
+
+def segment_clear(a: Sequence[float], b: Sequence[float], *, length_m: float, breadth_m: float,
+                  clearance_m: float, packed: tuple[np.ndarray, np.ndarray]) -> bool:
+    """Does the body driven straight from a to b (heading along ab) keep ``clearance_m``?"""
+    return bool(_segment_clear(float(a[0]), float(a[1]), float(b[0]), float(b[1]), float(length_m),
+                               float(breadth_m), float(clearance_m), packed[0], packed[1]))
+
+
+def turn_clear(p: Sequence[float], *, radius_m: float, packed: tuple[np.ndarray, np.ndarray]) -> bool:
+    """Is the point at least ``radius_m`` from every packed polygon (room to turn in place)?"""
+    return bool(_point_clear(float(p[0]), float(p[1]), float(radius_m), packed[0], packed[1]))
+
+
+# --------------------------------------------------------------------------- the search
+
+
+@njit(cache=True)
+def _lazy_astar(nodes: np.ndarray, start_can_turn: bool, start_heading: float, turn_cost_m_per_rad: float,
+                length: float, breadth: float, clearance: float, polys: np.ndarray,
+                nverts: np.ndarray) -> tuple[np.ndarray, float, int, int]:
+    """Lazy A* from node 0 to node 1; edges are checked when popped. Returns (node ids, cost, closed, checks)."""
+    n = nodes.shape[0]
+    gx, gy = nodes[1, 0], nodes[1, 1]
+    closed = np.zeros(n, dtype=np.bool_)
+    parent = np.full(n, -1, dtype=np.int64)
+    gbest = np.full(n, np.inf)
+    cap = 1024
+    hf = np.empty(cap)
+    hg = np.empty(cap)
+    hv = np.empty(cap, dtype=np.int64)
+    hp = np.empty(cap, dtype=np.int64)
+    size = 0
+    # heap push of (f, g, v, p)
+    hf[0] = math.hypot(nodes[0, 0] - gx, nodes[0, 1] - gy)
+    hg[0] = 0.0
+    hv[0] = 0
+    hp[0] = -1
+    size = 1
+    expansions = 0
+    checks = 0
+    found = False
+    while size > 0:
+        g, v, p = hg[0], hv[0], hp[0]
+        size -= 1
+        if size > 0:
+            lf, lg, lv, lp = hf[size], hg[size], hv[size], hp[size]
+            i = 0
+            while True:
+                ch = 2 * i + 1
+                if ch >= size:
+                    break
+                if ch + 1 < size and hf[ch + 1] < hf[ch]:
+                    ch += 1
+                if hf[ch] < lf:
+                    hf[i], hg[i], hv[i], hp[i] = hf[ch], hg[ch], hv[ch], hp[ch]
+                    i = ch
+                else:
+                    break
+            hf[i], hg[i], hv[i], hp[i] = lf, lg, lv, lp
+        if closed[v]:
+            continue
+        if p >= 0:
+            checks += 1
+            if not _segment_clear(nodes[p, 0], nodes[p, 1], nodes[v, 0], nodes[v, 1], length, breadth,
+                                  clearance, polys, nverts):
+                continue
+        closed[v] = True
+        parent[v] = p
+        gbest[v] = g
+        if v == 1:
+            found = True
+            break
+        expansions += 1
+        vx, vy = nodes[v, 0], nodes[v, 1]
+        for w in range(n):
+            if closed[w]:
+                continue
+            dx = nodes[w, 0] - vx
+            dy = nodes[w, 1] - vy
+            d = math.sqrt(dx * dx + dy * dy)
+            if d <= 1e-12:
+                continue
+            step = d
+            if v == 0:
+                turn = abs((math.atan2(dy, dx) - start_heading + math.pi) % (2.0 * math.pi) - math.pi)
+                if not start_can_turn and turn > 1e-7:
+                    continue
+                step += turn_cost_m_per_rad * turn
+            ng = g + step
+            if size >= hf.shape[0]:
+                m = hf.shape[0]
+                hf2 = np.empty(2 * m)
+                hg2 = np.empty(2 * m)
+                hv2 = np.empty(2 * m, dtype=np.int64)
+                hp2 = np.empty(2 * m, dtype=np.int64)
+                hf2[:m] = hf
+                hg2[:m] = hg
+                hv2[:m] = hv
+                hp2[:m] = hp
+                hf, hg, hv, hp = hf2, hg2, hv2, hp2
+            nf = ng + math.hypot(nodes[w, 0] - gx, nodes[w, 1] - gy)
+            i = size
+            size += 1
+            while i > 0:
+                par = (i - 1) >> 1
+                if nf < hf[par]:
+                    hf[i], hg[i], hv[i], hp[i] = hf[par], hg[par], hv[par], hp[par]
+                    i = par
+                else:
+                    break
+            hf[i], hg[i], hv[i], hp[i] = nf, ng, w, v
+    if not found:
+        return np.empty(0, dtype=np.int64), np.inf, expansions, checks
+    count = 1
+    v = 1
+    while parent[v] >= 0:
+        v = parent[v]
+        count += 1
+    out = np.empty(count, dtype=np.int64)
+    v = 1
+    for i in range(count - 1, -1, -1):
+        out[i] = v
+        v = parent[v]
+    return out, gbest[1], expansions, checks
+
+
+# --------------------------------------------------------------------------- the roadmap
+
+
+def _first_clear_on_ray(origin: np.ndarray, direction: np.ndarray, radius: float,
+                        packed: tuple[np.ndarray, np.ndarray], step: float = 0.01) -> float | None:
+    """Smallest t in [0, RAY_MAX_M] (to 0.1 mm) with origin + t * direction >= radius from everything."""
+    ts = np.arange(0.0, RAY_MAX_M + step, step)
+    ok = _points_clear(origin[None, :] + ts[:, None] * direction[None, :], radius, *packed)
+    idx = np.flatnonzero(ok)
+    if len(idx) == 0:
+        return None
+    hi = float(ts[idx[0]])
+    if idx[0] == 0:
+        return 0.0
+    lo = float(ts[idx[0] - 1])
+    while hi - lo > 1e-4:
+        mid = 0.5 * (lo + hi)
+        if turn_clear(origin + mid * direction, radius_m=radius, packed=packed):
+            hi = mid
+        else:
+            lo = mid
+    return hi
+
+
+def _unit(angle: float) -> np.ndarray:
+    return np.array([math.cos(angle), math.sin(angle)])
+
+
+def corner_nodes(polygons: Sequence[np.ndarray], radius: float) -> np.ndarray:
+    """Points at ``radius + ROAD_EPS_M`` around every corner of every convex CCW polygon."""
+    out: list[np.ndarray] = []
+    r = radius + ROAD_EPS_M
+    for poly in polygons:
+        poly = np.asarray(poly, dtype=np.float64).reshape(-1, 2)
+        n = len(poly)
+        if n < 2:
+            out.extend(poly[None, 0] + r * np.array([_unit(k * math.pi / 4) for k in range(8)]))
+            continue
+        for i in range(n):
+            prev_e = poly[i] - poly[i - 1]
+            next_e = poly[(i + 1) % n] - poly[i]
+            a0 = math.atan2(prev_e[1], prev_e[0]) - math.pi / 2.0  # outward normal of the incoming edge
+            a1 = math.atan2(next_e[1], next_e[0]) - math.pi / 2.0
+            span = (a1 - a0) % (2.0 * math.pi)
+            if span > math.pi:  # reflex/degenerate: treat as straight
+                span = 0.0
+            for k in range(CORNER_SAMPLES + 2):
+                out.append(poly[i] + r * _unit(a0 + span * k / (CORNER_SAMPLES + 1)))
+    return np.array(out).reshape(-1, 2)
+
+
+def gap_nodes(gaps: Sequence[tuple[np.ndarray, np.ndarray]], radius: float,
+              packed: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+    """Nodes on both sides of narrow gaps (closest points (a, b)) along their passage lines."""
+    out: list[np.ndarray] = []
+    for a, b in gaps:
+        mid = 0.5 * (a + b)
+        across = b - a
+        base = math.atan2(across[1], across[0]) + math.pi / 2.0
+        for deg in GAP_ANGLES_DEG:
+            for side in (0.0, math.pi):
+                u = _unit(base + math.radians(deg) + side)
+                t = _first_clear_on_ray(mid, u, radius, packed)
+                if t is not None:
+                    out.append(mid + (t + ROAD_EPS_M) * u)
+    return np.array(out).reshape(-1, 2)
+
+
+def ray_nodes(origin: np.ndarray, angles: Sequence[float], radius: float,
+              packed: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+    """The first turning point along each ray from origin (plus one 0.1 m further)."""
+    out: list[np.ndarray] = []
+    for ang in angles:
+        u = _unit(ang)
+        t = _first_clear_on_ray(origin, u, radius, packed, step=0.005)
+        if t is not None:
+            out.append(origin + (t + ROAD_EPS_M) * u)
+            out.append(origin + (t + 0.1) * u)
+    return np.array(out).reshape(-1, 2)
+
+
+def build_roadmap(start_xy_m: Sequence[float], start_heading_rad: float, goal_xy_m: Sequence[float],
+                  polygons: Sequence[np.ndarray], corner_polygons: Sequence[np.ndarray],
+                  map_size_m: tuple[float, float], narrow_gaps: Sequence[tuple[np.ndarray, np.ndarray]], *,
+                  turn_radius_m: float) -> Roadmap:
+    """Start, goal and the turning points of :mod:`module docs <sanav_replay.planning.anyangle>`.
+
+    ``polygons``: everything the body must clear (obstacles, bridges, walls);
+    ``corner_polygons``: those whose corners get nodes (obstacles and bridges);
+    ``narrow_gaps``: closest-point pairs of open gaps that get passage nodes.
+    """
+    packed = pack_polygons(list(polygons))
+    start = np.asarray(start_xy_m, dtype=np.float64)
+    goal = np.asarray(goal_xy_m, dtype=np.float64)
+    u, v = map_size_m
+    r = turn_radius_m + ROAD_EPS_M
+    map_corners = np.array([[r, r], [u - r, r], [u - r, v - r], [r, v - r]])
+    parts = [corner_nodes(corner_polygons, turn_radius_m), map_corners,
+             gap_nodes(narrow_gaps, turn_radius_m, packed)]
+    start_can_turn = turn_clear(start, radius_m=turn_radius_m, packed=packed)
+    if not start_can_turn:
+        parts.append(ray_nodes(start, [start_heading_rad], turn_radius_m, packed))
+    if not turn_clear(goal, radius_m=turn_radius_m, packed=packed):
+        parts.append(ray_nodes(goal, [2.0 * math.pi * k / END_RAYS for k in range(END_RAYS)], turn_radius_m, packed))
+    cand = np.vstack(parts)
+    inside = (cand[:, 0] > 0) & (cand[:, 0] < u) & (cand[:, 1] > 0) & (cand[:, 1] < v)
+    cand = cand[inside]
+    cand = cand[_points_clear(cand, turn_radius_m, *packed)]
+    nodes = np.vstack([start[None, :], goal[None, :], cand])
+    return Roadmap(nodes_xy_m=nodes, polys=packed[0], nverts=packed[1], start_can_turn=bool(start_can_turn))
+
+
+def anyangle_search(roadmap: Roadmap, start_heading_rad: float, *, length_m: float, breadth_m: float,
+                    clearance_m: float, turn_cost_m_per_rad: float) -> AnyAngleResult | None:
+    """Shortest roadmap path (length plus the start turn's cost); None when the roadmap has none."""
+    ids, cost, expansions, checks = _lazy_astar(
+        roadmap.nodes_xy_m, roadmap.start_can_turn, float(start_heading_rad), float(turn_cost_m_per_rad),
+        float(length_m), float(breadth_m), float(clearance_m), roadmap.polys, roadmap.nverts)
+    if len(ids) == 0:
+        return None
+    path = roadmap.nodes_xy_m[ids]
+    d = np.diff(path, axis=0)
+    return AnyAngleResult(path_xy_m=path, length_m=float(np.hypot(d[:, 0], d[:, 1]).sum()),
+                          expansions=int(expansions), edge_checks=int(checks), nodes=len(roadmap.nodes_xy_m))
+
+
+def shortcut(path_xy_m: np.ndarray, *, can_turn: np.ndarray, start_heading_rad: float, length_m: float,
+             breadth_m: float, clearance_m: float, packed: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+    """Greedy string pulling: from each kept node jump to the farthest later node reachable straight.
+
+    A node may be kept as a vertex only where ``can_turn`` is True (and the last node); from
+    the first node, when it cannot turn, only along ``start_heading_rad``. Jumps are checked
+    exactly; where none fits the next node is taken (check the result with a feasibility test).
+    """
+    pts = np.asarray(path_xy_m, dtype=np.float64).reshape(-1, 2)
+    if len(pts) <= 2:
+        return pts.copy()
+    out = [0]
+    i = 0
+    last = len(pts) - 1
+    while i < last:
+        nxt = i + 1
+        for j in range(last, i + 1, -1):
+            if i == 0 and not can_turn[0]:
+                d = pts[j] - pts[0]
+                off = (math.atan2(d[1], d[0]) - start_heading_rad + math.pi) % (2.0 * math.pi) - math.pi
+                if abs(off) > 1e-7:
+                    continue
+            if (j == last or can_turn[j]) and segment_clear(pts[i], pts[j], length_m=length_m, breadth_m=breadth_m,
+                                                          clearance_m=clearance_m, packed=packed):
+                nxt = j
+                break
+        out.append(nxt)
+        i = nxt
+    kept = pts[out]
+    keep = np.concatenate(([True], np.hypot(*np.diff(kept, axis=0).T) > GEOM_EPS_M))
+    return kept[keep]
