@@ -22,7 +22,8 @@ pops) on a roadmap of turning points built from the geometry, not from a grid:
    cannot turn, so it must pass straight): the passage lines through the middle of the
    closest-point segment at :data:`GAP_ANGLES_DEG` to its perpendicular, with a node on
    each side where the turning circle first fits;
-4. where the start (or goal) is too tight to turn, the points along the start heading
+4. a sparse lattice (:data:`EDGE_MAX_M` / 3 apart) so that open space is crossed by short edges;
+5. where the start (or goal) is too tight to turn, the points along the start heading
    (or along :data:`END_RAYS` rays from the goal) where the turning circle first fits.
 
 What is complete, independent of any grid: every open gap (``d > M + margin``) between
@@ -38,8 +39,9 @@ a gap and narrower than the turning circle are passed along their sampled lines 
 When this roadmap finds no path, :func:`sanav_replay.planning.shape_aware.plan_paths`
 falls back to the heading lattice refined down to ``REFINE_MIN_CELL_M``.
 
-Memory: O(nodes) for the roadmap and O(nodes^2) for the lazy open list in the worst case
-(a few MB at 1000 nodes); no per-cell state.
+Edges are at most :data:`EDGE_MAX_M` long (every pair on the chapter's maps; on large maps
+a path is a chain of such edges between roadmap nodes). Memory: O(nodes) for the roadmap
+and O(nodes x nodes within EDGE_MAX_M) for the lazy open list; no per-cell state.
 """
 
 from __future__ import annotations
@@ -74,6 +76,10 @@ GAP_NODE_SLACK_M = 0.10
 END_RAYS = 48
 """Rays around a goal too tight to turn at, searched for approach nodes."""
 
+EDGE_MAX_M = 6.0
+"""Longest roadmap edge (metres): longer than the chapter's 3.6 x 2.4 m map's diagonal, so
+there every pair of nodes is a candidate edge; on large maps it bounds the work per node."""
+
 RAY_MAX_M = 3.0
 """How far along a ray the first turning point is searched (metres)."""
 
@@ -84,8 +90,7 @@ class Roadmap:
 
     nodes_xy_m: np.ndarray
     """(N, 2); node 0 is the start, node 1 the goal."""
-    polys: np.ndarray
-    nverts: np.ndarray
+    polygons: PolygonSet
     start_can_turn: bool
 
 
@@ -125,66 +130,184 @@ def _swept(ax: float, ay: float, bx: float, by: float, length: float, breadth: f
     return out
 
 
-@njit(cache=True)
-def _shape_clear(shape: np.ndarray, polys: np.ndarray, nverts: np.ndarray, clearance: float) -> bool:
-    sx0, sy0, sx1, sy1 = _bounds(shape, shape.shape[0])
-    for k in range(polys.shape[0]):
-        px0, py0, px1, py1 = _bounds(polys[k], nverts[k])
-        gx = max(0.0, max(px0 - sx1, sx0 - px1))
-        gy = max(0.0, max(py0 - sy1, sy0 - py1))
-        if gx * gx + gy * gy >= clearance * clearance:
-            continue
-        if _convex_distance(shape, shape.shape[0], polys[k], nverts[k]) < clearance - 1e-9:
-            return False
-    return True
+INDEX_CELL_M = 1.0
+"""Bucket size of the polygon index that the exact checks query (metres)."""
+
+
+@dataclass(frozen=True)
+class PolygonSet:
+    """Convex polygons (packed) with a bucket index over their bounding boxes, for the exact checks."""
+
+    polys: np.ndarray
+    nverts: np.ndarray
+    offsets: np.ndarray
+    """CSR offsets into ``items`` per bucket (row-major, ``grid_i = (nbx, nby)``)."""
+    items: np.ndarray
+    grid_f: np.ndarray
+    """(x0, y0, cell) of the bucket grid, metres."""
+    grid_i: np.ndarray
 
 
 @njit(cache=True)
-def _segment_clear(ax: float, ay: float, bx: float, by: float, length: float, breadth: float,
-                   clearance: float, polys: np.ndarray, nverts: np.ndarray) -> bool:
-    return _shape_clear(_swept(ax, ay, bx, by, length, breadth), polys, nverts, clearance)
+def _bucket_range(x0: float, y0: float, x1: float, y1: float, grid_f: np.ndarray,
+                  grid_i: np.ndarray) -> tuple[int, int, int, int]:
+    gx, gy, cell = grid_f[0], grid_f[1], grid_f[2]
+    nbx, nby = grid_i[0], grid_i[1]
+    c0 = min(max(int(math.floor((x0 - gx) / cell)), 0), nbx - 1)
+    c1 = min(max(int(math.floor((x1 - gx) / cell)), 0), nbx - 1)
+    r0 = min(max(int(math.floor((y0 - gy) / cell)), 0), nby - 1)
+    r1 = min(max(int(math.floor((y1 - gy) / cell)), 0), nby - 1)
+    return c0, c1, r0, r1
 
 
 @njit(cache=True)
-def _point_clear(px: float, py: float, radius: float, polys: np.ndarray, nverts: np.ndarray) -> bool:
+def _build_index(polys: np.ndarray, nverts: np.ndarray, grid_f: np.ndarray,
+                 grid_i: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    nbx, nby = grid_i[0], grid_i[1]
+    counts = np.zeros(nbx * nby + 1, dtype=np.int64)
     for k in range(polys.shape[0]):
         x0, y0, x1, y1 = _bounds(polys[k], nverts[k])
-        if px < x0 - radius or px > x1 + radius or py < y0 - radius or py > y1 + radius:
-            continue
-        if _point_polygon_distance(px, py, polys[k], nverts[k]) < radius - 1e-9:
-            return False
+        c0, c1, r0, r1 = _bucket_range(x0, y0, x1, y1, grid_f, grid_i)
+        for r in range(r0, r1 + 1):
+            for c in range(c0, c1 + 1):
+                counts[r * nbx + c + 1] += 1
+    for b in range(nbx * nby):
+        counts[b + 1] += counts[b]
+    items = np.empty(counts[-1], dtype=np.int64)
+    fill = counts[:-1].copy()
+    for k in range(polys.shape[0]):
+        x0, y0, x1, y1 = _bounds(polys[k], nverts[k])
+        c0, c1, r0, r1 = _bucket_range(x0, y0, x1, y1, grid_f, grid_i)
+        for r in range(r0, r1 + 1):
+            for c in range(c0, c1 + 1):
+                items[fill[r * nbx + c]] = k
+                fill[r * nbx + c] += 1
+    return counts, items
+
+
+def polygon_set(polygons: Sequence[np.ndarray], map_size_m: tuple[float, float]) -> PolygonSet:
+    """Pack convex polygons and index them on buckets covering the map (and 1 m around it)."""
+    polys, nverts = pack_polygons(list(polygons))
+    u, v = map_size_m
+    cell = max(INDEX_CELL_M, max(u, v) / 512.0)
+    grid_f = np.array([-1.0, -1.0, cell])
+    grid_i = np.array([int((u + 2.0) / cell) + 1, int((v + 2.0) / cell) + 1], dtype=np.int64)
+    offsets, items = _build_index(polys, nverts, grid_f, grid_i)
+    return PolygonSet(polys, nverts, offsets, items, grid_f, grid_i)
+
+
+@njit(cache=True)
+def _shape_clear(shape: np.ndarray, clearance: float, polys: np.ndarray, nverts: np.ndarray, offsets: np.ndarray,
+                 items: np.ndarray, grid_f: np.ndarray, grid_i: np.ndarray) -> bool:
+    sx0, sy0, sx1, sy1 = _bounds(shape, shape.shape[0])
+    c0, c1, r0, r1 = _bucket_range(sx0 - clearance, sy0 - clearance, sx1 + clearance, sy1 + clearance,
+                                   grid_f, grid_i)
+    nbx = grid_i[0]
+    for r in range(r0, r1 + 1):
+        for c in range(c0, c1 + 1):
+            b = r * nbx + c
+            for slot in range(offsets[b], offsets[b + 1]):
+                k = items[slot]
+                px0, py0, px1, py1 = _bounds(polys[k], nverts[k])
+                gx = max(0.0, max(px0 - sx1, sx0 - px1))
+                gy = max(0.0, max(py0 - sy1, sy0 - py1))
+                if gx * gx + gy * gy >= clearance * clearance:
+                    continue
+                if _convex_distance(shape, shape.shape[0], polys[k], nverts[k]) < clearance - 1e-9:
+                    return False
     return True
 
 
 @njit(cache=True)
-def _points_clear(pts: np.ndarray, radius: float, polys: np.ndarray, nverts: np.ndarray) -> np.ndarray:
+def _segment_clear(ax: float, ay: float, bx: float, by: float, length: float, breadth: float, clearance: float,
+                   polys: np.ndarray, nverts: np.ndarray, offsets: np.ndarray, items: np.ndarray,
+                   grid_f: np.ndarray, grid_i: np.ndarray) -> bool:
+    return _shape_clear(_swept(ax, ay, bx, by, length, breadth), clearance, polys, nverts, offsets, items,
+                        grid_f, grid_i)
+
+
+@njit(cache=True)
+def _point_clear(px: float, py: float, radius: float, polys: np.ndarray, nverts: np.ndarray, offsets: np.ndarray,
+                 items: np.ndarray, grid_f: np.ndarray, grid_i: np.ndarray) -> bool:
+    c0, c1, r0, r1 = _bucket_range(px - radius, py - radius, px + radius, py + radius, grid_f, grid_i)
+    nbx = grid_i[0]
+    for r in range(r0, r1 + 1):
+        for c in range(c0, c1 + 1):
+            b = r * nbx + c
+            for slot in range(offsets[b], offsets[b + 1]):
+                k = items[slot]
+                x0, y0, x1, y1 = _bounds(polys[k], nverts[k])
+                if px < x0 - radius or px > x1 + radius or py < y0 - radius or py > y1 + radius:
+                    continue
+                if _point_polygon_distance(px, py, polys[k], nverts[k]) < radius - 1e-9:
+                    return False
+    return True
+
+
+@njit(cache=True)
+def _points_clear(pts: np.ndarray, radius: float, polys: np.ndarray, nverts: np.ndarray, offsets: np.ndarray,
+                  items: np.ndarray, grid_f: np.ndarray, grid_i: np.ndarray) -> np.ndarray:
     out = np.empty(pts.shape[0], dtype=np.bool_)
     for i in range(pts.shape[0]):
-        out[i] = _point_clear(pts[i, 0], pts[i, 1], radius, polys, nverts)
+        out[i] = _point_clear(pts[i, 0], pts[i, 1], radius, polys, nverts, offsets, items, grid_f, grid_i)
     return out
 
 
+def _arrays(ps: PolygonSet) -> tuple[np.ndarray, ...]:
+    return (ps.polys, ps.nverts, ps.offsets, ps.items, ps.grid_f, ps.grid_i)
+
+
+def points_clear(points: np.ndarray, *, radius_m: float, polygons: PolygonSet) -> np.ndarray:
+    """(N,) bool: which points are at least ``radius_m`` from every polygon."""
+    pts = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 2)
+    return np.asarray(_points_clear(pts, float(radius_m), *_arrays(polygons)))
+
+
 def segment_clear(a: Sequence[float], b: Sequence[float], *, length_m: float, breadth_m: float,
-                  clearance_m: float, packed: tuple[np.ndarray, np.ndarray]) -> bool:
+                  clearance_m: float, polygons: PolygonSet) -> bool:
     """Does the body driven straight from a to b (heading along ab) keep ``clearance_m``?"""
     return bool(_segment_clear(float(a[0]), float(a[1]), float(b[0]), float(b[1]), float(length_m),
-                               float(breadth_m), float(clearance_m), packed[0], packed[1]))
+                               float(breadth_m), float(clearance_m), *_arrays(polygons)))
 
 
-def turn_clear(p: Sequence[float], *, radius_m: float, packed: tuple[np.ndarray, np.ndarray]) -> bool:
-    """Is the point at least ``radius_m`` from every packed polygon (room to turn in place)?"""
-    return bool(_point_clear(float(p[0]), float(p[1]), float(radius_m), packed[0], packed[1]))
+def turn_clear(p: Sequence[float], *, radius_m: float, polygons: PolygonSet) -> bool:
+    """Is the point at least ``radius_m`` from every polygon (room to turn in place)?"""
+    return bool(_point_clear(float(p[0]), float(p[1]), float(radius_m), *_arrays(polygons)))
 
 
 # --------------------------------------------------------------------------- the search
 
 
 @njit(cache=True)
+def _buckets(nodes: np.ndarray, size: float) -> tuple[np.ndarray, np.ndarray, int, int, float, float]:
+    """Nodes sorted into square buckets of ``size`` (CSR: start offsets per bucket, node ids)."""
+    x0 = nodes[:, 0].min()
+    y0 = nodes[:, 1].min()
+    nbx = int((nodes[:, 0].max() - x0) / size) + 1
+    nby = int((nodes[:, 1].max() - y0) / size) + 1
+    key = np.empty(nodes.shape[0], dtype=np.int64)
+    for i in range(nodes.shape[0]):
+        key[i] = int((nodes[i, 1] - y0) / size) * nbx + int((nodes[i, 0] - x0) / size)
+    order = np.argsort(key, kind="mergesort")
+    offsets = np.zeros(nbx * nby + 1, dtype=np.int64)
+    for i in range(nodes.shape[0]):
+        offsets[key[i] + 1] += 1
+    for b in range(nbx * nby):
+        offsets[b + 1] += offsets[b]
+    return offsets, order, nbx, nby, x0, y0
+
+
+@njit(cache=True)
 def _lazy_astar(nodes: np.ndarray, start_can_turn: bool, start_heading: float, turn_cost_m_per_rad: float,
-                length: float, breadth: float, clearance: float, polys: np.ndarray,
-                nverts: np.ndarray) -> tuple[np.ndarray, float, int, int]:
-    """Lazy A* from node 0 to node 1; edges are checked when popped. Returns (node ids, cost, closed, checks)."""
+                length: float, breadth: float, clearance: float, polys: np.ndarray, nverts: np.ndarray,
+                offsets_p: np.ndarray, items_p: np.ndarray, grid_f: np.ndarray, grid_i: np.ndarray,
+                radius: float) -> tuple[np.ndarray, float, int, int]:
+    """Lazy A* from node 0 to node 1 over edges up to ``radius`` long; edges are checked when popped.
+
+    Returns (node ids, cost, closed nodes, edge checks).
+    """
     n = nodes.shape[0]
+    offsets, order, nbx, nby, bx0, by0 = _buckets(nodes, radius)
     gx, gy = nodes[1, 0], nodes[1, 1]
     closed = np.zeros(n, dtype=np.bool_)
     parent = np.full(n, -1, dtype=np.int64)
@@ -227,7 +350,7 @@ def _lazy_astar(nodes: np.ndarray, start_can_turn: bool, start_heading: float, t
         if p >= 0:
             checks += 1
             if not _segment_clear(nodes[p, 0], nodes[p, 1], nodes[v, 0], nodes[v, 1], length, breadth,
-                                  clearance, polys, nverts):
+                                  clearance, polys, nverts, offsets_p, items_p, grid_f, grid_i):
                 continue
         closed[v] = True
         parent[v] = p
@@ -237,43 +360,52 @@ def _lazy_astar(nodes: np.ndarray, start_can_turn: bool, start_heading: float, t
             break
         expansions += 1
         vx, vy = nodes[v, 0], nodes[v, 1]
-        for w in range(n):
-            if closed[w]:
+        cbx = int((vx - bx0) / radius)
+        cby = int((vy - by0) / radius)
+        for bb in range(9):
+            qx = cbx + bb % 3 - 1
+            qy = cby + bb // 3 - 1
+            if qx < 0 or qy < 0 or qx >= nbx or qy >= nby:
                 continue
-            dx = nodes[w, 0] - vx
-            dy = nodes[w, 1] - vy
-            d = math.sqrt(dx * dx + dy * dy)
-            if d <= 1e-12:
-                continue
-            step = d
-            if v == 0:
-                turn = abs((math.atan2(dy, dx) - start_heading + math.pi) % (2.0 * math.pi) - math.pi)
-                if not start_can_turn and turn > 1e-7:
+            b = qy * nbx + qx
+            for slot in range(offsets[b], offsets[b + 1]):
+                w = order[slot]
+                if closed[w]:
                     continue
-                step += turn_cost_m_per_rad * turn
-            ng = g + step
-            if size >= hf.shape[0]:
-                m = hf.shape[0]
-                hf2 = np.empty(2 * m)
-                hg2 = np.empty(2 * m)
-                hv2 = np.empty(2 * m, dtype=np.int64)
-                hp2 = np.empty(2 * m, dtype=np.int64)
-                hf2[:m] = hf
-                hg2[:m] = hg
-                hv2[:m] = hv
-                hp2[:m] = hp
-                hf, hg, hv, hp = hf2, hg2, hv2, hp2
-            nf = ng + math.hypot(nodes[w, 0] - gx, nodes[w, 1] - gy)
-            i = size
-            size += 1
-            while i > 0:
-                par = (i - 1) >> 1
-                if nf < hf[par]:
-                    hf[i], hg[i], hv[i], hp[i] = hf[par], hg[par], hv[par], hp[par]
-                    i = par
-                else:
-                    break
-            hf[i], hg[i], hv[i], hp[i] = nf, ng, w, v
+                dx = nodes[w, 0] - vx
+                dy = nodes[w, 1] - vy
+                d = math.sqrt(dx * dx + dy * dy)
+                if d <= 1e-12 or d > radius:
+                    continue
+                step = d
+                if v == 0:
+                    turn = abs((math.atan2(dy, dx) - start_heading + math.pi) % (2.0 * math.pi) - math.pi)
+                    if not start_can_turn and turn > 1e-7:
+                        continue
+                    step += turn_cost_m_per_rad * turn
+                ng = g + step
+                if size >= hf.shape[0]:
+                    m = hf.shape[0]
+                    hf2 = np.empty(2 * m)
+                    hg2 = np.empty(2 * m)
+                    hv2 = np.empty(2 * m, dtype=np.int64)
+                    hp2 = np.empty(2 * m, dtype=np.int64)
+                    hf2[:m] = hf
+                    hg2[:m] = hg
+                    hv2[:m] = hv
+                    hp2[:m] = hp
+                    hf, hg, hv, hp = hf2, hg2, hv2, hp2
+                nf = ng + math.hypot(nodes[w, 0] - gx, nodes[w, 1] - gy)
+                i = size
+                size += 1
+                while i > 0:
+                    par = (i - 1) >> 1
+                    if nf < hf[par]:
+                        hf[i], hg[i], hv[i], hp[i] = hf[par], hg[par], hv[par], hp[par]
+                        i = par
+                    else:
+                        break
+                hf[i], hg[i], hv[i], hp[i] = nf, ng, w, v
     if not found:
         return np.empty(0, dtype=np.int64), np.inf, expansions, checks
     count = 1
@@ -292,25 +424,35 @@ def _lazy_astar(nodes: np.ndarray, start_can_turn: bool, start_heading: float, t
 # --------------------------------------------------------------------------- the roadmap
 
 
-def _first_clear_on_ray(origin: np.ndarray, direction: np.ndarray, radius: float,
-                        packed: tuple[np.ndarray, np.ndarray], step: float = 0.01) -> float | None:
-    """Smallest t in [0, RAY_MAX_M] (to 0.1 mm) with origin + t * direction >= radius from everything."""
-    ts = np.arange(0.0, RAY_MAX_M + step, step)
-    ok = _points_clear(origin[None, :] + ts[:, None] * direction[None, :], radius, *packed)
-    idx = np.flatnonzero(ok)
-    if len(idx) == 0:
-        return None
-    hi = float(ts[idx[0]])
-    if idx[0] == 0:
+@njit(cache=True)
+def _ray_first_clear(ox: float, oy: float, dx: float, dy: float, radius: float, step: float, t_max: float,
+                     polys: np.ndarray, nverts: np.ndarray, offsets: np.ndarray, items: np.ndarray,
+                     grid_f: np.ndarray, grid_i: np.ndarray) -> float:
+    """Smallest t (to 0.1 mm) with the point o + t d at least radius from everything; -1 if none up to t_max."""
+    if _point_clear(ox, oy, radius, polys, nverts, offsets, items, grid_f, grid_i):
         return 0.0
-    lo = float(ts[idx[0] - 1])
-    while hi - lo > 1e-4:
-        mid = 0.5 * (lo + hi)
-        if turn_clear(origin + mid * direction, radius_m=radius, packed=packed):
-            hi = mid
-        else:
-            lo = mid
-    return hi
+    t = step
+    while t <= t_max:
+        if _point_clear(ox + t * dx, oy + t * dy, radius, polys, nverts, offsets, items, grid_f, grid_i):
+            lo = t - step
+            hi = t
+            while hi - lo > 1e-4:
+                mid = 0.5 * (lo + hi)
+                if _point_clear(ox + mid * dx, oy + mid * dy, radius, polys, nverts, offsets, items, grid_f, grid_i):
+                    hi = mid
+                else:
+                    lo = mid
+            return hi
+        t += step
+    return -1.0
+
+
+def _first_clear_on_ray(origin: np.ndarray, direction: np.ndarray, radius: float,
+                        polygons: PolygonSet, step: float = 0.01) -> float | None:
+    """Smallest t in [0, RAY_MAX_M] (to 0.1 mm) with origin + t * direction >= radius from everything."""
+    t = _ray_first_clear(float(origin[0]), float(origin[1]), float(direction[0]), float(direction[1]), float(radius),
+                         float(step), RAY_MAX_M, *_arrays(polygons))
+    return None if t < 0 else float(t)
 
 
 def _unit(angle: float) -> np.ndarray:
@@ -319,29 +461,28 @@ def _unit(angle: float) -> np.ndarray:
 
 def corner_nodes(polygons: Sequence[np.ndarray], radius: float) -> np.ndarray:
     """Points at ``radius + ROAD_EPS_M`` around every corner of every convex CCW polygon."""
-    out: list[np.ndarray] = []
     r = radius + ROAD_EPS_M
+    fractions = np.arange(CORNER_SAMPLES + 2) / (CORNER_SAMPLES + 1)
+    out: list[np.ndarray] = []
     for poly in polygons:
         poly = np.asarray(poly, dtype=np.float64).reshape(-1, 2)
-        n = len(poly)
-        if n < 2:
-            out.extend(poly[None, 0] + r * np.array([_unit(k * math.pi / 4) for k in range(8)]))
+        if len(poly) < 2:
+            ang = np.arange(8) * (math.pi / 4)
+            out.append(poly[0] + r * np.column_stack((np.cos(ang), np.sin(ang))))
             continue
-        for i in range(n):
-            prev_e = poly[i] - poly[i - 1]
-            next_e = poly[(i + 1) % n] - poly[i]
-            a0 = math.atan2(prev_e[1], prev_e[0]) - math.pi / 2.0  # outward normal of the incoming edge
-            a1 = math.atan2(next_e[1], next_e[0]) - math.pi / 2.0
-            span = (a1 - a0) % (2.0 * math.pi)
-            if span > math.pi:  # reflex/degenerate: treat as straight
-                span = 0.0
-            for k in range(CORNER_SAMPLES + 2):
-                out.append(poly[i] + r * _unit(a0 + span * k / (CORNER_SAMPLES + 1)))
-    return np.array(out).reshape(-1, 2)
+        prev_e = poly - np.roll(poly, 1, axis=0)
+        next_e = np.roll(poly, -1, axis=0) - poly
+        a0 = np.arctan2(prev_e[:, 1], prev_e[:, 0]) - math.pi / 2.0  # outward normal of the incoming edge
+        a1 = np.arctan2(next_e[:, 1], next_e[:, 0]) - math.pi / 2.0
+        span = np.mod(a1 - a0, 2.0 * math.pi)
+        span[span > math.pi] = 0.0  # degenerate corner: one direction
+        ang = a0[:, None] + span[:, None] * fractions[None, :]
+        pts = poly[:, None, :] + r * np.stack((np.cos(ang), np.sin(ang)), axis=-1)
+        out.append(pts.reshape(-1, 2))
+    return np.vstack(out) if out else np.empty((0, 2))
 
 
-def gap_nodes(gaps: Sequence[tuple[np.ndarray, np.ndarray]], radius: float,
-              packed: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+def gap_nodes(gaps: Sequence[tuple[np.ndarray, np.ndarray]], radius: float, polygons: PolygonSet) -> np.ndarray:
     """Nodes on both sides of narrow gaps (closest points (a, b)) along their passage lines."""
     out: list[np.ndarray] = []
     for a, b in gaps:
@@ -351,19 +492,18 @@ def gap_nodes(gaps: Sequence[tuple[np.ndarray, np.ndarray]], radius: float,
         for deg in GAP_ANGLES_DEG:
             for side in (0.0, math.pi):
                 u = _unit(base + math.radians(deg) + side)
-                t = _first_clear_on_ray(mid, u, radius, packed)
+                t = _first_clear_on_ray(mid, u, radius, polygons)
                 if t is not None:
                     out.append(mid + (t + ROAD_EPS_M) * u)
     return np.array(out).reshape(-1, 2)
 
 
-def ray_nodes(origin: np.ndarray, angles: Sequence[float], radius: float,
-              packed: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+def ray_nodes(origin: np.ndarray, angles: Sequence[float], radius: float, polygons: PolygonSet) -> np.ndarray:
     """The first turning point along each ray from origin (plus one 0.1 m further)."""
     out: list[np.ndarray] = []
     for ang in angles:
         u = _unit(ang)
-        t = _first_clear_on_ray(origin, u, radius, packed, step=0.005)
+        t = _first_clear_on_ray(origin, u, radius, polygons, step=0.005)
         if t is not None:
             out.append(origin + (t + ROAD_EPS_M) * u)
             out.append(origin + (t + 0.1) * u)
@@ -380,25 +520,30 @@ def build_roadmap(start_xy_m: Sequence[float], start_heading_rad: float, goal_xy
     ``corner_polygons``: those whose corners get nodes (obstacles and bridges);
     ``narrow_gaps``: closest-point pairs of open gaps that get passage nodes.
     """
-    packed = pack_polygons(list(polygons))
+    packed = polygon_set(polygons, map_size_m)
     start = np.asarray(start_xy_m, dtype=np.float64)
     goal = np.asarray(goal_xy_m, dtype=np.float64)
     u, v = map_size_m
     r = turn_radius_m + ROAD_EPS_M
     map_corners = np.array([[r, r], [u - r, r], [u - r, v - r], [r, v - r]])
-    parts = [corner_nodes(corner_polygons, turn_radius_m), map_corners,
+    # open space: a sparse lattice so that every edge can stay shorter than EDGE_MAX_M
+    step = EDGE_MAX_M / 3.0
+    xs = np.arange(step / 2, u, step)
+    ys = np.arange(step / 2, v, step)
+    filler = np.stack(np.meshgrid(xs, ys), axis=-1).reshape(-1, 2)
+    parts = [corner_nodes(corner_polygons, turn_radius_m), map_corners, filler,
              gap_nodes(narrow_gaps, turn_radius_m, packed)]
-    start_can_turn = turn_clear(start, radius_m=turn_radius_m, packed=packed)
+    start_can_turn = turn_clear(start, radius_m=turn_radius_m, polygons=packed)
     if not start_can_turn:
         parts.append(ray_nodes(start, [start_heading_rad], turn_radius_m, packed))
-    if not turn_clear(goal, radius_m=turn_radius_m, packed=packed):
+    if not turn_clear(goal, radius_m=turn_radius_m, polygons=packed):
         parts.append(ray_nodes(goal, [2.0 * math.pi * k / END_RAYS for k in range(END_RAYS)], turn_radius_m, packed))
     cand = np.vstack(parts)
     inside = (cand[:, 0] > 0) & (cand[:, 0] < u) & (cand[:, 1] > 0) & (cand[:, 1] < v)
     cand = cand[inside]
-    cand = cand[_points_clear(cand, turn_radius_m, *packed)]
+    cand = cand[points_clear(cand, radius_m=turn_radius_m, polygons=packed)]
     nodes = np.vstack([start[None, :], goal[None, :], cand])
-    return Roadmap(nodes_xy_m=nodes, polys=packed[0], nverts=packed[1], start_can_turn=bool(start_can_turn))
+    return Roadmap(nodes_xy_m=nodes, polygons=packed, start_can_turn=bool(start_can_turn))
 
 
 def anyangle_search(roadmap: Roadmap, start_heading_rad: float, *, length_m: float, breadth_m: float,
@@ -406,7 +551,7 @@ def anyangle_search(roadmap: Roadmap, start_heading_rad: float, *, length_m: flo
     """Shortest roadmap path (length plus the start turn's cost); None when the roadmap has none."""
     ids, cost, expansions, checks = _lazy_astar(
         roadmap.nodes_xy_m, roadmap.start_can_turn, float(start_heading_rad), float(turn_cost_m_per_rad),
-        float(length_m), float(breadth_m), float(clearance_m), roadmap.polys, roadmap.nverts)
+        float(length_m), float(breadth_m), float(clearance_m), *_arrays(roadmap.polygons), EDGE_MAX_M)
     if len(ids) == 0:
         return None
     path = roadmap.nodes_xy_m[ids]
@@ -416,7 +561,7 @@ def anyangle_search(roadmap: Roadmap, start_heading_rad: float, *, length_m: flo
 
 
 def shortcut(path_xy_m: np.ndarray, *, can_turn: np.ndarray, start_heading_rad: float, length_m: float,
-             breadth_m: float, clearance_m: float, packed: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+             breadth_m: float, clearance_m: float, polygons: PolygonSet) -> np.ndarray:
     """Greedy string pulling: from each kept node jump to the farthest later node reachable straight.
 
     A node may be kept as a vertex only where ``can_turn`` is True (and the last node); from
@@ -438,7 +583,7 @@ def shortcut(path_xy_m: np.ndarray, *, can_turn: np.ndarray, start_heading_rad: 
                 if abs(off) > 1e-7:
                     continue
             if (j == last or can_turn[j]) and segment_clear(pts[i], pts[j], length_m=length_m, breadth_m=breadth_m,
-                                                          clearance_m=clearance_m, packed=packed):
+                                                          clearance_m=clearance_m, polygons=polygons):
                 nxt = j
                 break
         out.append(nxt)

@@ -47,8 +47,11 @@ from sanav_replay.errors import NoPathError
 from sanav_replay.planning.anyangle import (
     GAP_NODE_SLACK_M,
     AnyAngleResult,
+    PolygonSet,
     anyangle_search,
     build_roadmap,
+    points_clear,
+    polygon_set,
     segment_clear,
     shortcut,
     turn_clear,
@@ -604,16 +607,16 @@ def _plain_taut(plain_rc: np.ndarray, layers: BodyLayers, grid: Grid, start: Pos
     nodes = grid.world_from_cells(plain_rc)
     pts = np.vstack([np.asarray(start.xy_m)[None, :], nodes[1:-1], np.asarray(goal_xy_m)[None, :]]) \
         if len(nodes) >= 2 else np.array([start.xy_m, goal_xy_m])
-    packed = pack_polygons(list(layers.polygons))
+    polygons = polygon_set(layers.polygons, grid.map_size_m)
     radius = robot.circumradius_m + planner.margin_m / 2.0
-    can_turn = np.array([turn_clear(p, radius_m=radius, packed=packed) for p in pts])
+    can_turn = points_clear(pts, radius_m=radius, polygons=polygons)
     taut = shortcut(pts, can_turn=can_turn, start_heading_rad=start.theta_rad, length_m=robot.length_m,
-                    breadth_m=robot.breadth_m, clearance_m=planner.margin_m / 2.0, packed=packed)
-    return taut if path_feasible(taut, start.theta_rad, robot, planner, packed) else None
+                    breadth_m=robot.breadth_m, clearance_m=planner.margin_m / 2.0, polygons=polygons)
+    return taut if path_feasible(taut, start.theta_rad, robot, planner, polygons) else None
 
 
 def path_feasible(nodes_xy_m: np.ndarray, start_heading_rad: float, robot: RobotParams, planner: PlannerParams,
-                  packed: tuple[np.ndarray, np.ndarray]) -> bool:
+                  polygons: PolygonSet) -> bool:
     """Does a polyline obey the shape rule: every segment's swept body and every turn's circle clear?"""
     pts = np.asarray(nodes_xy_m, dtype=np.float64).reshape(-1, 2)
     clearance = planner.margin_m / 2.0
@@ -625,10 +628,10 @@ def path_feasible(nodes_xy_m: np.ndarray, start_heading_rad: float, robot: Robot
             continue
         new = math.atan2(d[1], d[0])
         turn = abs(float(wrap_angle_rad(new - heading)))
-        if turn > 1e-7 and not turn_clear(pts[i], radius_m=radius, packed=packed):
+        if turn > 1e-7 and not turn_clear(pts[i], radius_m=radius, polygons=polygons):
             return False
         if not segment_clear(pts[i], pts[i + 1], length_m=robot.length_m, breadth_m=robot.breadth_m,
-                             clearance_m=clearance, packed=packed):
+                             clearance_m=clearance, polygons=polygons):
             return False
         heading = new
     return True
