@@ -219,23 +219,53 @@ def closest_points_m(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarr
     Where the closest features are parallel edges, the pair is the middle of their overlap
     (so the segment between them lies across the middle of the gap).
     """
-    a = np.asarray(a, dtype=np.float64).reshape(-1, 2)
-    b = np.asarray(b, dtype=np.float64).reshape(-1, 2)
+    a = np.ascontiguousarray(a, dtype=np.float64).reshape(-1, 2)
+    b = np.ascontiguousarray(b, dtype=np.float64).reshape(-1, 2)
+    out = _closest_pair_mean(a, b)
+    return out[0].copy(), out[1].copy()
+
+
+@njit(cache=True)
+def _closest_pair_mean(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Mean of all closest (point on a, point on b) vertex-to-edge pairs (ties within 1e-12 m)."""
     best = math.inf
-    pairs: list[tuple[np.ndarray, np.ndarray]] = []
-    for src, dst, flip in ((a, b, False), (b, a, True)):
-        for p in src:
-            for j in range(len(dst)):
-                q = _closest_on_segment(p, dst[j], dst[(j + 1) % len(dst)])
-                d = float(np.hypot(*(p - q)))
-                pair = (q, p) if flip else (p, q)
+    acc = np.zeros((2, 2))
+    count = 0
+    for flip in range(2):
+        src = b if flip else a
+        dst = a if flip else b
+        n = dst.shape[0]
+        for i in range(src.shape[0]):
+            px, py = src[i, 0], src[i, 1]
+            for j in range(n):
+                k = (j + 1) % n
+                dx = dst[k, 0] - dst[j, 0]
+                dy = dst[k, 1] - dst[j, 1]
+                den = dx * dx + dy * dy
+                t = 0.0
+                if den > 0.0:
+                    t = min(max(((px - dst[j, 0]) * dx + (py - dst[j, 1]) * dy) / den, 0.0), 1.0)
+                qx = dst[j, 0] + t * dx
+                qy = dst[j, 1] + t * dy
+                d = math.sqrt((px - qx) ** 2 + (py - qy) ** 2)
                 if d < best - 1e-12:
-                    best, pairs = d, [pair]
-                elif d <= best + 1e-12:
-                    pairs.append(pair)
-    pa = np.mean([p for p, _ in pairs], axis=0)
-    pb = np.mean([q for _, q in pairs], axis=0)
-    return pa, pb
+                    best = d
+                    acc[:] = 0.0
+                    count = 0
+                if d <= best + 1e-12:
+                    # (point on a, point on b)
+                    if flip:
+                        acc[0, 0] += qx
+                        acc[0, 1] += qy
+                        acc[1, 0] += px
+                        acc[1, 1] += py
+                    else:
+                        acc[0, 0] += px
+                        acc[0, 1] += py
+                        acc[1, 0] += qx
+                        acc[1, 1] += qy
+                    count += 1
+    return acc / max(count, 1)
 
 
 def _closest_on_segment(p: np.ndarray, s0: np.ndarray, s1: np.ndarray) -> np.ndarray:
