@@ -468,6 +468,8 @@ class PlanResult:
     astar_expansions: int = 0
     shape_aware_expansions: int = 0
     bridges: tuple[Bridge, ...] = field(default=(), repr=False)
+    method: str = "plain A*"
+    """Which search made the followed plan: 'plain A*', 'any-angle' or 'lattice <cell> m' (the fallback)."""
 
 
 def _names(labels: Sequence[str], index: int) -> str:
@@ -654,7 +656,7 @@ def _anyangle_plan(polys: Sequence[np.ndarray], n_corner_polys: int, gaps: Seque
 
 def _lattice_plan(obstacles: Sequence[Obstacle], bridges: Sequence[Bridge], gaps: Sequence[Gap], grid0: Grid,
                   layers0: BodyLayers, start: Pose2D, goal_xy_m: tuple[float, float], robot: RobotParams,
-                  planner: PlannerParams) -> tuple[np.ndarray, int]:
+                  planner: PlannerParams) -> tuple[np.ndarray, int, float]:
     """The heading lattice at the planner's cells, then halved down to REFINE_MIN_CELL_M; raises with a certificate."""
     grid, layers = grid0, layers0
     start_h = heading_index(start.theta_rad)
@@ -665,7 +667,7 @@ def _lattice_plan(obstacles: Sequence[Obstacle], bridges: Sequence[Bridge], gaps
         if start_reached[goal_rc]:
             result = shape_aware_search(layers, start_rc, start_h, goal_rc, planner.turn_cost_per_45deg)
             if result is not None:
-                return grid.world_from_cells(result.path_rc), result.expansions
+                return grid.world_from_cells(result.path_rc), result.expansions, grid.cell_size_m
         finer = grid.cell_size_m / 2.0
         if finer < REFINE_MIN_CELL_M - GEOM_EPS_M:
             reason, cert = _no_path_reason(layers, bridges, gaps, grid, start_rc, start_h, goal_rc, start_reached,
@@ -747,11 +749,13 @@ def plan_paths(obstacles: Sequence[Obstacle], map_size_m: tuple[float, float], s
     n_corner = len(obstacles) + len(bridges)
     found = _anyangle_plan(layers.polygons, n_corner, gaps, start, goal_xy_m, grid.map_size_m, robot, planner)
     if found is not None:
-        nodes, expansions = found.path_xy_m, found.expansions
+        nodes, expansions, method = found.path_xy_m, found.expansions, "any-angle"
     else:
-        nodes, expansions = _lattice_plan(obstacles, bridges, gaps, grid, layers, start, goal_xy_m, robot, planner)
+        nodes, expansions, cell = _lattice_plan(obstacles, bridges, gaps, grid, layers, start, goal_xy_m, robot,
+                                                planner)
+        method = f"lattice {cell:g} m"
     count, total = rotation_summary(nodes, start.theta_rad)
     return PlanResult(shape_aware_xy_m=nodes, replanned=True, reason=why,
                       shape_aware_length_m=path_length_m(nodes), shape_aware_rotations=count,
-                      shape_aware_rotation_deg=total, shape_aware_expansions=expansions,
+                      shape_aware_rotation_deg=total, shape_aware_expansions=expansions, method=method,
                       **plain_stats, **common)  # type: ignore[arg-type]
