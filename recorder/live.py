@@ -155,7 +155,8 @@ def record_run(
         sink = source if isinstance(source, WheelSink) else NullWheelSink()
     simulated = run.clock == t.CLOCK_SIMULATED
     rec = recorder if recorder is not None else BackgroundRecorder(out_path, deterministic=simulated)
-    pipeline = Pipeline(config, calibration, task)
+    pipeline = Pipeline(config, calibration, task,
+                        truth_obstacles=source.scenario.obstacles if isinstance(source, SimulatorSource) else None)
     quality = [int(cv2.IMWRITE_JPEG_QUALITY), config.camera.jpeg_quality]
     flag = _StopFlag()
     frames = 0

@@ -31,7 +31,7 @@ from sanav_replay.planning.smoothing import SmoothedPath, smooth_path
 from sanav_replay.tracking.detector import RobotDetector
 from sanav_replay.tracking.tracker import RobotTracker, TrackStep
 from sanav_replay.vision.obstacles import ObstacleDetection, detect_obstacles
-from sanav_replay.world import Obstacle, Pose2D
+from sanav_replay.world import Obstacle, Pose2D, ids_from_truth
 
 
 @dataclass(frozen=True)
@@ -121,6 +121,7 @@ class Pipeline:
         task: Task,
         *,
         detector: RobotDetector | None = None,
+        truth_obstacles: tuple[Obstacle, ...] | None = None,
     ) -> None:
         self.config = config
         self.calibration = calibration
@@ -134,6 +135,7 @@ class Pipeline:
         )
         self._frame_index = 0
         self._obstacles: tuple[Obstacle, ...] | None = None
+        self._truth_obstacles = truth_obstacles  # detections take these ids (plan reasons name them)
         self._follower: PathFollower | None = None
         self._plan_state = "waiting"  # waiting -> following -> done | no_path
         self._last_rates: tuple[float, float] | None = None
@@ -166,7 +168,8 @@ class Pipeline:
         every = self.config.detection.redetect_every_frames
         if self._obstacles is None or (every > 0 and index % every == 0):
             obstacles_result = detect_obstacles(gray, self.config.detection, self.calibration)
-            self._obstacles = tuple(o.floor for o in obstacles_result.obstacles if o.floor is not None)
+            self._obstacles = ids_from_truth(tuple(o.floor for o in obstacles_result.obstacles if o.floor is not None),
+                                             self._truth_obstacles)
 
         track = self.tracker.step(gray, stamp_ns, self._last_rates)
         if track.status == "lost" and not self._was_lost:

@@ -262,7 +262,7 @@ def replay_log(
         raise BadInputError(f"no frames of {path} fall in the range --from {from_s} --to {to_s}",
                             hint=f"the log spans {(run.frames[-1].stamp_ns - first_stamp) / 1e9:.2f} s")
     t_load = time.perf_counter()
-    pipeline = Pipeline(config, run.calibration, run.task)
+    pipeline = Pipeline(config, run.calibration, run.task, truth_obstacles=run.obstacles_truth)
     sink = None
     if rrd_path is not None:
         from sanav_replay.rerun_adapter import REPLAYED, RerunSink

@@ -220,3 +220,44 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     except json.JSONDecodeError as exc:
         raise ScenarioError(f"scenario {source} is not valid JSON ({exc})") from None
     return Scenario.from_dict(data, source=source)
+
+
+def ids_from_truth(detected: tuple[Obstacle, ...] | list[Obstacle],
+                   truth: tuple[Obstacle, ...] | list[Obstacle] | None) -> tuple[Obstacle, ...]:
+    """Detected obstacles renumbered with the ids of the true obstacles they are (floor metres).
+
+    When a scenario or log holds the truth, gap reports and no-path reasons then name the
+    scenario's ids. A detection matches the true obstacle whose rectangle contains its
+    centre, or else whose centre is nearest within half the true obstacle's diagonal;
+    pairs are assigned nearest first, each true obstacle at most once. Detections without
+    a match get fresh ids above the largest true id, in their detected order. Without
+    truth the detections are returned unchanged.
+    """
+    detected = tuple(detected)
+    if not truth:
+        return detected
+    candidates: list[tuple[float, int, int]] = []
+    for i, d in enumerate(detected):
+        cx, cy = d.center_xy_m
+        for j, o in enumerate(truth):
+            c, s = math.cos(o.angle_rad), math.sin(o.angle_rad)
+            dx, dy = cx - o.center_xy_m[0], cy - o.center_xy_m[1]
+            lx, ly = dx * c + dy * s, -dx * s + dy * c
+            inside = abs(lx) <= o.size_xy_m[0] / 2 and abs(ly) <= o.size_xy_m[1] / 2
+            dist = math.hypot(dx, dy)
+            if inside or dist <= 0.5 * math.hypot(*o.size_xy_m):
+                candidates.append((dist, i, j))
+    new_ids: dict[int, int] = {}
+    used: set[int] = set()
+    for _, i, j in sorted(candidates):
+        if i not in new_ids and j not in used:
+            new_ids[i] = truth[j].id
+            used.add(j)
+    fresh = max(o.id for o in truth) + 1
+    out = []
+    for i, d in enumerate(detected):
+        if i not in new_ids:
+            new_ids[i] = fresh
+            fresh += 1
+        out.append(Obstacle(new_ids[i], d.center_xy_m, d.size_xy_m, d.angle_rad))
+    return tuple(out)

@@ -16,7 +16,7 @@ from sanav_replay.errors import BadInputError
 from sanav_replay.planning.grid import format_heading_change, node_heading_changes_deg
 from sanav_replay.planning.shape_aware import PlanResult, plan_paths
 from sanav_replay.planning.smoothing import SmoothedPath, smooth_path
-from sanav_replay.world import Obstacle, load_scenario
+from sanav_replay.world import Obstacle, ids_from_truth, load_scenario
 
 HELP = "plan a scenario: plain A*, shape-aware re-plan, smoothing (exit 1 when there is no path)"
 
@@ -111,7 +111,8 @@ def run(args: argparse.Namespace) -> int:
         if not (args.cell > 0 and math.isfinite(args.cell)):
             raise BadInputError(f"--cell {args.cell} is not a positive size in metres", hint="e.g. --cell 0.15")
         config = replace(config, planner=replace(config.planner, cell_size_m=float(args.cell)))
-    obstacles = scenario.obstacles if args.image is None else _detected_obstacles(args.image, args.calib, config)
+    obstacles = (scenario.obstacles if args.image is None
+                 else ids_from_truth(_detected_obstacles(args.image, args.calib, config), scenario.obstacles))
     plan = plan_paths(obstacles, scenario.map_size_m, scenario.start, scenario.goal_xy_m,
                       config.robot, config.planner)
     smoothed = smooth_path(plan.shape_aware_xy_m, obstacles, scenario.map_size_m, config.robot,

@@ -92,6 +92,7 @@ class Roadmap:
     """(N, 2); node 0 is the start, node 1 the goal."""
     polygons: PolygonSet
     start_can_turn: bool
+    turn_radius_m: float
 
 
 @dataclass(frozen=True)
@@ -263,14 +264,14 @@ def points_clear(points: np.ndarray, *, radius_m: float, polygons: PolygonSet) -
     return np.asarray(_points_clear(pts, float(radius_m), *_arrays(polygons)))
 
 
-def segment_clear(a: Sequence[float], b: Sequence[float], *, length_m: float, breadth_m: float,
+def segment_clear(a: Sequence[float] | np.ndarray, b: Sequence[float] | np.ndarray, *, length_m: float, breadth_m: float,
                   clearance_m: float, polygons: PolygonSet) -> bool:
     """Does the body driven straight from a to b (heading along ab) keep ``clearance_m``?"""
     return bool(_segment_clear(float(a[0]), float(a[1]), float(b[0]), float(b[1]), float(length_m),
                                float(breadth_m), float(clearance_m), *_arrays(polygons)))
 
 
-def turn_clear(p: Sequence[float], *, radius_m: float, polygons: PolygonSet) -> bool:
+def turn_clear(p: Sequence[float] | np.ndarray, *, radius_m: float, polygons: PolygonSet) -> bool:
     """Is the point at least ``radius_m`` from every polygon (room to turn in place)?"""
     return bool(_point_clear(float(p[0]), float(p[1]), float(radius_m), *_arrays(polygons)))
 
@@ -543,21 +544,116 @@ def build_roadmap(start_xy_m: Sequence[float], start_heading_rad: float, goal_xy
     cand = cand[inside]
     cand = cand[points_clear(cand, radius_m=turn_radius_m, polygons=packed)]
     nodes = np.vstack([start[None, :], goal[None, :], cand])
-    return Roadmap(nodes_xy_m=nodes, polygons=packed, start_can_turn=bool(start_can_turn))
+    return Roadmap(nodes_xy_m=nodes, polygons=packed, start_can_turn=bool(start_can_turn),
+                   turn_radius_m=float(turn_radius_m))
 
 
 def anyangle_search(roadmap: Roadmap, start_heading_rad: float, *, length_m: float, breadth_m: float,
                     clearance_m: float, turn_cost_m_per_rad: float) -> AnyAngleResult | None:
-    """Shortest roadmap path (length plus the start turn's cost); None when the roadmap has none."""
+    """Shortest roadmap path (length plus the start turn's cost), then :func:`relax`-ed; None when none."""
     ids, cost, expansions, checks = _lazy_astar(
         roadmap.nodes_xy_m, roadmap.start_can_turn, float(start_heading_rad), float(turn_cost_m_per_rad),
-        float(length_m), float(breadth_m), float(clearance_m), *_arrays(roadmap.polygons), EDGE_MAX_M)
+        float(length_m), float(breadth_m), float(clearance_m), *_arrays(roadmap.polygons),
+        EDGE_MAX_M)  # type: ignore[call-arg, arg-type]
     if len(ids) == 0:
         return None
-    path = roadmap.nodes_xy_m[ids]
+    path = relax(roadmap.nodes_xy_m[ids], start_heading_rad=start_heading_rad, start_can_turn=roadmap.start_can_turn,
+                 length_m=length_m, breadth_m=breadth_m, clearance_m=clearance_m,
+                 turn_radius_m=roadmap.turn_radius_m, polygons=roadmap.polygons)
     d = np.diff(path, axis=0)
     return AnyAngleResult(path_xy_m=path, length_m=float(np.hypot(d[:, 0], d[:, 1]).sum()),
                           expansions=int(expansions), edge_checks=int(checks), nodes=len(roadmap.nodes_xy_m))
+
+
+RELAX_TURN_WEIGHT_M_PER_RAD = 0.02
+"""Relaxation trades this much length (metres) for one radian less rotation."""
+
+RELAX_STEPS_M = (0.04, 0.02, 0.01, 0.005, 0.0025, 0.001)
+"""Step sizes with which :func:`relax` moves each turning point."""
+
+
+@njit(cache=True)
+def _path_cost(pts: np.ndarray, count: int, start_heading: float, w: float) -> float:
+    total = 0.0
+    prev = start_heading
+    for i in range(count - 1):
+        dx = pts[i + 1, 0] - pts[i, 0]
+        dy = pts[i + 1, 1] - pts[i, 1]
+        total += math.sqrt(dx * dx + dy * dy)
+        h = math.atan2(dy, dx)
+        total += w * abs((h - prev + math.pi) % (2.0 * math.pi) - math.pi)
+        prev = h
+    return total
+
+
+@njit(cache=True)
+def _relax(path: np.ndarray, start_heading: float, start_can_turn: bool, w: float, length: float, breadth: float,
+           clearance: float, radius: float, steps: np.ndarray, polys: np.ndarray, nverts: np.ndarray,
+           offsets: np.ndarray, items: np.ndarray, grid_f: np.ndarray, grid_i: np.ndarray) -> np.ndarray:
+    pts = path.copy()
+    count = pts.shape[0]
+    for _ in range(50):
+        improved = False
+        # drop turning points whose neighbours see each other
+        i = 1
+        while i < count - 1:
+            if (i > 1 or start_can_turn) and _segment_clear(pts[i - 1, 0], pts[i - 1, 1], pts[i + 1, 0], pts[i + 1, 1],
+                                                            length, breadth, clearance, polys, nverts, offsets,
+                                                            items, grid_f, grid_i):
+                trial = np.empty_like(pts[:count - 1])
+                trial[:i] = pts[:i]
+                trial[i:] = pts[i + 1:count]
+                if _path_cost(trial, count - 1, start_heading, w) < _path_cost(pts, count, start_heading, w) - 1e-12:
+                    pts[:count - 1] = trial
+                    count -= 1
+                    improved = True
+                    continue
+            i += 1
+        # move each turning point down the cost in small steps, keeping every check
+        for i in range(1, count - 1):
+            if i == 1 and not start_can_turn:
+                continue  # the first segment keeps the start heading
+            for step in steps:
+                moved = True
+                while moved:
+                    moved = False
+                    base = _path_cost(pts, count, start_heading, w)
+                    ox, oy = pts[i, 0], pts[i, 1]
+                    for k in range(8):
+                        nx = ox + step * math.cos(k * math.pi / 4.0)
+                        ny = oy + step * math.sin(k * math.pi / 4.0)
+                        pts[i, 0], pts[i, 1] = nx, ny
+                        if (_path_cost(pts, count, start_heading, w) < base - 1e-12
+                                and _point_clear(nx, ny, radius, polys, nverts, offsets, items, grid_f, grid_i)
+                                and _segment_clear(pts[i - 1, 0], pts[i - 1, 1], nx, ny, length, breadth, clearance,
+                                                   polys, nverts, offsets, items, grid_f, grid_i)
+                                and _segment_clear(nx, ny, pts[i + 1, 0], pts[i + 1, 1], length, breadth, clearance,
+                                                   polys, nverts, offsets, items, grid_f, grid_i)):
+                            moved = True
+                            improved = True
+                            break
+                        pts[i, 0], pts[i, 1] = ox, oy
+        if not improved:
+            break
+    return pts[:count].copy()
+
+
+def relax(path_xy_m: np.ndarray, *, start_heading_rad: float, start_can_turn: bool, length_m: float,
+          breadth_m: float, clearance_m: float, turn_radius_m: float, polygons: PolygonSet,
+          turn_weight_m_per_rad: float = RELAX_TURN_WEIGHT_M_PER_RAD) -> np.ndarray:
+    """Locally improve a feasible polyline: length + weight x rotation, every move re-checked exactly.
+
+    Turning points are dropped where their neighbours see each other and moved in steps of
+    :data:`RELAX_STEPS_M` (8 directions) while the cost falls and the turning circle and both
+    swept segments stay clear; the start and the goal stay where they are. The result is
+    feasible whenever the input is.
+    """
+    pts = np.ascontiguousarray(path_xy_m, dtype=np.float64).reshape(-1, 2)
+    if len(pts) <= 2:
+        return pts.copy()
+    return np.asarray(_relax(pts, float(start_heading_rad), bool(start_can_turn), float(turn_weight_m_per_rad),
+                             float(length_m), float(breadth_m), float(clearance_m), float(turn_radius_m),
+                             np.array(RELAX_STEPS_M), *_arrays(polygons)))
 
 
 def shortcut(path_xy_m: np.ndarray, *, can_turn: np.ndarray, start_heading_rad: float, length_m: float,

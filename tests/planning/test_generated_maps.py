@@ -21,7 +21,6 @@ from shapely.ops import nearest_points
 from benchmarks.mapgen import PlanningMap, generate_map
 from sanav_replay.config import PlannerParams, RobotParams
 from sanav_replay.planning.grid import grid_from_obstacles
-from sanav_replay.world import Obstacle, Pose2D
 from sanav_replay.planning.shape_aware import (
     CONTACT_M,
     PlanNoPathError,
@@ -32,6 +31,7 @@ from sanav_replay.planning.shape_aware import (
     plan_paths,
     reachable_cells,
 )
+from sanav_replay.world import Obstacle, Pose2D
 
 ROBOT = RobotParams()
 PLANNER = PlannerParams()

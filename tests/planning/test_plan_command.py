@@ -9,12 +9,18 @@ from pathlib import Path
 import pytest
 
 from sanav_replay.cli import main
+from sanav_replay.config import PlannerParams, RobotParams
+from sanav_replay.planning.shape_aware import plan_paths
+from sanav_replay.world import load_scenario
 
 
 def test_plan_prints_both_plans_and_the_reason(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["plan", "--scenario", "case2"]) == 0
     out = capsys.readouterr().out
-    assert "plain A*: 2.909 m" in out and "shape-aware: 3.701 m" in out
+    sc = load_scenario("case2")
+    plan = plan_paths(sc.obstacles, sc.map_size_m, sc.start, sc.goal_xy_m, RobotParams(), PlannerParams())
+    assert "plain A*: 2.909 m" in out and f"shape-aware: {plan.shape_aware_length_m:.3f} m" in out
+    assert 3.6 < plan.shape_aware_length_m < 3.75  # round obstacle 2 through the 0.48 m gap, from the true start
     assert "re-planned: plain A* path passes the 0.32 m gap between obstacles 1 and 2" in out
     assert re.search(r"^ +1 +0\.40 +0\.50 +\d+ CCW$", out, re.MULTILINE)  # the turn from the start heading
 

@@ -14,6 +14,7 @@ from sanav_replay.errors import NoPathError
 from sanav_replay.planning.astar import astar
 from sanav_replay.planning.grid import grid_from_obstacles, rotation_summary
 from sanav_replay.planning.shape_aware import (
+    PlanNoPathError,
     body_layers,
     compute_gaps,
     heading_index,
@@ -172,9 +173,11 @@ def test_widegap_is_taken(cell: float) -> None:
 @pytest.mark.parametrize("cell", CELLS)
 def test_nopath_names_the_gap(cell: float) -> None:
     sc = load_scenario("nopath")
-    with pytest.raises(NoPathError, match=r"^goal enclosed: gap of 0\.21 m between obstacles 1 and 2 is narrower "
-                                          r"than robot 0\.30 m \+ margin 0\.05 m$"):
+    with pytest.raises(PlanNoPathError, match=r"^goal enclosed: gap of 0\.21 m between obstacles 1 and 2 is narrower "
+                                              r"than robot 0\.30 m \+ margin 0\.05 m$") as info:
         plan_paths(sc.obstacles, sc.map_size_m, sc.start, sc.goal_xy_m, ROBOT, PlannerParams(cell_size_m=cell))
+    (gap,) = info.value.certificate.closed_gaps
+    assert (gap.obstacle_a, gap.obstacle_b) == (1, 2) and gap.width_m == pytest.approx(0.21) and not gap.passable
 
 
 def test_end_errors() -> None:
@@ -242,3 +245,14 @@ def test_turn_penalty_never_adds_rotation_at_equal_length(start: tuple[int, int]
     length = lambda xy: float(np.hypot(*np.diff(xy, axis=0).T).sum())  # noqa: E731
     if abs(length(plain_xy) - length(shaped_xy)) < 1e-9:
         assert rotation_summary(shaped_xy, theta)[1] <= rotation_summary(plain_xy, theta)[1] + 1e-9
+
+
+@pytest.mark.parametrize("offset_m", [0.0, 0.001, 0.004])
+def test_an_obstacle_touching_a_wall_is_not_a_gap(offset_m: float) -> None:
+    # a detected box 0-4 mm off the bottom wall: one wall with it, never a "0.00 m gap"
+    ob = Obstacle(3, (1.8, 0.3 + offset_m), (0.4, 0.6))
+    gaps, bridges = compute_gaps((ob,), (3.6, 2.4), ROBOT, PlannerParams())
+    assert all(not (g.obstacle_a == 3 and g.boundary == "bottom") for g in gaps)
+    assert not bridges
+    plan = plan_paths((ob,), (3.6, 2.4), Pose2D(0.4, 1.2), (3.2, 1.2), ROBOT, PlannerParams())
+    assert "0.00 m" not in plan.reason
