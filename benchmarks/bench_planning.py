@@ -303,13 +303,15 @@ def main() -> None:
     if found is None:
         print("any-angle shape-aware search: no path on this map")
     else:
-        heap_bytes = 32 * found.edge_checks  # lazy open list entries are (f, g, node, parent)
-        node_bytes = roadmap.nodes_xy_m.nbytes + 8 * 4 * len(roadmap.nodes_xy_m)
+        heap_bytes = 32 * found.peak_open  # open list entries are (f, g, node, parent)
+        node_bytes = roadmap.nodes_xy_m.nbytes + 8 * 4 * len(roadmap.nodes_xy_m)  # + closed, parent, g, buckets
         print(f"any-angle shape-aware search (roadmap + lazy A*): {t_aa * 1e3:7.1f} ms (goal <= 250 ms), "
               f"{found.nodes} roadmap nodes, {found.expansions} closed, {found.edge_checks} exact edge checks, "
               f"length {found.length_m:.3f} m (lattice {sa.cost_cells * CELL_M if sa else math.nan:.3f} m); "
-              f"memory O(nodes): {node_bytes / 1e6:.1f} MB nodes + polygon index, open list >= "
-              f"{heap_bytes / 1e6:.1f} MB; ratio to Dijkstra {t_aa / t_dij:.2f}")
+              f"memory: roadmap {node_bytes / 1e6:.1f} MB + polygon index {roadmap.polygons.items.nbytes / 1e6:.2f} MB "
+              f"+ open list peak {found.peak_open} entries = {heap_bytes / 1e6:.1f} MB (lattice: {state_bytes / 1e6:.0f} MB); "
+              f"ratio to Dijkstra {t_aa / t_dij:.2f}, to plain A* {t_aa / t_astar:.2f}, to the lattice "
+              f"{t_aa / t_sa if sa else math.nan:.2f}")
 
 
 if __name__ == "__main__":

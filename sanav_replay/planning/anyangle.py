@@ -104,6 +104,8 @@ class AnyAngleResult:
     """Roadmap nodes closed by the search."""
     edge_checks: int
     nodes: int
+    peak_open: int
+    """Largest open list (entries of 32 bytes): the search's memory beyond the roadmap."""
 
 
 # --------------------------------------------------------------------------- exact checks
@@ -302,10 +304,10 @@ def _buckets(nodes: np.ndarray, size: float) -> tuple[np.ndarray, np.ndarray, in
 def _lazy_astar(nodes: np.ndarray, start_can_turn: bool, start_heading: float, turn_cost_m_per_rad: float,
                 length: float, breadth: float, clearance: float, polys: np.ndarray, nverts: np.ndarray,
                 offsets_p: np.ndarray, items_p: np.ndarray, grid_f: np.ndarray, grid_i: np.ndarray,
-                radius: float) -> tuple[np.ndarray, float, int, int]:
+                radius: float) -> tuple[np.ndarray, float, int, int, int]:
     """Lazy A* from node 0 to node 1 over edges up to ``radius`` long; edges are checked when popped.
 
-    Returns (node ids, cost, closed nodes, edge checks).
+    Returns (node ids, cost, closed nodes, edge checks, peak open-list size).
     """
     n = nodes.shape[0]
     offsets, order, nbx, nby, bx0, by0 = _buckets(nodes, radius)
@@ -327,6 +329,7 @@ def _lazy_astar(nodes: np.ndarray, start_can_turn: bool, start_heading: float, t
     size = 1
     expansions = 0
     checks = 0
+    peak = 1
     found = False
     while size > 0:
         g, v, p = hg[0], hv[0], hp[0]
@@ -407,8 +410,9 @@ def _lazy_astar(nodes: np.ndarray, start_can_turn: bool, start_heading: float, t
                     else:
                         break
                 hf[i], hg[i], hv[i], hp[i] = nf, ng, w, v
+                peak = max(peak, size)
     if not found:
-        return np.empty(0, dtype=np.int64), np.inf, expansions, checks
+        return np.empty(0, dtype=np.int64), np.inf, expansions, checks, peak
     count = 1
     v = 1
     while parent[v] >= 0:
@@ -419,7 +423,7 @@ def _lazy_astar(nodes: np.ndarray, start_can_turn: bool, start_heading: float, t
     for i in range(count - 1, -1, -1):
         out[i] = v
         v = parent[v]
-    return out, gbest[1], expansions, checks
+    return out, gbest[1], expansions, checks, peak
 
 
 # --------------------------------------------------------------------------- the roadmap
@@ -551,7 +555,7 @@ def build_roadmap(start_xy_m: Sequence[float], start_heading_rad: float, goal_xy
 def anyangle_search(roadmap: Roadmap, start_heading_rad: float, *, length_m: float, breadth_m: float,
                     clearance_m: float, turn_cost_m_per_rad: float) -> AnyAngleResult | None:
     """Shortest roadmap path (length plus the start turn's cost), then :func:`relax`-ed; None when none."""
-    ids, cost, expansions, checks = _lazy_astar(
+    ids, cost, expansions, checks, peak = _lazy_astar(
         roadmap.nodes_xy_m, roadmap.start_can_turn, float(start_heading_rad), float(turn_cost_m_per_rad),
         float(length_m), float(breadth_m), float(clearance_m), *_arrays(roadmap.polygons),
         EDGE_MAX_M)  # type: ignore[call-arg, arg-type]
@@ -562,7 +566,8 @@ def anyangle_search(roadmap: Roadmap, start_heading_rad: float, *, length_m: flo
                  turn_radius_m=roadmap.turn_radius_m, polygons=roadmap.polygons)
     d = np.diff(path, axis=0)
     return AnyAngleResult(path_xy_m=path, length_m=float(np.hypot(d[:, 0], d[:, 1]).sum()),
-                          expansions=int(expansions), edge_checks=int(checks), nodes=len(roadmap.nodes_xy_m))
+                          expansions=int(expansions), edge_checks=int(checks), nodes=len(roadmap.nodes_xy_m),
+                          peak_open=int(peak))
 
 
 RELAX_TURN_WEIGHT_M_PER_RAD = 0.02

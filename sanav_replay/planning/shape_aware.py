@@ -21,16 +21,28 @@ and ``margin``:
   computed from the polygons in metres and tested at each cell centroid, so the check is
   exact at sub-cell precision (a grid dilation would be too coarse at 0.12 m cells).
   Obstacles here are the detected ones, the bridges and the walls.
-* Turning in place is allowed only at cells whose centroid is at least
+* Turning in place is allowed only where the point is at least
   ``sqrt(L^2 + B^2) / 2 + margin / 2`` from every obstacle, bridge and wall (the
   circumscribed circle, as Nav2's costmap uses).
-* Turns cost: the search state is (cell, heading of the last move); changing heading by
-  k * 45 degrees costs ``k * planner.turn_cost_per_45deg`` cell lengths on top of the
-  octile step, so among equally long paths the one with the least rotation wins.
 
-Before the heading-aware A* runs, a flood fill over the same state graph checks that the
-goal is reachable at all, so an enclosed goal fails fast (no search burns its budget on a
-gap too narrow to pass) and the error names the gaps that close it.
+The re-plan (when plain A*'s path crosses a closed gap or the body cannot follow it) is
+the any-angle search of :mod:`sanav_replay.planning.anyangle`: turning points placed from
+the geometry (every open gap's straight passage, corner offsets, start / goal rays), exact
+swept-body and turning-circle checks, from the true start pose to the true goal; what is
+complete there, independent of the grid, and where a resolution still matters is stated
+in that module. Only when its roadmap has no path does the heading lattice below run, at
+the planner's cells and then halved down to :data:`REFINE_MIN_CELL_M`:
+
+* the search state is (cell, heading of the last move); changing heading by k * 45
+  degrees costs ``k * planner.turn_cost_per_45deg`` cell lengths on top of the octile
+  step, so among equally long paths the one with the least rotation wins; a flood fill
+  over the same state graph first checks that the goal is reachable at all.
+
+"No path" raises :class:`PlanNoPathError` with a :class:`NoPathCertificate`: the closed
+gaps (by the obstacles' ids) that border both the region the body reaches from the start
+and the one it reaches from the goal on the finest lattice, or that no turning place
+connects them. An open gap is never named as the cause, and an obstacle within
+:data:`CONTACT_M` of another or of a wall touches it (no "0.00 m gap").
 """
 
 from __future__ import annotations
