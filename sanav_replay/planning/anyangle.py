@@ -555,10 +555,11 @@ def build_roadmap(start_xy_m: Sequence[float], start_heading_rad: float, goal_xy
 def anyangle_search(roadmap: Roadmap, start_heading_rad: float, *, length_m: float, breadth_m: float,
                     clearance_m: float, turn_cost_m_per_rad: float) -> AnyAngleResult | None:
     """Shortest roadmap path (length plus the start turn's cost), then :func:`relax`-ed; None when none."""
+    ps = roadmap.polygons
     ids, cost, expansions, checks, peak = _lazy_astar(
         roadmap.nodes_xy_m, roadmap.start_can_turn, float(start_heading_rad), float(turn_cost_m_per_rad),
-        float(length_m), float(breadth_m), float(clearance_m), *_arrays(roadmap.polygons),
-        EDGE_MAX_M)  # type: ignore[call-arg, arg-type]
+        float(length_m), float(breadth_m), float(clearance_m), ps.polys, ps.nverts, ps.offsets, ps.items, ps.grid_f,
+        ps.grid_i, EDGE_MAX_M)
     if len(ids) == 0:
         return None
     path = relax(roadmap.nodes_xy_m[ids], start_heading_rad=start_heading_rad, start_can_turn=roadmap.start_can_turn,
