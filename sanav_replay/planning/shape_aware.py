@@ -666,12 +666,34 @@ def _anyangle_plan(polys: Sequence[np.ndarray], n_corner_polys: int, gaps: Seque
                            clearance_m=clearance, turn_cost_m_per_rad=per_rad)
 
 
+def _unjoinable_reason(layers: BodyLayers, start: Pose2D, robot: RobotParams, planner: PlannerParams,
+                       polygons: PolygonSet) -> str:
+    """Why the lattice's centroid path cannot be joined to the true start pose (or goal)."""
+    x, y = start.xy_m
+    packed = pack_polygons(list(layers.polygons))
+    _, k = clearance_m(rectangle_corners((x, y), 0.0, 1e-9, 1e-9), *packed)
+    radius = robot.circumradius_m + planner.margin_m / 2.0
+    if not turn_clear(start.xy_m, radius_m=radius, polygons=polygons):
+        return (f"start too close to {_names(layers.labels, k)}: at ({x:.2f}, {y:.2f}) m the robot can neither turn in "
+                f"place (turning circle radius {robot.circumradius_m:.3f} m + {planner.margin_m / 2:.3f} m) nor drive "
+                f"along its heading of {math.degrees(start.theta_rad):.0f} deg to a place where it can")
+    return (f"goal unreachable: no straight move keeps the robot's {robot.length_m:.2f} x {robot.breadth_m:.2f} m body "
+            f"{planner.margin_m / 2:.3f} m clear on the way into the goal")
+
+
 def _lattice_plan(obstacles: Sequence[Obstacle], bridges: Sequence[Bridge], gaps: Sequence[Gap], grid0: Grid,
                   layers0: BodyLayers, start: Pose2D, goal_xy_m: tuple[float, float], robot: RobotParams,
                   planner: PlannerParams) -> tuple[np.ndarray, int, float]:
-    """The heading lattice at the planner's cells, then halved down to REFINE_MIN_CELL_M; raises with a certificate."""
+    """The heading lattice at the planner's cells, then halved down to REFINE_MIN_CELL_M; raises with a certificate.
+
+    A lattice path runs between cell centroids; it counts only when it joins the true start
+    pose and the true goal under the rule (checked exactly), so every answer is a path of
+    the real robot.
+    """
     grid, layers = grid0, layers0
     start_h = heading_index(start.theta_rad)
+    polygons = polygon_set(layers0.polygons, grid0.map_size_m)
+    unjoinable = False
     while True:
         start_rc = grid.cell_from_world(start.xy_m)
         goal_rc = grid.cell_from_world(goal_xy_m)
@@ -679,9 +701,18 @@ def _lattice_plan(obstacles: Sequence[Obstacle], bridges: Sequence[Bridge], gaps
         if start_reached[goal_rc]:
             result = shape_aware_search(layers, start_rc, start_h, goal_rc, planner.turn_cost_per_45deg)
             if result is not None:
-                return grid.world_from_cells(result.path_rc), result.expansions, grid.cell_size_m
+                cells = grid.world_from_cells(result.path_rc)
+                ends = (np.asarray(start.xy_m)[None, :], np.asarray(goal_xy_m)[None, :])
+                for joined in (np.vstack([ends[0], cells[1:-1], ends[1]]), np.vstack([ends[0], cells, ends[1]])):
+                    keep = np.concatenate(([True], np.hypot(*np.diff(joined, axis=0).T) > GEOM_EPS_M))
+                    if path_feasible(joined[keep], start.theta_rad, robot, planner, polygons):
+                        return joined[keep], result.expansions, grid.cell_size_m
+                unjoinable = True
         finer = grid.cell_size_m / 2.0
         if finer < REFINE_MIN_CELL_M - GEOM_EPS_M:
+            if unjoinable:
+                raise PlanNoPathError(_unjoinable_reason(layers0, start, robot, planner, polygons),
+                                      NoPathCertificate((), grid.cell_size_m, True))
             reason, cert = _no_path_reason(layers, bridges, gaps, grid, start_rc, start_h, goal_rc, start_reached,
                                            robot, planner)
             raise PlanNoPathError(reason, cert)

@@ -1,6 +1,6 @@
 """Corner smoothing (pipeline step 4): grid corners become quadratic Bezier splines.
 
-The node polyline (cell centroids, floor metres) is reduced to its corners. At a corner V
+The node polyline (the planner's turning points, floor metres) is reduced to its corners. At a corner V
 with incoming unit direction a and outgoing b, the corner is replaced by the quadratic
 Bezier spline with control points
 
@@ -153,9 +153,10 @@ def smooth_path(nodes_xy_m: np.ndarray, obstacles: Sequence[Obstacle], map_size_
                 goal_xy_m: tuple[float, float] | None = None) -> SmoothedPath:
     """Replace the corners of a node path by checked splines and sample it densely.
 
-    ``nodes_xy_m`` (N, 2) floor metres (the planner's cell centroids). With ``goal_xy_m``
-    the exact goal is appended after the last node when the straight move there keeps the
-    body clear (the last node is the goal *cell's* centroid).
+    ``nodes_xy_m`` (N, 2) floor metres: the planner's turning points (the any-angle plan
+    runs from the true start to the true goal; lattice plans end at the goal *cell's*
+    centroid). With ``goal_xy_m`` the exact goal is appended after the last node when it
+    differs and the straight move there keeps the body clear.
     """
     nodes = np.asarray(nodes_xy_m, dtype=np.float64).reshape(-1, 2)
     if len(nodes) == 0:

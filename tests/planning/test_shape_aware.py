@@ -256,3 +256,14 @@ def test_an_obstacle_touching_a_wall_is_not_a_gap(offset_m: float) -> None:
     assert not bridges
     plan = plan_paths((ob,), (3.6, 2.4), Pose2D(0.4, 1.2), (3.2, 1.2), ROBOT, PlannerParams())
     assert "0.00 m" not in plan.reason
+
+
+def test_a_start_that_can_neither_turn_nor_drive_on_is_no_path() -> None:
+    # the start is 0.235 m from a diamond ahead (< 0.237 m turning radius + margin/2): the lattice's
+    # centroid path would start elsewhere; from the true pose there is none, and the reason says why
+    ob = (Obstacle(1, (0.900390625, 1.1875), (0.375, 0.375), math.radians(45.0)),)
+    with pytest.raises(PlanNoPathError, match=r"^start too close to obstacle 1: .* can neither turn in place"):
+        plan_paths(ob, (3.6, 2.4), Pose2D(0.4, 1.2, 0.0), (3.2, 1.2), ROBOT, PlannerParams())
+    # turned towards open space it goes
+    plan = plan_paths(ob, (3.6, 2.4), Pose2D(0.4, 1.2, math.pi / 2), (3.2, 1.2), ROBOT, PlannerParams())
+    assert np.allclose(plan.shape_aware_xy_m[0], (0.4, 1.2))
