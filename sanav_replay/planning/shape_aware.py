@@ -191,7 +191,10 @@ def compute_gaps(obstacles: Sequence[Obstacle], map_size_m: tuple[float, float],
             return
         pa, pb = closest_points_m(poly_a, poly_b)
         passable = d > limit_block + GEOM_EPS_M
-        gap = Gap(obstacles[ia].id, id_b, float(d), bool(passable), boundary,
+        id_a = obstacles[ia].id
+        if id_b != 0 and id_b < id_a:  # named smaller id first, whatever order the detector found them in
+            id_a, id_b, pa, pb = id_b, id_a, pb, pa
+        gap = Gap(id_a, id_b, float(d), bool(passable), boundary,
                   ((float(pa[0]), float(pa[1])), (float(pb[0]), float(pb[1]))))
         gaps.append(gap)
         if not passable:

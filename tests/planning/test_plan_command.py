@@ -51,3 +51,7 @@ def test_plan_from_an_image(tmp_path: Path, capsys: pytest.CaptureFixture[str]) 
     assert main(["plan", "--scenario", "case2", "--image", str(frame), "--calib", str(calib), "--json"]) == 0
     data = json.loads(capsys.readouterr().out)
     assert data["replanned"] and "between obstacles" in data["reason"]
+    # the detected obstacles are named by the scenario's ids: the narrow gap is between 1 and 2, the wide one 2 and 3
+    assert re.search(r"0\.3\d m gap between obstacles 1 and 2", data["reason"]), data["reason"]
+    widths = {(g["obstacle_a"], g["obstacle_b"]): g["width_m"] for g in data["gaps"]}
+    assert widths[(1, 2)] == pytest.approx(0.32, abs=0.02) and widths[(2, 3)] == pytest.approx(0.48, abs=0.02)
