@@ -430,33 +430,47 @@ def _lazy_astar(nodes: np.ndarray, start_can_turn: bool, start_heading: float, t
 
 
 @njit(cache=True)
-def _ray_first_clear(ox: float, oy: float, dx: float, dy: float, radius: float, step: float, t_max: float,
+def _distance_capped(px: float, py: float, cap: float, polys: np.ndarray, nverts: np.ndarray, offsets: np.ndarray,
+                     items: np.ndarray, grid_f: np.ndarray, grid_i: np.ndarray) -> float:
+    """min(cap, distance from the point to the nearest polygon)."""
+    best = cap
+    c0, c1, r0, r1 = _bucket_range(px - cap, py - cap, px + cap, py + cap, grid_f, grid_i)
+    nbx = grid_i[0]
+    for r in range(r0, r1 + 1):
+        for c in range(c0, c1 + 1):
+            b = r * nbx + c
+            for slot in range(offsets[b], offsets[b + 1]):
+                k = items[slot]
+                x0, y0, x1, y1 = _bounds(polys[k], nverts[k])
+                if px < x0 - best or px > x1 + best or py < y0 - best or py > y1 + best:
+                    continue
+                best = min(best, _point_polygon_distance(px, py, polys[k], nverts[k]))
+    return best
+
+
+@njit(cache=True)
+def _ray_first_clear(ox: float, oy: float, dx: float, dy: float, radius: float, t_max: float,
                      polys: np.ndarray, nverts: np.ndarray, offsets: np.ndarray, items: np.ndarray,
                      grid_f: np.ndarray, grid_i: np.ndarray) -> float:
-    """Smallest t (to 0.1 mm) with the point o + t d at least radius from everything; -1 if none up to t_max."""
-    if _point_clear(ox, oy, radius, polys, nverts, offsets, items, grid_f, grid_i):
-        return 0.0
-    t = step
+    """Smallest t (to 0.05 mm) with o + t d at least radius from everything; -1 if none up to t_max.
+
+    Sphere tracing: the distance to the obstacles is 1-Lipschitz along the ray, so from a
+    point at distance e < radius no point closer than radius - e further on can be clear.
+    """
+    t = 0.0
     while t <= t_max:
-        if _point_clear(ox + t * dx, oy + t * dy, radius, polys, nverts, offsets, items, grid_f, grid_i):
-            lo = t - step
-            hi = t
-            while hi - lo > 1e-4:
-                mid = 0.5 * (lo + hi)
-                if _point_clear(ox + mid * dx, oy + mid * dy, radius, polys, nverts, offsets, items, grid_f, grid_i):
-                    hi = mid
-                else:
-                    lo = mid
-            return hi
-        t += step
+        e = _distance_capped(ox + t * dx, oy + t * dy, radius, polys, nverts, offsets, items, grid_f, grid_i)
+        if e >= radius - 1e-9:
+            return t
+        t += max(radius - e, 5e-5)
     return -1.0
 
 
 def _first_clear_on_ray(origin: np.ndarray, direction: np.ndarray, radius: float,
-                        polygons: PolygonSet, step: float = 0.01) -> float | None:
-    """Smallest t in [0, RAY_MAX_M] (to 0.1 mm) with origin + t * direction >= radius from everything."""
+                        polygons: PolygonSet) -> float | None:
+    """Smallest t in [0, RAY_MAX_M] (to 0.05 mm) with origin + t * direction >= radius from everything."""
     t = _ray_first_clear(float(origin[0]), float(origin[1]), float(direction[0]), float(direction[1]), float(radius),
-                         float(step), RAY_MAX_M, *_arrays(polygons))
+                         RAY_MAX_M, *_arrays(polygons))
     return None if t < 0 else float(t)
 
 
@@ -508,7 +522,7 @@ def ray_nodes(origin: np.ndarray, angles: Sequence[float], radius: float, polygo
     out: list[np.ndarray] = []
     for ang in angles:
         u = _unit(ang)
-        t = _first_clear_on_ray(origin, u, radius, polygons, step=0.005)
+        t = _first_clear_on_ray(origin, u, radius, polygons)
         if t is not None:
             out.append(origin + (t + ROAD_EPS_M) * u)
             out.append(origin + (t + 0.1) * u)

@@ -147,27 +147,13 @@ def _bridge_polygon(a: np.ndarray, b: np.ndarray, reach_m: float) -> np.ndarray:
     pts: list[np.ndarray] = []
     for src, dst in ((a, b), (b, a)):
         for v in src:
-            d = polygon_distance_m(v[None, :], dst)
-            if d <= reach_m + GEOM_EPS_M:
+            _, q = closest_points_m(v[None, :], dst)  # the nearest boundary point (the mean of ties)
+            if float(np.hypot(*(q - v))) <= reach_m + GEOM_EPS_M:
                 pts.append(v)
-                pts.append(_closest_point_on_polygon(v, dst))
+                pts.append(q)
     pa, pb = closest_points_m(a, b)
     pts.extend([pa, pb])
     return convex_hull(np.array(pts))
-
-
-def _closest_point_on_polygon(p: np.ndarray, poly: np.ndarray) -> np.ndarray:
-    best, best_q = math.inf, poly[0]
-    for i in range(len(poly)):
-        s0, s1 = poly[i], poly[(i + 1) % len(poly)]
-        d = s1 - s0
-        den = float(d @ d)
-        t = 0.0 if den == 0.0 else min(max(float((p - s0) @ d) / den, 0.0), 1.0)
-        q = s0 + t * d
-        dist = float(np.hypot(*(p - q)))
-        if dist < best:
-            best, best_q = dist, q
-    return best_q
 
 
 def compute_gaps(obstacles: Sequence[Obstacle], map_size_m: tuple[float, float], robot: RobotParams,
