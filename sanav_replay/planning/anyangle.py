@@ -31,13 +31,18 @@ two convex obstacles (or an obstacle and a wall) has a straight passage through 
 line through the middle of the closest-point segment perpendicular to it: both obstacles
 lie beyond the two parallel lines at ``d / 2`` from it (separating-line argument), so the
 body of breadth B on that line keeps ``(d - B) / 2 >= margin / 2`` from both. Its nodes
-are placed exactly (bisection to 0.1 mm), so no gap is missed because of where it lies.
+are placed exactly (sphere tracing to 0.05 mm), so no gap is missed because of where it lies.
 Where a resolution still matters: a passage whose perpendicular line is blocked by a
 *third* obstacle right behind the gap needs one of the sampled angles; the approach to a
 start or goal inside a tight pocket needs one of the sampled rays; corridors longer than
 a gap and narrower than the turning circle are passed along their sampled lines only.
 When this roadmap finds no path, :func:`sanav_replay.planning.shape_aware.plan_paths`
 falls back to the heading lattice refined down to ``REFINE_MIN_CELL_M``.
+
+Path quality: the shortest roadmap path (plus the start turn's cost), then :func:`relax`
+moves and drops its turning points while length + :data:`RELAX_TURN_WEIGHT_M_PER_RAD` x
+rotation falls; a local optimum, not the continuous one (measured against OMPL in
+``benchmarks/bench_planning.py``).
 
 Edges are at most :data:`EDGE_MAX_M` long (every pair on the chapter's maps; on large maps
 a path is a chain of such edges between roadmap nodes). Memory: O(nodes) for the roadmap
