@@ -11,7 +11,8 @@ Part 2, ``sanav plan``'s planner against OMPL 2.0.1 on the seeded maps of
 :mod:`benchmarks.mapgen`: RRT*, BIT* and PRM* in the plane with the same rule (states
 valid where the turning circle + margin/2 fits, motions valid where the swept body keeps
 margin/2, the exact checks of :mod:`sanav_replay.planning.anyangle`), each given
-``--ompl-time`` seconds and its path simplified; the best OMPL path per map is the reference.
+``--ompl-time`` seconds and its path simplified (the simplified path only when it still
+obeys the rule, else the raw one); the best OMPL path per map is the reference.
 Side by side: success, length ratio, rotation ratio (both counting the first turn from the
 start heading), time. Run: ``python -m benchmarks.bench_planning [--maps 20] [--ompl-time 1]``.
 """
@@ -142,8 +143,11 @@ def ompl_plan(m: PlanningMap, planner_name: str, budget_s: float) -> tuple[np.nd
     ss = og.SimpleSetup(space)
     si = ss.getSpaceInformation()
 
+    def valid_xy(xy: Any) -> bool:
+        return turn_clear((xy[0], xy[1]), radius_m=radius, polygons=polygons)
+
     def valid(state: Any) -> bool:
-        return turn_clear((state[0], state[1]), radius_m=radius, polygons=polygons)
+        return valid_xy((state[0], state[1]))
 
     class Motion(ob.MotionValidator):  # type: ignore[misc]
         def checkMotion(self, s1: Any, s2: Any, *_: Any) -> bool:  # noqa: N802 (OMPL's name)
@@ -165,9 +169,18 @@ def ompl_plan(m: PlanningMap, planner_name: str, budget_s: float) -> tuple[np.nd
     elapsed = time.perf_counter() - t
     if not solved or not ss.haveExactSolutionPath():
         return None, elapsed
+    def points() -> np.ndarray:
+        path = ss.getSolutionPath()
+        return np.array([[path.getState(i)[0], path.getState(i)[1]] for i in range(path.getStateCount())])
+
+    raw = points()
     ss.simplifySolution()
-    path = ss.getSolutionPath()
-    return np.array([[path.getState(i)[0], path.getState(i)[1]] for i in range(path.getStateCount())]), elapsed
+    simplified = points()
+    # OMPL warns that a simplified path "may slightly touch an invalid region": keep it only if it obeys the rule
+    ok = all(valid_xy(p) for p in simplified[1:-1]) and all(
+        segment_clear(a, b, length_m=robot.length_m, breadth_m=robot.breadth_m, clearance_m=clearance,
+                      polygons=polygons) for a, b in zip(simplified[:-1], simplified[1:], strict=True))
+    return (simplified if ok else raw), elapsed
 
 
 def compare_with_ompl(n_maps: int, budget_s: float) -> list[dict[str, Any]]:
