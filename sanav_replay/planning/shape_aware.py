@@ -21,16 +21,28 @@ and ``margin``:
   computed from the polygons in metres and tested at each cell centroid, so the check is
   exact at sub-cell precision (a grid dilation would be too coarse at 0.12 m cells).
   Obstacles here are the detected ones, the bridges and the walls.
-* Turning in place is allowed only at cells whose centroid is at least
+* Turning in place is allowed only where the point is at least
   ``sqrt(L^2 + B^2) / 2 + margin / 2`` from every obstacle, bridge and wall (the
   circumscribed circle, as Nav2's costmap uses).
-* Turns cost: the search state is (cell, heading of the last move); changing heading by
-  k * 45 degrees costs ``k * planner.turn_cost_per_45deg`` cell lengths on top of the
-  octile step, so among equally long paths the one with the least rotation wins.
 
-Before the heading-aware A* runs, a flood fill over the same state graph checks that the
-goal is reachable at all, so an enclosed goal fails fast (no search burns its budget on a
-gap too narrow to pass) and the error names the gaps that close it.
+The re-plan (when plain A*'s path crosses a closed gap or the body cannot follow it) is
+the any-angle search of :mod:`sanav_replay.planning.anyangle`: turning points placed from
+the geometry (every open gap's straight passage, corner offsets, start / goal rays), exact
+swept-body and turning-circle checks, from the true start pose to the true goal; what is
+complete there, independent of the grid, and where a resolution still matters is stated
+in that module. Only when its roadmap has no path does the heading lattice below run, at
+the planner's cells and then halved down to :data:`REFINE_MIN_CELL_M`:
+
+* the search state is (cell, heading of the last move); changing heading by k * 45
+  degrees costs ``k * planner.turn_cost_per_45deg`` cell lengths on top of the octile
+  step, so among equally long paths the one with the least rotation wins; a flood fill
+  over the same state graph first checks that the goal is reachable at all.
+
+"No path" raises :class:`PlanNoPathError` with a :class:`NoPathCertificate`: the closed
+gaps (by the obstacles' ids) that border both the region the body reaches from the start
+and the one it reaches from the goal on the finest lattice, or that no turning place
+connects them. An open gap is never named as the cause, and an obstacle within
+:data:`CONTACT_M` of another or of a wall touches it (no "0.00 m gap").
 """
 
 from __future__ import annotations
@@ -44,6 +56,18 @@ from numba import njit
 
 from sanav_replay.config import PlannerParams, RobotParams
 from sanav_replay.errors import NoPathError
+from sanav_replay.planning.anyangle import (
+    GAP_NODE_SLACK_M,
+    AnyAngleResult,
+    PolygonSet,
+    anyangle_search,
+    build_roadmap,
+    points_clear,
+    polygon_set,
+    segment_clear,
+    shortcut,
+    turn_clear,
+)
 from sanav_replay.planning.astar import (
     DIRECTIONS,
     STEP_COST,
@@ -71,6 +95,7 @@ from sanav_replay.planning.grid import (
     rectangle_corners,
     rotation_summary,
     wall_polygons,
+    wrap_angle_rad,
 )
 from sanav_replay.world import Obstacle, Pose2D
 
@@ -79,6 +104,10 @@ HEADINGS_RAD = np.arange(8) * (math.pi / 4.0)
 
 
 # --------------------------------------------------------------------------- gaps
+
+CONTACT_M = 0.005
+"""Obstacles closer than this (metres) to each other or to a wall touch: one wall, no gap
+(detected boxes touching a wall come out a few millimetres off it; no body fits there)."""
 
 
 @dataclass(frozen=True)
@@ -118,27 +147,13 @@ def _bridge_polygon(a: np.ndarray, b: np.ndarray, reach_m: float) -> np.ndarray:
     pts: list[np.ndarray] = []
     for src, dst in ((a, b), (b, a)):
         for v in src:
-            d = polygon_distance_m(v[None, :], dst)
-            if d <= reach_m + GEOM_EPS_M:
+            _, q = closest_points_m(v[None, :], dst)  # the nearest boundary point (the mean of ties)
+            if float(np.hypot(*(q - v))) <= reach_m + GEOM_EPS_M:
                 pts.append(v)
-                pts.append(_closest_point_on_polygon(v, dst))
+                pts.append(q)
     pa, pb = closest_points_m(a, b)
     pts.extend([pa, pb])
     return convex_hull(np.array(pts))
-
-
-def _closest_point_on_polygon(p: np.ndarray, poly: np.ndarray) -> np.ndarray:
-    best, best_q = math.inf, poly[0]
-    for i in range(len(poly)):
-        s0, s1 = poly[i], poly[(i + 1) % len(poly)]
-        d = s1 - s0
-        den = float(d @ d)
-        t = 0.0 if den == 0.0 else min(max(float((p - s0) @ d) / den, 0.0), 1.0)
-        q = s0 + t * d
-        dist = float(np.hypot(*(p - q)))
-        if dist < best:
-            best, best_q = dist, q
-    return best_q
 
 
 def compute_gaps(obstacles: Sequence[Obstacle], map_size_m: tuple[float, float], robot: RobotParams,
@@ -158,11 +173,14 @@ def compute_gaps(obstacles: Sequence[Obstacle], map_size_m: tuple[float, float],
 
     def add(ia: int, poly_a: np.ndarray, poly_b: np.ndarray, id_b: int, boundary: str) -> None:
         d = polygon_distance_m(poly_a, poly_b)
-        if d <= GEOM_EPS_M or d > horizon:
+        if d <= CONTACT_M or d > horizon:  # touching (a wall contact is not a gap) or too far
             return
         pa, pb = closest_points_m(poly_a, poly_b)
         passable = d > limit_block + GEOM_EPS_M
-        gap = Gap(obstacles[ia].id, id_b, float(d), bool(passable), boundary,
+        id_a = obstacles[ia].id
+        if id_b != 0 and id_b < id_a:  # named smaller id first, whatever order the detector found them in
+            id_a, id_b, pa, pb = id_b, id_a, pb, pa
+        gap = Gap(id_a, id_b, float(d), bool(passable), boundary,
                   ((float(pa[0]), float(pa[1])), (float(pb[0]), float(pb[1]))))
         gaps.append(gap)
         if not passable:
@@ -451,6 +469,8 @@ class PlanResult:
     astar_expansions: int = 0
     shape_aware_expansions: int = 0
     bridges: tuple[Bridge, ...] = field(default=(), repr=False)
+    method: str = "plain A*"
+    """Which search made the followed plan: 'plain A*', 'any-angle' or 'lattice <cell> m' (the fallback)."""
 
 
 def _names(labels: Sequence[str], index: int) -> str:
@@ -512,20 +532,23 @@ def _check_ends(obstacles: Sequence[Obstacle], grid: Grid, start: Pose2D, goal_x
                 raise NoPathError(f"{label} inside an obstacle: ({xy[0]:.2f}, {xy[1]:.2f}) m is inside obstacle {o.id}")
 
 
-def _no_path_reason(layers: BodyLayers, bridges: Sequence[Bridge], gaps: Sequence[Gap], grid: Grid, start_rc: tuple[int, int],
-                    start_h: int, goal_rc: tuple[int, int], start_reached: np.ndarray, robot: RobotParams,
-                    planner: PlannerParams) -> str:
+def _no_path_reason(layers: BodyLayers, bridges: Sequence[Bridge], gaps: Sequence[Gap], grid: Grid,
+                    start_rc: tuple[int, int], start_h: int, goal_rc: tuple[int, int], start_reached: np.ndarray,
+                    robot: RobotParams, planner: PlannerParams) -> tuple[str, NoPathCertificate]:
+    """The reason text and its certificate, from the finest lattice searched."""
     packed = pack_polygons(list(layers.polygons))
     body = f"{robot.length_m:.2f} x {robot.breadth_m:.2f} m body"
     sr, sc = start_rc
     gr, gc = goal_rc
+    cell = grid.cell_size_m
     first_moves = [d for d in range(8) if layers.move_ok[d, sr, sc] and (d == start_h or layers.rotate_ok[sr, sc])]
     if not first_moves:
         x, y = grid.world_from_cell(sr, sc)
         footprint = rectangle_corners((x, y), float(HEADINGS_RAD[start_h]), robot.length_m, robot.breadth_m)
         _, k = clearance_m(footprint, *packed)
         return (f"start too close to {_names(layers.labels, k)}: the robot's {body} cannot leave "
-                f"({x:.2f}, {y:.2f}) m with {planner.margin_m / 2:.3f} m clearance")
+                f"({x:.2f}, {y:.2f}) m with {planner.margin_m / 2:.3f} m clearance",
+                NoPathCertificate((), cell, False))
     rows, cols = grid.shape
     entries = [d for d in range(8)
                if 0 <= gr - DIRECTIONS[d, 0] < rows and 0 <= gc - DIRECTIONS[d, 1] < cols
@@ -535,37 +558,169 @@ def _no_path_reason(layers: BodyLayers, bridges: Sequence[Bridge], gaps: Sequenc
         footprint = rectangle_corners((x, y), 0.0, robot.length_m, robot.breadth_m)
         _, k = clearance_m(footprint, *packed)
         return (f"goal too close to {_names(layers.labels, k)}: the robot's {body} does not fit at "
-                f"({x:.2f}, {y:.2f}) m with {planner.margin_m / 2:.3f} m clearance")
+                f"({x:.2f}, {y:.2f}) m with {planner.margin_m / 2:.3f} m clearance",
+                NoPathCertificate((), cell, False))
     goal_reached = reachable_cells(layers, [(gr, gc, h) for h in range(8)])
-    reach = robot.circumradius_m + planner.margin_m + 2.0 * grid.cell_size_m
+    reach = robot.circumradius_m + planner.margin_m + 2.0 * cell
 
     def borders_both(polygon: np.ndarray) -> bool:
-        near = rasterize_within([polygon], grid.shape, grid.cell_size_m, reach)
+        near = rasterize_within([polygon], grid.shape, cell, reach)
         return bool((near & start_reached).any() and (near & goal_reached).any())
 
-    separating = [b for b in bridges if borders_both(b.polygon_m)]
-    open_gaps = [g for g in gaps if g.passable and borders_both(np.array(g.points_m))]
-    if separating and not open_gaps:
-        return "goal enclosed: " + _closed_gap_text(separating, robot, planner)
-    if open_gaps:
-        names = " and ".join(g.describe() for g in open_gaps)
-        return (f"goal unreachable: the open gap of {names} is wider than robot {robot.footprint_m:.2f} m "
-                f"+ margin {planner.margin_m:.2f} m, but no {grid.cell_size_m:g} m cell centroids let the "
-                f"{body} pass it and turn in place (turning circle radius {robot.circumradius_m:.3f} m "
-                f"+ {planner.margin_m / 2:.3f} m)"
-                + (f"; the other way is closed: {_closed_gap_text(separating, robot, planner)}" if separating else ""))
-    return (f"goal unreachable: no path on {grid.cell_size_m:g} m cells keeps the robot's {body} "
-            f"{planner.margin_m / 2:.3f} m clear of obstacles and walls (passages too narrow for the body "
-            f"at these cell centroids, or no room to turn in place: radius {robot.circumradius_m:.3f} m "
-            f"+ {planner.margin_m / 2:.3f} m)")
+    separating = tuple(b for b in bridges if borders_both(b.polygon_m))
+    if separating:
+        return ("goal enclosed: " + _closed_gap_text(separating, robot, planner),
+                NoPathCertificate(tuple(b.gap for b in separating), cell, False))
+    return (f"goal unreachable: no straight passage keeps the robot's {body} {planner.margin_m / 2:.3f} m clear "
+            f"of obstacles and walls between places where its turning circle (radius {robot.circumradius_m:.3f} m "
+            f"+ {planner.margin_m / 2:.3f} m) fits, on the any-angle roadmap or the heading lattice down to "
+            f"{cell:g} m", NoPathCertificate((), cell, True))
+
+
+class PlanNoPathError(NoPathError):
+    """No path, with the :class:`NoPathCertificate` that shows why (tests verify it)."""
+
+    def __init__(self, what: str, certificate: NoPathCertificate, *, hint: str = "") -> None:
+        super().__init__(what, hint=hint)
+        self.certificate = certificate
+
+
+@dataclass(frozen=True)
+class NoPathCertificate:
+    """Why the body cannot reach the goal.
+
+    ``closed_gaps``: the gaps narrower than ``M + margin`` (their bridges) that border both
+    the region the body reaches from the start and the region it reaches from the goal, on
+    the finest lattice searched (``cell_size_m``). Empty when the goal region is closed by
+    obstacles and walls alone or by room to turn (``turn_blocked``).
+    """
+
+    closed_gaps: tuple[Gap, ...]
+    cell_size_m: float
+    turn_blocked: bool
+
+
+REFINE_MIN_CELL_M = 0.03
+"""Finest lattice the fallback search refines to when the any-angle roadmap finds no path."""
+
+
+def _plain_taut(plain_rc: np.ndarray, layers: BodyLayers, grid: Grid, start: Pose2D, goal_xy_m: tuple[float, float],
+                robot: RobotParams, planner: PlannerParams) -> np.ndarray | None:
+    """The feasible plain path from the true start to the true goal, string-pulled; None if it cannot be joined."""
+    nodes = grid.world_from_cells(plain_rc)
+    pts = np.vstack([np.asarray(start.xy_m)[None, :], nodes[1:-1], np.asarray(goal_xy_m)[None, :]]) \
+        if len(nodes) >= 2 else np.array([start.xy_m, goal_xy_m])
+    polygons = polygon_set(layers.polygons, grid.map_size_m)
+    radius = robot.circumradius_m + planner.margin_m / 2.0
+    can_turn = points_clear(pts, radius_m=radius, polygons=polygons)
+    taut = shortcut(pts, can_turn=can_turn, start_heading_rad=start.theta_rad, length_m=robot.length_m,
+                    breadth_m=robot.breadth_m, clearance_m=planner.margin_m / 2.0, polygons=polygons)
+    return taut if path_feasible(taut, start.theta_rad, robot, planner, polygons) else None
+
+
+def path_feasible(nodes_xy_m: np.ndarray, start_heading_rad: float, robot: RobotParams, planner: PlannerParams,
+                  polygons: PolygonSet) -> bool:
+    """Does a polyline obey the shape rule: every segment's swept body and every turn's circle clear?"""
+    pts = np.asarray(nodes_xy_m, dtype=np.float64).reshape(-1, 2)
+    clearance = planner.margin_m / 2.0
+    radius = robot.circumradius_m + clearance
+    heading = start_heading_rad
+    for i in range(len(pts) - 1):
+        d = pts[i + 1] - pts[i]
+        if float(np.hypot(*d)) <= GEOM_EPS_M:
+            continue
+        new = math.atan2(d[1], d[0])
+        turn = abs(float(wrap_angle_rad(new - heading)))
+        if turn > 1e-7 and not turn_clear(pts[i], radius_m=radius, polygons=polygons):
+            return False
+        if not segment_clear(pts[i], pts[i + 1], length_m=robot.length_m, breadth_m=robot.breadth_m,
+                             clearance_m=clearance, polygons=polygons):
+            return False
+        heading = new
+    return True
+
+
+def _anyangle_plan(polys: Sequence[np.ndarray], n_corner_polys: int, gaps: Sequence[Gap], start: Pose2D,
+                   goal_xy_m: tuple[float, float], map_size_m: tuple[float, float], robot: RobotParams,
+                   planner: PlannerParams) -> AnyAngleResult | None:
+    clearance = planner.margin_m / 2.0
+    radius = robot.circumradius_m + clearance
+    narrow = [(np.array(g.points_m[0]), np.array(g.points_m[1])) for g in gaps
+              if g.passable and g.width_m < 2.0 * radius + GAP_NODE_SLACK_M]
+    roadmap = build_roadmap(start.xy_m, start.theta_rad, goal_xy_m, polys, polys[:n_corner_polys], map_size_m,
+                            narrow, turn_radius_m=radius)
+    # turn cost: turn_cost_per_45deg cell lengths per 45 degrees, as in the lattice search
+    per_rad = planner.turn_cost_per_45deg * planner.cell_size_m / (math.pi / 4.0)
+    return anyangle_search(roadmap, start.theta_rad, length_m=robot.length_m, breadth_m=robot.breadth_m,
+                           clearance_m=clearance, turn_cost_m_per_rad=per_rad)
+
+
+def _unjoinable_reason(layers: BodyLayers, start: Pose2D, robot: RobotParams, planner: PlannerParams,
+                       polygons: PolygonSet) -> str:
+    """Why the lattice's centroid path cannot be joined to the true start pose (or goal)."""
+    x, y = start.xy_m
+    packed = pack_polygons(list(layers.polygons))
+    _, k = clearance_m(rectangle_corners((x, y), 0.0, 1e-9, 1e-9), *packed)
+    radius = robot.circumradius_m + planner.margin_m / 2.0
+    if not turn_clear(start.xy_m, radius_m=radius, polygons=polygons):
+        return (f"start too close to {_names(layers.labels, k)}: at ({x:.2f}, {y:.2f}) m the robot can neither turn in "
+                f"place (turning circle radius {robot.circumradius_m:.3f} m + {planner.margin_m / 2:.3f} m) nor drive "
+                f"along its heading of {math.degrees(start.theta_rad):.0f} deg to a place where it can")
+    return (f"goal unreachable: no straight move keeps the robot's {robot.length_m:.2f} x {robot.breadth_m:.2f} m body "
+            f"{planner.margin_m / 2:.3f} m clear on the way into the goal")
+
+
+def _lattice_plan(obstacles: Sequence[Obstacle], bridges: Sequence[Bridge], gaps: Sequence[Gap], grid0: Grid,
+                  layers0: BodyLayers, start: Pose2D, goal_xy_m: tuple[float, float], robot: RobotParams,
+                  planner: PlannerParams) -> tuple[np.ndarray, int, float]:
+    """The heading lattice at the planner's cells, then halved down to REFINE_MIN_CELL_M; raises with a certificate.
+
+    A lattice path runs between cell centroids; it counts only when it joins the true start
+    pose and the true goal under the rule (checked exactly), so every answer is a path of
+    the real robot.
+    """
+    grid, layers = grid0, layers0
+    start_h = heading_index(start.theta_rad)
+    polygons = polygon_set(layers0.polygons, grid0.map_size_m)
+    unjoinable = False
+    while True:
+        start_rc = grid.cell_from_world(start.xy_m)
+        goal_rc = grid.cell_from_world(goal_xy_m)
+        start_reached = reachable_cells(layers, [(start_rc[0], start_rc[1], start_h)])
+        if start_reached[goal_rc]:
+            result = shape_aware_search(layers, start_rc, start_h, goal_rc, planner.turn_cost_per_45deg)
+            if result is not None:
+                cells = grid.world_from_cells(result.path_rc)
+                ends = (np.asarray(start.xy_m)[None, :], np.asarray(goal_xy_m)[None, :])
+                for joined in (np.vstack([ends[0], cells[1:-1], ends[1]]), np.vstack([ends[0], cells, ends[1]])):
+                    keep = np.concatenate(([True], np.hypot(*np.diff(joined, axis=0).T) > GEOM_EPS_M))
+                    if path_feasible(joined[keep], start.theta_rad, robot, planner, polygons):
+                        return joined[keep], result.expansions, grid.cell_size_m
+                unjoinable = True
+        finer = grid.cell_size_m / 2.0
+        if finer < REFINE_MIN_CELL_M - GEOM_EPS_M:
+            if unjoinable:
+                raise PlanNoPathError(_unjoinable_reason(layers0, start, robot, planner, polygons),
+                                      NoPathCertificate((), grid.cell_size_m, True))
+            reason, cert = _no_path_reason(layers, bridges, gaps, grid, start_rc, start_h, goal_rc, start_reached,
+                                           robot, planner)
+            raise PlanNoPathError(reason, cert)
+        grid = grid_from_obstacles(obstacles, grid.map_size_m, finer)
+        layers = body_layers(grid, obstacles, bridges, robot, planner)
 
 
 def plan_paths(obstacles: Sequence[Obstacle], map_size_m: tuple[float, float], start: Pose2D,
                goal_xy_m: tuple[float, float], robot: RobotParams, planner: PlannerParams) -> PlanResult:
     """Plain A*, the body check, and the shape-aware re-plan when the body cannot follow.
 
-    All positions in floor metres. Raises :class:`NoPathError` naming the reason when the
-    robot cannot reach the goal (start or goal outside the map or inside an obstacle, goal
+    All positions in floor metres. Step 1 is plain A* on the cells. When its path is
+    feasible for the body it is kept (joined to the true start and goal and string-pulled
+    through the nodes where the body may turn). Otherwise the re-plan is the any-angle
+    search of :mod:`sanav_replay.planning.anyangle` from the true start pose to the true
+    goal; when its roadmap has no path, the heading lattice at the planner's cells and then
+    finer ones (down to :data:`REFINE_MIN_CELL_M`). Raises :class:`PlanNoPathError` (a
+    :class:`NoPathError`) naming the reason and carrying its certificate when the robot
+    cannot reach the goal (start or goal outside the map or inside an obstacle, goal
     enclosed by gaps narrower than ``M + margin``, no room for the body).
     """
     obstacles = tuple(obstacles)
@@ -603,10 +758,14 @@ def plan_paths(obstacles: Sequence[Obstacle], map_size_m: tuple[float, float], s
         else:
             why = _body_violation(plain.path_rc, start_h, layers, grid, robot, planner)
         if not why:
-            return PlanResult(shape_aware_xy_m=astar_xy, replanned=False,
+            followed = _plain_taut(plain.path_rc, layers, grid, start, goal_xy_m, robot, planner)
+            if followed is None:
+                followed = astar_xy
+            f_count, f_total = rotation_summary(followed, start.theta_rad)
+            return PlanResult(shape_aware_xy_m=followed, replanned=False,
                               reason="plain A* path is feasible for the robot's body; no re-plan",
-                              shape_aware_length_m=plain_stats["astar_length_m"],  # type: ignore[arg-type]
-                              shape_aware_rotations=count, shape_aware_rotation_deg=total,
+                              shape_aware_length_m=path_length_m(followed),
+                              shape_aware_rotations=f_count, shape_aware_rotation_deg=f_total,
                               **plain_stats, **common)  # type: ignore[arg-type]
     else:
         why = f"plain A* found no path ({plain_error})"
@@ -619,17 +778,16 @@ def plan_paths(obstacles: Sequence[Obstacle], map_size_m: tuple[float, float], s
                           shape_aware_rotation_deg=plain_stats["astar_rotation_deg"],  # type: ignore[arg-type]
                           **plain_stats, **common)  # type: ignore[arg-type]
 
-    # fail fast: is the goal reachable by the body at all?
-    start_reached = reachable_cells(layers, [(start_rc[0], start_rc[1], start_h)])
-    if not start_reached[goal_rc]:
-        raise NoPathError(_no_path_reason(layers, bridges, gaps, grid, start_rc, start_h, goal_rc, start_reached,
-                                          robot, planner))
-    result = shape_aware_search(layers, start_rc, start_h, goal_rc, planner.turn_cost_per_45deg)
-    if result is None:  # cannot happen after the flood fill; kept as a guard
-        raise NoPathError("goal unreachable for the robot's body")
-    nodes = grid.world_from_cells(result.path_rc)
+    n_corner = len(obstacles) + len(bridges)
+    found = _anyangle_plan(layers.polygons, n_corner, gaps, start, goal_xy_m, grid.map_size_m, robot, planner)
+    if found is not None:
+        nodes, expansions, method = found.path_xy_m, found.expansions, "any-angle"
+    else:
+        nodes, expansions, cell = _lattice_plan(obstacles, bridges, gaps, grid, layers, start, goal_xy_m, robot,
+                                                planner)
+        method = f"lattice {cell:g} m"
     count, total = rotation_summary(nodes, start.theta_rad)
     return PlanResult(shape_aware_xy_m=nodes, replanned=True, reason=why,
                       shape_aware_length_m=path_length_m(nodes), shape_aware_rotations=count,
-                      shape_aware_rotation_deg=total, shape_aware_expansions=result.expansions,
+                      shape_aware_rotation_deg=total, shape_aware_expansions=expansions, method=method,
                       **plain_stats, **common)  # type: ignore[arg-type]

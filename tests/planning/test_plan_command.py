@@ -3,19 +3,26 @@
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import pytest
 
 from sanav_replay.cli import main
+from sanav_replay.config import PlannerParams, RobotParams
+from sanav_replay.planning.shape_aware import plan_paths
+from sanav_replay.world import load_scenario
 
 
 def test_plan_prints_both_plans_and_the_reason(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["plan", "--scenario", "case2"]) == 0
     out = capsys.readouterr().out
-    assert "plain A*: 2.909 m" in out and "shape-aware: 3.675 m" in out
+    sc = load_scenario("case2")
+    plan = plan_paths(sc.obstacles, sc.map_size_m, sc.start, sc.goal_xy_m, RobotParams(), PlannerParams())
+    assert "plain A*: 2.909 m" in out and f"shape-aware: {plan.shape_aware_length_m:.3f} m" in out
+    assert 3.6 < plan.shape_aware_length_m < 3.75  # round obstacle 2 through the 0.48 m gap, from the true start
     assert "re-planned: plain A* path passes the 0.32 m gap between obstacles 1 and 2" in out
-    assert "45 CW" in out
+    assert re.search(r"^ +1 +0\.40 +0\.50 +\d+ CCW$", out, re.MULTILINE)  # the turn from the start heading
 
 
 def test_plan_json(capsys: pytest.CaptureFixture[str]) -> None:
@@ -44,3 +51,7 @@ def test_plan_from_an_image(tmp_path: Path, capsys: pytest.CaptureFixture[str]) 
     assert main(["plan", "--scenario", "case2", "--image", str(frame), "--calib", str(calib), "--json"]) == 0
     data = json.loads(capsys.readouterr().out)
     assert data["replanned"] and "between obstacles" in data["reason"]
+    # the detected obstacles are named by the scenario's ids: the narrow gap is between 1 and 2, the wide one 2 and 3
+    assert re.search(r"0\.3\d m gap between obstacles 1 and 2", data["reason"]), data["reason"]
+    widths = {(g["obstacle_a"], g["obstacle_b"]): g["width_m"] for g in data["gaps"]}
+    assert widths[(1, 2)] == pytest.approx(0.32, abs=0.02) and widths[(2, 3)] == pytest.approx(0.48, abs=0.02)
