@@ -192,6 +192,27 @@ class TrackerParams:
 
 
 @dataclass(frozen=True)
+class SafetyParams:
+    """How a live run with real wheels stops (not part of the pipeline tree: no replay needs it)."""
+
+    command_timeout_s: float = 0.25
+    """Host watchdog: wheels to speed 0 when no new command was sent for this long (a frame stall)."""
+    bus_watchdog_ms: int = 100
+    """Protocol 2.0 Bus Watchdog(98) armed at this period (multiple of 20 ms, 20..2540; 0 = off):
+    the servos stop by themselves when the host is silent this long (even after SIGKILL)."""
+    track_lost_s: float = 2.0
+    """End the run (stopped_by=track_lost) when the tracker has been lost this long after a first fix."""
+    camera_stall_s: float = 2.0
+    """A network or USB camera that delivers no frame for this long is lost (stopped_by=camera_lost)."""
+    camera_reconnects: int = 0
+    """Reopen a lost camera this many times before ending the run."""
+    torque_off_at_end: bool = True
+    """Switch torque off after the final speed-0 command."""
+    health_period_s: float = 0.2
+    """The watchdog thread reads one servo register this often; a servo that stops answering ends the run."""
+
+
+@dataclass(frozen=True)
 class PipelineConfig:
     """Every parameter of the pipeline, as one tree."""
 

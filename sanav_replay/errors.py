@@ -91,3 +91,9 @@ class OutputExistsError(UsageError):
 
 class OutputBusyError(UsageError):
     """An output file is being written by another running process (it holds the file's lock)."""
+
+
+class WheelsError(SanavError):
+    """The wheel motors cannot be reached or refused a command (missing servo, wrong model)."""
+
+    exit_code = EXIT_BAD_INPUT
