@@ -51,6 +51,21 @@ BAUD_RATES = (9600, 19200, 38400, 57600, 115200, 230400, 460800, 500000, 576000,
 """The rates dynamixel-sdk's PortHandler accepts."""
 P2_VELOCITY_UNITS_MAX = 1023
 """The largest |Goal Velocity| recorded (X series Velocity Limit range is 0..1023)."""
+RX_MARGIN_MS = 100.0
+"""Added to the SDK's status-packet timeout (16 ms latency timer x 2 + 2 ms + bytes): the SDK times
+the wait with the wall clock while it polls, so a thread that waits for the GIL behind the
+pipeline would otherwise report a servo that did answer as missing."""
+
+
+def _port_handler(port: str) -> Any:
+    import dynamixel_sdk as sdk
+
+    class PortHandler(sdk.PortHandler):  # type: ignore[misc]
+        def setPacketTimeout(self, packet_length: int) -> None:  # noqa: N802 - the SDK's name
+            super().setPacketTimeout(packet_length)
+            self.packet_timeout += RX_MARGIN_MS
+
+    return PortHandler(port)
 
 
 @dataclass(frozen=True)
@@ -229,13 +244,16 @@ class DynamixelSink:
         self.safety = safety or SafetyParams()
         self._sdk = sdk
         self.table = TABLES[cfg.protocol]
-        self._port = port_handler if port_handler is not None else sdk.PortHandler(cfg.port)
+        self._port = port_handler if port_handler is not None else _port_handler(cfg.port)
         self._ph = sdk.PacketHandler(float(cfg.protocol))
         self._limit = max_speed_units if cfg.protocol == 1 else P2_VELOCITY_UNITS_MAX
         self._lock = threading.RLock()
         self._state = _WireState()
         self._open = False
         self._torque = False
+        self._armed = False
+        self._bus_watchdog = (max(1, min(127, round(self.safety.bus_watchdog_ms / BUS_WATCHDOG_UNIT_MS)))
+                              if cfg.protocol == 2 and self.safety.bus_watchdog_ms > 0 else 0)
         self._stop_thread = threading.Event()
         self._thread: threading.Thread | None = None
         self.models: dict[int, int] = {}
@@ -294,11 +312,6 @@ class DynamixelSink:
                 self._write(dxl_id, t.goal_speed, 0)
                 self._write(dxl_id, t.torque_enable, 1)
             self._torque = True
-            if self.cfg.protocol == 2 and self.safety.bus_watchdog_ms > 0:
-                assert t.bus_watchdog is not None
-                period = max(1, min(127, round(self.safety.bus_watchdog_ms / BUS_WATCHDOG_UNIT_MS)))
-                for dxl_id in self.ids:
-                    self._write(dxl_id, t.bus_watchdog, period)
         except WheelsError:
             self.close()
             raise
@@ -326,6 +339,21 @@ class DynamixelSink:
                 self._torque = False
         finally:
             self._close_port()
+
+    def _arm(self) -> None:
+        """(Re-)arm the Protocol 2.0 bus watchdog: clear a tripped one, then set the period."""
+        reg = self.table.bus_watchdog
+        assert reg is not None
+        with self._lock:
+            for dxl_id in self.ids:
+                self._write(dxl_id, reg, 0)
+                self._write(dxl_id, reg, self._bus_watchdog)
+            self._armed = True
+
+    def _tripped(self) -> list[int]:
+        reg = self.table.bus_watchdog
+        assert reg is not None
+        return [i for i in self.ids if self._read(i, reg) == BUS_WATCHDOG_TRIPPED]
 
     def _close_port(self) -> None:
         if self._open:
@@ -401,6 +429,13 @@ class DynamixelSink:
         lw, lrec, lsat = shaft_units(left_rad_s, self.cfg.left_sign, self.cfg, self._limit)
         rw, rrec, rsat = shaft_units(right_rad_s, self.cfg.right_sign, self.cfg, self._limit)
         with self._lock:
+            st = self._state
+            if self._bus_watchdog and (lw or rw) and not (st.left or st.right):
+                # standing -> moving: the watchdog is armed only once the robot moves (start-up planning
+                # may hold the host for longer than its period), and it may have fired while standing
+                period_s = self._bus_watchdog * BUS_WATCHDOG_UNIT_MS / 1000.0
+                if not self._armed or time.monotonic() - st.last_tx_mono > period_s / 2 or self._tripped():
+                    self._arm()
             self._sync_write(lw, rw)
             self._state.recorded = (lrec, rrec, lsat or rsat)
             self._state.last_command_mono = time.monotonic()
@@ -427,7 +462,7 @@ class DynamixelSink:
     # --- the watchdog thread ------------------------------------------------------------------
     def _watchdog(self) -> None:
         s = self.safety
-        keepalive = (s.bus_watchdog_ms / 1000.0 / 3.0) if (self.cfg.protocol == 2 and s.bus_watchdog_ms > 0) else math.inf
+        keepalive = self._bus_watchdog * BUS_WATCHDOG_UNIT_MS / 1000.0 / 3.0 if self._bus_watchdog else math.inf
         period = min(s.command_timeout_s / 4.0, keepalive, s.health_period_s / 2.0, 0.05)
         next_health = time.monotonic() + s.health_period_s
         turn = 0
@@ -459,10 +494,27 @@ class DynamixelSink:
         if self.cfg.protocol == 2:
             assert self.table.bus_watchdog is not None
             if self._read(dxl_id, self.table.bus_watchdog) == BUS_WATCHDOG_TRIPPED:
-                raise WheelsError(f"the bus watchdog of servo id {dxl_id} fired (the host was silent for more "
-                                  f"than {self.safety.bus_watchdog_ms} ms)")
+                with self._lock:
+                    if not (self._state.left or self._state.right):
+                        self._arm()  # fired while standing: nothing was unsafe, re-arm
+                        return
+                raise WheelsError(f"the bus watchdog of servo id {dxl_id} fired while driving (the host was "
+                                  f"silent for more than {self._bus_watchdog * BUS_WATCHDOG_UNIT_MS} ms)")
         else:
             self._read(dxl_id, self.table.present_speed)
+
+    def status_speeds(self) -> tuple[float, float]:
+        """Present Speed of (left, right) as shaft rpm, counter-clockwise positive."""
+        rpm = []
+        for dxl_id in self.ids:
+            rpm.append(self._rpm(self._read(dxl_id, self.table.present_speed)))
+        return rpm[0], rpm[1]
+
+    def _rpm(self, present: int) -> float:
+        """A Present Speed register value as shaft rpm (counter-clockwise positive)."""
+        if self.cfg.protocol == 1:
+            return (-1 if present & DIRECTION_BIT else 1) * (present % DIRECTION_BIT) * self.cfg.unit_rpm
+        return present * self.cfg.unit_rpm
 
     # --- bring-up ----------------------------------------------------------------------------
     def status(self) -> list[ServoStatus]:
@@ -472,13 +524,38 @@ class DynamixelSink:
         for side, dxl_id in (("left", self.cfg.left_id), ("right", self.cfg.right_id)):
             model = self.models.get(dxl_id) or self._read(dxl_id, t.model_number)
             present = self._read(dxl_id, t.present_speed)
-            if self.cfg.protocol == 1:
-                rpm = (-1 if present & DIRECTION_BIT else 1) * (present % DIRECTION_BIT) * self.cfg.unit_rpm
-            else:
-                rpm = present * self.cfg.unit_rpm
+            rpm = self._rpm(present)
             out.append(ServoStatus(
                 side, dxl_id, model, MODELS[self.cfg.protocol].get(model, "unknown"),
                 self._read(dxl_id, t.present_voltage) / 10.0, self._read(dxl_id, t.present_temperature),
                 present, rpm, self._read(dxl_id, t.torque_enable) == 1,
             ))
         return out
+
+
+def present_rates_rad_s(sink: DynamixelSink) -> tuple[float, float]:
+    """Both wheels' Present Speed read back, as wheel rates (rad/s, positive = forward)."""
+    rates = []
+    for rpm, sign in zip(sink.status_speeds(), (sink.cfg.left_sign, sink.cfg.right_sign), strict=True):
+        rates.append(sign * rpm * RPM_TO_RAD_S)
+    return rates[0], rates[1]
+
+
+class ServoFeedback:
+    """Hardware in the loop: commands go to the servos, and the simulator's robot moves with the
+    speeds the servos report back (Present Speed), not with the commanded ones."""
+
+    def __init__(self, wheels: DynamixelSink, simulator: Any) -> None:
+        self.wheels = wheels
+        self.simulator = simulator
+
+    def send_wheel_rates(self, left_rad_s: float, right_rad_s: float) -> None:
+        self.wheels.send_wheel_rates(left_rad_s, right_rad_s)
+        self.simulator.send_wheel_rates(*present_rates_rad_s(self.wheels))
+
+    def stop(self) -> None:
+        self.simulator.stop()
+        self.wheels.stop()
+
+    def wire_units(self) -> tuple[int, int, bool]:
+        return self.wheels.wire_units()

@@ -512,6 +512,73 @@ class _PrintingBus(BusEmulator):
                           "goal": servo.goal_speed, "present": servo.present_speed}), flush=True)
 
 
+class EmulatorProcess:
+    """A :class:`BusEmulator` in its own process (``python -m recorder.dynamixel_emulator``), as
+    real servos are: nothing the host process does (the GIL, SIGKILL) stops it answering."""
+
+    def __init__(self, protocol: int, ids: tuple[int, ...] = (1, 2), *, model: int | None = None) -> None:
+        import queue
+        import subprocess
+
+        cmd = [sys.executable, "-m", "recorder.dynamixel_emulator", "--protocol", str(protocol),
+               "--ids", ",".join(map(str, ids))]
+        if model is not None:
+            cmd += ["--model", str(model)]
+        self.protocol = protocol
+        self._proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, bufsize=1)
+        self._replies: queue.Queue[dict[str, object]] = queue.Queue()
+        self.events: list[dict[str, object]] = []
+        """Watchdog firings as reported: {"event": "watchdog", "id", "mono_ns", ...}."""
+        first = self._proc.stdout.readline() if self._proc.stdout else ""
+        if not first:
+            raise RuntimeError("the bus emulator did not start")
+        self.port = str(json.loads(first)["port"])
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        assert self._proc.stdout is not None
+        for line in self._proc.stdout:
+            msg = json.loads(line)
+            if "event" in msg:
+                self.events.append(msg)
+            else:
+                self._replies.put(msg)
+
+    def _ask(self, command: str) -> dict[str, object]:
+        assert self._proc.stdin is not None
+        self._proc.stdin.write(command + "\n")
+        self._proc.stdin.flush()
+        return self._replies.get(timeout=10.0)
+
+    def snapshot(self) -> dict[int, dict[str, object]]:
+        snap = self._ask("snapshot")["snapshot"]
+        assert isinstance(snap, dict)
+        return {int(k): v for k, v in snap.items()}
+
+    def set_responsive(self, dxl_id: int, responsive: bool) -> None:
+        self._ask(f"{'unmute' if responsive else 'mute'} {dxl_id}")
+
+    def __enter__(self) -> EmulatorProcess:
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        if self._proc.poll() is None:
+            assert self._proc.stdin is not None
+            try:
+                self._proc.stdin.close()
+            except OSError:
+                pass
+            try:
+                self._proc.wait(timeout=5.0)
+            except Exception:  # noqa: BLE001 - a hung emulator is killed
+                self._proc.kill()
+                self._proc.wait()
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description="serve an emulated Dynamixel bus on a pty")
     parser.add_argument("--protocol", type=int, choices=(1, 2), default=1)
@@ -527,8 +594,12 @@ def main(argv: list[str] | None = None) -> int:
             line = sys.stdin.readline()
             if not line:
                 break
-            if line.strip() == "snapshot":
+            word, _, arg = line.strip().partition(" ")
+            if word == "snapshot":
                 print(json.dumps({"snapshot": bus.snapshot()}), flush=True)
+            elif word in ("mute", "unmute"):
+                bus.set_responsive(int(arg), word == "unmute")
+                print(json.dumps({"ok": word}), flush=True)
     except KeyboardInterrupt:
         pass
     finally:

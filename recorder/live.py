@@ -20,11 +20,12 @@ from typing import Any
 
 import cv2
 
-from recorder.sources import FrameSource, NullWheelSink, SimulatorSource, WheelSink
+from recorder.safety import RunMonitor, safe_call, with_wire_units
+from recorder.sources import FrameSource, NullWheelSink, SimulatorSource, WheelSink, WireSink
 from recorder.writer import BackgroundRecorder
 from sanav_replay.calibration import Calibration
-from sanav_replay.config import PipelineConfig
-from sanav_replay.errors import BadInputError, RecorderError
+from sanav_replay.config import PipelineConfig, SafetyParams
+from sanav_replay.errors import BadInputError, RecorderError, WheelsError
 from sanav_replay.log import messages as m
 from sanav_replay.log import topics as t
 from sanav_replay.log.convert import messages_from_step
@@ -55,7 +56,8 @@ class LiveSummary:
     state: str
     """Pipeline state at the end: done, no_path, following, waiting."""
     stopped_by: str
-    """'end' (source exhausted / duration), 'goal', 'signal', or 'io_error'."""
+    """'end' (source exhausted / duration), 'goal', 'signal', 'io_error'; with real wheels also
+    'track_lost', 'camera_lost', 'wheels_error', 'error' (an exception in a stage)."""
     error: str | None = None
 
 
@@ -148,6 +150,8 @@ def record_run(
     progress: Progress | None = None,
     recorder: BackgroundRecorder | None = None,
     stop_check: Callable[[], bool] | None = None,
+    safety: SafetyParams | None = None,
+    extra_metadata: dict[str, dict[str, str]] | None = None,
 ) -> LiveSummary:
     """Run the live loop until the source ends, the duration passes, the goal is reached
     (plus :data:`GOAL_LINGER_S`), a signal arrives or writing fails."""
@@ -163,12 +167,14 @@ def record_run(
     last_stamp = 0
     finished_at: int | None = None
     state_written = False
+    monitor = RunMonitor(safety, measure=not simulated)
     with _signals(flag):
         try:
             for frame in source.frames():
+                monitor.frame_arrived()
                 if first_stamp is None:
                     first_stamp = frame.stamp_ns
-                    _write_header(rec, config, calibration, task, run, frame.stamp_ns, source)
+                    _write_header(rec, config, calibration, task, run, frame.stamp_ns, source, extra_metadata)
                     state_written = True
                 ok, buf = cv2.imencode(".jpg", frame.image_bgr, quality)
                 if not ok:
@@ -182,8 +188,12 @@ def record_run(
                     sink.send_wheel_rates(step.command.left_rad_s, step.command.right_rad_s)
                 else:
                     sink.stop()
+                monitor.command_sent()
                 produced_ns = frame.stamp_ns if simulated else time.time_ns()
-                for topic, msg in messages_from_step(step, frame.truth):
+                messages = messages_from_step(step, frame.truth)
+                if isinstance(sink, WireSink):
+                    messages = with_wire_units(messages, sink.wire_units(), frame.stamp_ns)
+                for topic, msg in messages:
                     rec.submit(topic, msg, produced_ns)
                 frames += 1
                 last_stamp = frame.stamp_ns
@@ -199,11 +209,22 @@ def record_run(
                     flag.set("end")
                 if stop_check is not None and stop_check():
                     flag.set("signal")
+                lost = monitor.check_track(step.track.status, frame.stamp_ns)
+                if lost is not None:
+                    flag.set(lost)
                 if flag.reason is not None:
                     break
+            if getattr(source, "lost", False):
+                flag.set("camera_lost")
+        except WheelsError:
+            flag.set("wheels_error")
+            raise
+        except BaseException:
+            flag.set("error")
+            raise
         finally:
-            sink.stop()
-            source.close()
+            stop_error = safe_call(sink.stop)
+            safe_call(source.close)
             stats = rec.stats
             final = {
                 "sanav.recorder": {
@@ -212,6 +233,8 @@ def record_run(
                     **{f"dropped.{k}": str(v) for k, v in sorted(stats.dropped.items())},
                     "stopped_by": flag.reason or "end",
                     "end_state": pipeline.state,
+                    **monitor.metadata(),
+                    **({"wheels_stop_error": stop_error} if stop_error else {}),
                 }
             }
             if stats.dropped_total and rec.error is None:
@@ -231,12 +254,15 @@ def record_run(
 
 
 def _write_header(rec: BackgroundRecorder, config: PipelineConfig, calibration: Calibration, task: Task,
-                  run: RunInfo, stamp_ns: int, source: FrameSource) -> None:
+                  run: RunInfo, stamp_ns: int, source: FrameSource,
+                  extra_metadata: dict[str, dict[str, str]] | None = None) -> None:
     def header(writer: Any) -> None:
         writer.write_run_info(scenario=run.scenario, trial=run.trial, seed=run.seed, start_time_ns=stamp_ns,
                               clock=run.clock, source=run.source)
         writer.write_config(config)
         writer.add_metadata("sanav.task", task.to_metadata())
+        for name, record in (extra_metadata or {}).items():
+            writer.add_metadata(name, record)
         writer.write_calibration(calibration.to_json(), stamp_ns)
         writer.write(t.CAMERA_INFO, m.CameraInfoMsg.from_calibration(stamp_ns, calibration), stamp_ns)
         if isinstance(source, SimulatorSource):

@@ -7,9 +7,10 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 from recorder.live import LiveSummary, Progress, RunInfo, record_run
-from recorder.sources import SimulatorSource, open_source
+from recorder.dynamixel import DynamixelSink, ServoFeedback, parse_wheels
+from recorder.sources import SimulatorSource, WheelSink, open_source
 from sanav_replay.calibration import read_calibration
-from sanav_replay.config import PipelineConfig
+from sanav_replay.config import PipelineConfig, SafetyParams
 from sanav_replay.errors import UsageError
 from sanav_replay.log import topics as t
 from sanav_replay.pipeline import Task
@@ -70,10 +71,17 @@ def record_live(
     seed: int,
     scenario_for_task: str | None,
     progress: Progress | None,
+    wheels: str | None = None,
+    safety: SafetyParams | None = None,
 ) -> LiveSummary:
     """`sanav record`: any source at real time. A camera or video needs a calibration file and
-    a task (map and goal, from ``--scenario``); the simulator brings both."""
-    source = open_source(source_spec, robot=config.robot, seed=seed, realtime=True, duration_s=duration_s)
+    a task (map and goal, from ``--scenario``); the simulator brings both. ``wheels``
+    (``dynamixel:PORT?...`` or a robot .json) drives real motors; with the simulator as source
+    the simulated robot then moves with the speeds the servos report back."""
+    safety = safety or SafetyParams()
+    wheels_cfg = parse_wheels(wheels) if wheels is not None else None
+    source = open_source(source_spec, robot=config.robot, seed=seed, realtime=True, duration_s=duration_s,
+                         safety=safety)
     if isinstance(source, SimulatorSource):
         scenario = source.scenario
         calibration = read_calibration(calib_path) if calib_path else source.camera.true_calibration()
@@ -87,5 +95,19 @@ def record_live(
         scenario = load_scenario(scenario_for_task)
         calibration = read_calibration(calib_path)
     run = RunInfo(scenario.name, trial, seed, source.name, source.clock if source.clock in t.CLOCKS else t.CLOCK_WALL)
-    return record_run(source, out_path, config=config, calibration=calibration, task=task_from_scenario(scenario),
-                      run=run, duration_s=duration_s, progress=progress)
+    if wheels_cfg is None:
+        return record_run(source, out_path, config=config, calibration=calibration, task=task_from_scenario(scenario),
+                          run=run, duration_s=duration_s, progress=progress, safety=safety)
+    motors = DynamixelSink(wheels_cfg, safety=safety, max_speed_units=config.robot.max_speed_units)
+    try:
+        motors.open()
+    except BaseException:
+        source.close()
+        raise
+    sink: WheelSink = ServoFeedback(motors, source) if isinstance(source, SimulatorSource) else motors
+    try:
+        return record_run(source, out_path, config=config, calibration=calibration, task=task_from_scenario(scenario),
+                          run=run, sink=sink, duration_s=duration_s, progress=progress, safety=safety,
+                          extra_metadata={t.METADATA_WHEELS: wheels_cfg.to_metadata()})
+    finally:
+        motors.close()

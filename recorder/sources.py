@@ -9,6 +9,7 @@ two methods).
 from __future__ import annotations
 
 import math
+import os
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -17,7 +18,7 @@ from typing import Protocol, runtime_checkable
 import cv2
 import numpy as np
 
-from sanav_replay.config import RobotParams
+from sanav_replay.config import RobotParams, SafetyParams
 from sanav_replay.errors import BadInputError, UsageError
 from sanav_replay.sim.camera import OverheadCamera
 from sanav_replay.sim.robot import SimulatedRobot
@@ -60,6 +61,15 @@ class WheelSink(Protocol):
     def stop(self) -> None: ...
 
 
+@runtime_checkable
+class WireSink(WheelSink, Protocol):
+    """A sink on a real bus: it says what its last command put on the wire."""
+
+    def wire_units(self) -> tuple[int, int, bool]:
+        """(left, right, saturated): Dynamixel speed values as sent (magnitude 0..1023, +1024 clockwise)."""
+        ...
+
+
 class NullWheelSink:
     """A sink for sources that drive nothing (a camera watching a robot driven elsewhere)."""
 
@@ -70,25 +80,62 @@ class NullWheelSink:
         return None
 
 
+def quiet_opencv() -> None:
+    """Keep OpenCV's and FFmpeg's own warnings (stream timeouts, decoder chatter) off the terminal;
+    the source reports what matters in one line."""
+    os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")  # AV_LOG_QUIET, read when FFmpeg starts
+    os.environ.setdefault("OPENCV_LOG_LEVEL", "SILENT")
+    cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)
+
+
 class CameraSource:
-    """A live camera through ``cv2.VideoCapture`` (device index or URL); wall-clock stamps."""
+    """A live camera through ``cv2.VideoCapture``: a device index (V4L2) or a network URL
+    (``http://`` MJPEG, ``rtsp://``; FFmpeg backend); wall-clock stamps at read.
+
+    A stream that delivers no frame for ``stall_s`` (FFmpeg read timeout) or drops is lost:
+    :meth:`frames` ends and :attr:`lost` is set (the run ends with ``stopped_by=camera_lost``),
+    after ``reconnects`` attempts to reopen it.
+    """
 
     clock = "wall"
 
-    def __init__(self, device: int | str, *, width_px: int = 640, height_px: int = 480) -> None:
+    def __init__(self, device: int | str, *, width_px: int = 640, height_px: int = 480,
+                 stall_s: float = 2.0, reconnects: int = 0) -> None:
+        quiet_opencv()
         self.name = f"camera:{device}"
-        self._cap = cv2.VideoCapture(device)
+        self.device = device
+        self.stall_s = stall_s
+        self.reconnects = reconnects
+        self.lost = False
+        self.reconnected = 0
+        self._size = (width_px, height_px)
+        self._cap = self._open()
         if not self._cap.isOpened():
             raise BadInputError(f"camera {device!r} cannot be opened", hint="check the device index or URL")
-        self._cap.set(cv2.CAP_PROP_FRAME_WIDTH, width_px)
-        self._cap.set(cv2.CAP_PROP_FRAME_HEIGHT, height_px)
+
+    def _open(self) -> cv2.VideoCapture:
+        if isinstance(self.device, int):
+            cap = cv2.VideoCapture(self.device)
+            cap.set(cv2.CAP_PROP_FRAME_WIDTH, self._size[0])
+            cap.set(cv2.CAP_PROP_FRAME_HEIGHT, self._size[1])
+            return cap
+        ms = int(max(self.stall_s, 0.05) * 1000)
+        return cv2.VideoCapture(self.device, cv2.CAP_FFMPEG,
+                                [cv2.CAP_PROP_OPEN_TIMEOUT_MSEC, max(ms, 2000), cv2.CAP_PROP_READ_TIMEOUT_MSEC, ms])
 
     def frames(self) -> Iterator[CapturedFrame]:
         index = 0
         while True:
             ok, image = self._cap.read()
             stamp = time.time_ns()
-            if not ok:
+            if not ok or image is None:
+                if self.reconnected < self.reconnects:
+                    self.reconnected += 1
+                    self._cap.release()
+                    self._cap = self._open()
+                    if self._cap.isOpened():
+                        continue
+                self.lost = True
                 return
             yield CapturedFrame(index, stamp, image)
             index += 1
@@ -194,14 +241,17 @@ class SimulatorSource:
 
 
 def open_source(
-    spec: str, *, robot: RobotParams, seed: int = 0, realtime: bool = True, duration_s: float | None = None
+    spec: str, *, robot: RobotParams, seed: int = 0, realtime: bool = True, duration_s: float | None = None,
+    safety: SafetyParams | None = None,
 ) -> FrameSource:
     """Open ``camera:INDEX|URL``, ``video:PATH`` or ``sim:SCENARIO`` (name or .json path)."""
     kind, sep, rest = spec.partition(":")
     if not sep or not rest:
         raise UsageError(f"source {spec!r} is not KIND:VALUE", hint="use camera:0, video:PATH or sim:case1")
     if kind == "camera":
-        return CameraSource(int(rest) if rest.isdigit() else rest)
+        safety = safety or SafetyParams()
+        return CameraSource(int(rest) if rest.isdigit() else rest, stall_s=safety.camera_stall_s,
+                            reconnects=safety.camera_reconnects)
     if kind == "video":
         return VideoFileSource(rest)
     if kind == "sim":

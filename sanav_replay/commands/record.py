@@ -20,6 +20,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="NAME=VALUE",
                         help="override a parameter")
     parser.add_argument("--quiet", action="store_true", help="no live progress line")
+    parser.add_argument("--wheels", default=None, metavar="SPEC",
+                        help="drive Dynamixel wheels: dynamixel:/dev/ttyUSB0?ids=1,2&protocol=1&baud=57600&signs=1,-1 "
+                             "or a robot .json file")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -38,7 +41,8 @@ def run(args: argparse.Namespace) -> int:
     with claim_output(out, force=args.force):  # created exclusively, locked for the whole run
         summary = record_live(args.source, out, config=config, duration_s=args.duration,
                               calib_path=args.calib, trial=args.trial, seed=args.seed,
-                              scenario_for_task=args.scenario, progress=Progress(enabled=not args.quiet))
+                              scenario_for_task=args.scenario, progress=Progress(enabled=not args.quiet),
+                              wheels=args.wheels)
     dropped = sum(summary.dropped.values())
     print(f"{out}: {summary.frames} frames over {summary.duration_s:.1f} s, {dropped} dropped, "
           f"{file_size_text(out)}, stopped by {summary.stopped_by}, end state {summary.state}")

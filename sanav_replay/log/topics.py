@@ -49,6 +49,8 @@ METADATA_RUN = "sanav.run"
 """Run facts: scenario, trial, seed, software_version, start_time_ns, clock, source."""
 METADATA_CONFIG = "sanav.config"
 """Every PipelineConfig parameter as dotted name -> string value."""
+METADATA_WHEELS = "sanav.wheels"
+"""Real wheels of a live run: driver, port, protocol, baud, ids, signs, rpm_per_unit, units_recorded."""
 ATTACHMENT_CALIBRATION = "calibration.json"
 MEDIA_TYPE_JSON = "application/json"
 
@@ -132,7 +134,8 @@ TOPICS: tuple[TopicSpec, ...] = (
               FRAME_ROBOT, "per_frame", "commanded wheel rates (left_wheel, right_wheel)"),
     TopicSpec(WHEELS_DYNAMIXEL, "sanav_msgs/msg/DynamixelCommand", m.DynamixelMsg,
               "Dynamixel speed units 0..2047", FRAME_ROBOT, "per_frame",
-              "wheel-mode speed values sent to the motors"),
+              "speed values sent to the motors: 0..1023, +1024 clockwise (with real wheels as put on "
+              "the wire; Protocol 2.0 Goal Velocity in this sign-magnitude form; unit in sanav.wheels)"),
     TopicSpec(TRACKING_DETECTION, "sanav_msgs/msg/RobotDetection", m.RobotDetectionMsg,
               "bbox px", FRAME_CAMERA, "per_frame", "Viola-Jones detection of the robot"),
     TopicSpec(TRACKING_KLT, "sanav_msgs/msg/KltTrack", m.KltTrackMsg, "px, floor m",
