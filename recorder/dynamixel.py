@@ -51,7 +51,7 @@ BAUD_RATES = (9600, 19200, 38400, 57600, 115200, 230400, 460800, 500000, 576000,
 """The rates dynamixel-sdk's PortHandler accepts."""
 P2_VELOCITY_UNITS_MAX = 1023
 """The largest |Goal Velocity| recorded (X series Velocity Limit range is 0..1023)."""
-RX_MARGIN_MS = 100.0
+RX_MARGIN_MS = 250.0
 """Added to the SDK's status-packet timeout (16 ms latency timer x 2 + 2 ms + bytes): the SDK times
 the wait with the wall clock while it polls, so a thread that waits for the GIL behind the
 pipeline would otherwise report a servo that did answer as missing."""

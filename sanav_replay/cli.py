@@ -27,6 +27,7 @@ COMMANDS: dict[str, str] = {
     "check": "check",
     "stats": "stats",
     "demo": "demo",
+    "wheels": "wheels",
 }
 
 

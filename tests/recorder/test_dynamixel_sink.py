@@ -1,0 +1,247 @@
+"""The Dynamixel wheel sink against an emulated bus in its own process, as real servos are:
+set-up errors before anything moves, the closed loop to the goal on both protocols, both
+wheels at speed 0 on every way a run ends, the host watchdog, and SIGKILL stopped by the
+Protocol 2.0 bus watchdog."""
+
+from __future__ import annotations
+
+import errno
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from recorder.dynamixel import DynamixelSink, ServoFeedback, parse_wheels, shaft_units
+from recorder.dynamixel_emulator import EmulatorProcess
+from recorder.live import LiveSummary, RunInfo, record_run
+from recorder.runs import task_from_scenario
+from recorder.sources import CapturedFrame, SimulatorSource
+from recorder.writer import BackgroundRecorder
+from sanav_replay.config import PipelineConfig, SafetyParams
+from sanav_replay.errors import EXIT_BAD_INPUT, RecorderError, UsageError, WheelsError
+from sanav_replay.log import topics as t
+from sanav_replay.log.reader import LogReader
+from sanav_replay.log.writer import LogWriter
+from sanav_replay.world import load_scenario
+
+MODEL = {1: 107, 2: 1020}
+SAFETY = SafetyParams(track_lost_s=0.5, bus_watchdog_ms=500)
+"""A long bus watchdog: on a loaded test machine the host may be descheduled for 100 ms."""
+
+
+@pytest.fixture(params=[1, 2], ids=["protocol1", "protocol2"])
+def bus(request: pytest.FixtureRequest) -> Iterator[EmulatorProcess]:
+    with EmulatorProcess(int(request.param)) as emulator:
+        yield emulator
+
+
+def _spec(bus: EmulatorProcess, extra: str = "") -> str:
+    return f"dynamixel:{bus.port}?ids=1,2&protocol={bus.protocol}&baud=57600{extra}"
+
+
+def _stopped(bus: EmulatorProcess) -> bool:
+    snap = bus.snapshot()
+    return all(s["goal"] == 0 and s["present"] == 0 for s in snap.values())
+
+
+def test_spec_parsing_and_bad_specs(tmp_path: Path) -> None:
+    cfg = parse_wheels("dynamixel:/dev/ttyUSB0?ids=3,4&protocol=2&baud=1000000&signs=-1,1")
+    assert (cfg.port, cfg.left_id, cfg.right_id, cfg.protocol, cfg.baud) == ("/dev/ttyUSB0", 3, 4, 2, 1000000)
+    assert (cfg.left_sign, cfg.right_sign) == (-1, 1)
+    robot = tmp_path / "robot.json"
+    robot.write_text('{"wheels": {"port": "/dev/ttyACM0", "ids": [5, 6], "protocol": 1}}')
+    assert parse_wheels(str(robot)).left_id == 5
+    for bad, match in (("dynamixel:/dev/x?protocol=3", "protocol 3"), ("dynamixel:/dev/x?baud=12345", "baud"),
+                       ("dynamixel:/dev/x?ids=1,1", "both wheels"), ("dynamixel:/dev/x?speed=2", "unknown"),
+                       ("serial:/dev/x", "neither"), (str(tmp_path / "none.json"), "does not exist")):
+        with pytest.raises(UsageError, match=match):
+            parse_wheels(bad)
+
+
+def test_units_direction_bit_and_signs() -> None:
+    p1 = parse_wheels("dynamixel:/dev/x?protocol=1")
+    p2 = parse_wheels("dynamixel:/dev/x?protocol=2")
+    drive = 300 * 0.111 * 2 * np.pi / 60  # the chapter's 300 units as rad/s
+    assert shaft_units(drive, 1, p1, 1023) == (300, 300, False)
+    assert shaft_units(drive, -1, p1, 1023) == (1324, 1324, False)  # mirrored right wheel: bit 10
+    assert shaft_units(-10 * drive, 1, p1, 1023) == (2047, 2047, True)
+    wire, recorded, _ = shaft_units(drive, -1, p2, 350)
+    assert wire == -round(33.3 / 0.229) and recorded == 1024 + round(33.3 / 0.229)
+
+
+def test_missing_or_wrong_servo_is_one_line_before_anything_moves(bus: EmulatorProcess, tmp_path: Path) -> None:
+    for extra, match in (("&ids=1,9", "right wheel servo id 9 does not answer"),
+                         ("&models=29", "left wheel servo id 1 is model")):
+        out = tmp_path / "run.mcap"
+        proc = subprocess.run([sys.executable, "-m", "sanav_replay.cli", "record", "--source", "sim:case1",
+                               "--out", str(out), "--quiet", "--wheels", _spec(bus, extra)],
+                              capture_output=True, text=True, timeout=60)
+        assert proc.returncode == EXIT_BAD_INPUT
+        lines = proc.stderr.strip().splitlines()
+        assert len(lines) == 1 and match in lines[0]
+        assert not out.exists()
+        assert not any(s["torque"] for s in bus.snapshot().values())
+
+
+def _run(bus: EmulatorProcess, path: Path, *, scenario: str = "case1", frames_hook: object = None,
+         recorder: BackgroundRecorder | None = None, duration_s: float | None = None) -> LiveSummary:
+    sc = load_scenario(scenario)
+    config = PipelineConfig()
+    source = SimulatorSource(sc, config.robot, seed=0, realtime=False, duration_s=duration_s)
+    if frames_hook is not None:
+        inner = source.frames
+
+        def frames() -> Iterator[CapturedFrame]:
+            for frame in inner():
+                yield frames_hook(frame)  # type: ignore[operator]
+
+        source.frames = frames  # type: ignore[method-assign]
+    motors = DynamixelSink(parse_wheels(_spec(bus)), safety=SAFETY)
+    motors.open()
+    try:
+        return record_run(source, path, config=config, calibration=source.camera.true_calibration(),
+                          task=task_from_scenario(sc), run=RunInfo(sc.name, 1, 0, source.name, source.clock),
+                          sink=ServoFeedback(motors, source), safety=SAFETY, recorder=recorder)
+    finally:
+        motors.close()
+
+
+def _recorder_meta(path: Path) -> dict[str, str]:
+    with LogReader(path) as reader:
+        assert not reader.status.problems
+        return dict(reader.metadata()["sanav.recorder"])
+
+
+def test_closed_loop_reaches_the_goal_and_the_log_holds_the_wire_values(bus: EmulatorProcess, tmp_path: Path) -> None:
+    path = tmp_path / "goal.mcap"
+    summary = _run(bus, path)
+    assert (summary.stopped_by, summary.state) == ("goal", "done")
+    goal = np.array(load_scenario("case1").goal_xy_m)
+    with LogReader(path) as reader:
+        truth = [lm.msg for lm in reader.messages([t.GROUND_TRUTH_POSE])]
+        wire = [lm.msg for lm in reader.messages([t.WHEELS_DYNAMIXEL])]
+    assert np.hypot(truth[-1].x_m - goal[0], truth[-1].y_m - goal[1]) < 0.10
+    moving = [w for w in wire if w.left_units or w.right_units]
+    assert moving, "the wheels never moved"
+    # mirrored mounting: forward = left counter-clockwise, right clockwise (bit 10 set)
+    forward = [w for w in moving if w.left_units < 1024 and w.right_units >= 1024]
+    assert len(forward) > len(moving) / 2
+    assert _stopped(bus)
+    assert not any(s["torque"] for s in bus.snapshot().values())
+
+
+def test_no_path_leaves_the_wheels_at_zero(bus: EmulatorProcess, tmp_path: Path) -> None:
+    summary = _run(bus, tmp_path / "nopath.mcap", scenario="nopath")
+    assert summary.state == "no_path"
+    assert _stopped(bus)
+
+
+def test_a_lost_track_ends_the_run(bus: EmulatorProcess, tmp_path: Path) -> None:
+    def blank_after_60(frame: CapturedFrame) -> CapturedFrame:
+        if frame.index < 60:
+            return frame
+        return CapturedFrame(frame.index, frame.stamp_ns, np.zeros_like(frame.image_bgr), frame.truth)
+
+    summary = _run(bus, tmp_path / "lost.mcap", frames_hook=blank_after_60)
+    assert summary.stopped_by == "track_lost"
+    assert _recorder_meta(tmp_path / "lost.mcap")["stopped_by"] == "track_lost"
+    assert _stopped(bus)
+
+
+def test_exception_in_a_stage_and_a_failing_writer_stop_the_wheels(bus: EmulatorProcess, tmp_path: Path) -> None:
+    def explode_at_50(frame: CapturedFrame) -> CapturedFrame:
+        if frame.index == 50:
+            raise RuntimeError("stage exploded")
+        return frame
+
+    with pytest.raises(RuntimeError, match="stage exploded"):
+        _run(bus, tmp_path / "boom.mcap", frames_hook=explode_at_50)
+    assert _recorder_meta(tmp_path / "boom.mcap")["stopped_by"] == "error"
+    assert _stopped(bus)
+
+    class SmallDisk(LogWriter):
+        def _write_parts(self, parts: list[bytes]) -> None:
+            if self.bytes_written + sum(len(p) for p in parts) > 400_000:
+                raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+            super()._write_parts(parts)
+
+    path = tmp_path / "full.mcap"
+    rec = BackgroundRecorder(path, deterministic=True, writer=SmallDisk(path, flush_interval_s=0.25,
+                                                                         flush_clock="log_time"))
+    with pytest.raises(RecorderError, match="No space left"):
+        _run(bus, path, recorder=rec)
+    assert _stopped(bus)
+
+
+def test_a_servo_that_stops_answering_ends_the_run_with_one_line(bus: EmulatorProcess, tmp_path: Path) -> None:
+    def mute_at_40(frame: CapturedFrame) -> CapturedFrame:
+        if frame.index == 40:
+            bus.set_responsive(2, False)
+        if frame.index >= 40:
+            time.sleep(0.01)  # real time passes so the health check sees the silence
+        return frame
+
+    with pytest.raises(WheelsError, match="servo id 2 does not answer") as info:
+        _run(bus, tmp_path / "gone.mcap", frames_hook=mute_at_40)
+    assert "\n" not in str(info.value)
+    assert _recorder_meta(tmp_path / "gone.mcap")["stopped_by"] == "wheels_error"
+    snap = bus.snapshot()
+    assert snap[1]["goal"] == 0 and snap[1]["present"] == 0  # the servo that still listens was stopped
+
+
+def test_host_watchdog_stops_the_wheels_on_a_frame_stall(bus: EmulatorProcess) -> None:
+    safety = SafetyParams(command_timeout_s=0.2)
+    with DynamixelSink(parse_wheels(_spec(bus)), safety=safety) as motors:
+        motors.send_wheel_rates(2.0, 2.0)
+        time.sleep(0.05)
+        assert not _stopped(bus)
+        time.sleep(0.35)  # no new command: a stall
+        assert _stopped(bus)
+        assert motors.watchdog_stops == 1
+
+
+def _wait(predicate: object, timeout_s: float) -> bool:
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if predicate():  # type: ignore[operator]
+            return True
+        time.sleep(0.01)
+    return False
+
+
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGKILL], ids=["sigterm", "sigkill"])
+def test_sanav_record_killed_stops_the_wheels(signum: int, tmp_path: Path) -> None:
+    """SIGTERM: the recorder stops the wheels and closes the log. SIGKILL (Protocol 2.0): nothing
+    in the host runs any more; the servos' bus watchdog (100 ms) stops them."""
+    with EmulatorProcess(2) as bus:
+        out = tmp_path / "killed.mcap"
+        proc = subprocess.Popen([sys.executable, "-m", "sanav_replay.cli", "record", "--source", "sim:case1",
+                                 "--out", str(out), "--quiet", "--wheels", _spec(bus)],
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        try:
+            assert _wait(lambda: any(s["present"] != 0 for s in bus.snapshot().values()), 60.0), "never moved"
+            time.sleep(1.0)
+            kill_ns = time.monotonic_ns()
+            proc.send_signal(signum)
+            assert _wait(lambda: _stopped(bus), 2.0)
+            proc.wait(timeout=30)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+        if signum == signal.SIGKILL:
+            fired = [e for e in bus.events if e["event"] == "watchdog"]
+            assert {e["id"] for e in fired} == {1, 2}
+            delay_ms = (min(int(e["mono_ns"]) for e in fired) - kill_ns) / 1e6  # type: ignore[call-overload]
+            assert delay_ms <= 100 + 50, f"bus watchdog fired {delay_ms:.0f} ms after SIGKILL"
+        else:
+            assert proc.returncode == 0
+            assert _recorder_meta(out)["stopped_by"] == "signal"
+            with LogReader(out) as reader:
+                assert t.METADATA_WHEELS in reader.metadata()
