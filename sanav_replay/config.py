@@ -211,6 +211,17 @@ class SafetyParams:
     health_period_s: float = 0.2
     """The watchdog thread reads one servo register this often; a servo that stops answering ends the run."""
 
+    def with_overrides(self, assignments: Iterable[str]) -> SafetyParams:
+        """Apply ``name=value`` assignments (``--safety camera_stall_s=0.5``)."""
+        params = self
+        known = [f.name for f in fields(SafetyParams)]
+        for assignment in assignments:
+            name, sep, raw = (part.strip() for part in assignment.partition("="))
+            if not sep or name not in known:
+                raise ConfigError(f"unknown safety setting {assignment!r}", hint=f"valid names: {', '.join(known)}")
+            params = replace(params, **{name: _coerce(raw, _resolved_type(SafetyParams, name), name)})
+        return params
+
 
 @dataclass(frozen=True)
 class PipelineConfig:

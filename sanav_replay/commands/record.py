@@ -23,6 +23,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--wheels", default=None, metavar="SPEC",
                         help="drive Dynamixel wheels: dynamixel:/dev/ttyUSB0?ids=1,2&protocol=1&baud=57600&signs=1,-1 "
                              "or a robot .json file")
+    parser.add_argument("--safety", action="append", default=[], metavar="NAME=VALUE",
+                        help="a stop rule: command_timeout_s, bus_watchdog_ms, track_lost_s, camera_stall_s, "
+                             "camera_reconnects, torque_off_at_end, health_period_s")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -30,7 +33,7 @@ def run(args: argparse.Namespace) -> int:
 
     from recorder.live import Progress
     from recorder.runs import record_live
-    from sanav_replay.config import PipelineConfig
+    from sanav_replay.config import PipelineConfig, SafetyParams
     from sanav_replay.errors import UsageError
     from sanav_replay.log.output import claim_output, file_size_text, timestamped_path
 
@@ -38,11 +41,12 @@ def run(args: argparse.Namespace) -> int:
     if out.exists() and out.is_dir():
         raise UsageError(f"--out {out} is a directory", hint="give a file name such as run.mcap")
     config = PipelineConfig().with_overrides(args.overrides)
+    safety = SafetyParams().with_overrides(args.safety)
     with claim_output(out, force=args.force):  # created exclusively, locked for the whole run
         summary = record_live(args.source, out, config=config, duration_s=args.duration,
                               calib_path=args.calib, trial=args.trial, seed=args.seed,
                               scenario_for_task=args.scenario, progress=Progress(enabled=not args.quiet),
-                              wheels=args.wheels)
+                              wheels=args.wheels, safety=safety)
     dropped = sum(summary.dropped.values())
     print(f"{out}: {summary.frames} frames over {summary.duration_s:.1f} s, {dropped} dropped, "
           f"{file_size_text(out)}, stopped by {summary.stopped_by}, end state {summary.state}")
