@@ -19,6 +19,7 @@ whose bus watchdog fired) makes the next command raise :class:`WheelsError`.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import threading
@@ -357,10 +358,9 @@ class DynamixelSink:
 
     def _close_port(self) -> None:
         if self._open:
-            try:
+            # closing a vanished adapter must not mask the real error
+            with contextlib.suppress(Exception):
                 self._port.closePort()
-            except Exception:  # noqa: BLE001 - closing a vanished adapter must not mask the real error
-                pass
             self._open = False
 
     @property
@@ -385,10 +385,8 @@ class DynamixelSink:
         self._check(dxl_id, f"write of register {reg.address}", result, error)
 
     def _try_write(self, dxl_id: int, reg: Register, value: int) -> None:
-        try:
+        with contextlib.suppress(WheelsError):
             self._write(dxl_id, reg, value)
-        except WheelsError:
-            pass
 
     def _read(self, dxl_id: int, reg: Register) -> int:
         with self._lock:
@@ -485,10 +483,8 @@ class DynamixelSink:
                     self._health(dxl_id)
             except WheelsError as err:
                 self._state.fault = str(err.what)
-                try:
+                with contextlib.suppress(WheelsError):
                     self._sync_write(0, 0)
-                except WheelsError:
-                    pass
 
     def _health(self, dxl_id: int) -> None:
         if self.cfg.protocol == 2:

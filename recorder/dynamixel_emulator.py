@@ -25,6 +25,7 @@ process (prints the port, then one JSON line per state change).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import select
@@ -328,10 +329,8 @@ class BusEmulator:
         if self._thread.is_alive():
             self._thread.join(timeout=2.0)
         for fd in (self._master, self._slave):
-            try:
+            with contextlib.suppress(OSError):
                 os.close(fd)
-            except OSError:
-                pass
 
     # --- the serving loop ----------------------------------------------------------------
     def _serve(self) -> None:
@@ -359,10 +358,8 @@ class BusEmulator:
         """Hook for the command-line emulator (prints JSON lines)."""
 
     def _send(self, data: bytes) -> None:
-        try:
+        with contextlib.suppress(OSError):
             os.write(self._master, data)
-        except OSError:
-            pass
 
     def _parse(self, now_ns: int) -> None:
         while True:
@@ -568,10 +565,8 @@ class EmulatorProcess:
     def close(self) -> None:
         if self._proc.poll() is None:
             assert self._proc.stdin is not None
-            try:
+            with contextlib.suppress(OSError):
                 self._proc.stdin.close()
-            except OSError:
-                pass
             try:
                 self._proc.wait(timeout=5.0)
             except Exception:  # noqa: BLE001 - a hung emulator is killed

@@ -6,8 +6,8 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-from recorder.live import LiveSummary, Progress, RunInfo, record_run
 from recorder.dynamixel import DynamixelSink, ServoFeedback, parse_wheels
+from recorder.live import LiveSummary, Progress, RunInfo, record_run
 from recorder.sources import SimulatorSource, WheelSink, open_source
 from sanav_replay.calibration import read_calibration
 from sanav_replay.config import PipelineConfig, SafetyParams

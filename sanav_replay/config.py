@@ -197,7 +197,7 @@ class SafetyParams:
 
     command_timeout_s: float = 0.25
     """Host watchdog: wheels to speed 0 when no new command was sent for this long (a frame stall)."""
-    bus_watchdog_ms: int = 100
+    bus_watchdog_ms: int = 200
     """Protocol 2.0 Bus Watchdog(98) armed at this period (multiple of 20 ms, 20..2540; 0 = off):
     the servos stop by themselves when the host is silent this long (even after SIGKILL)."""
     track_lost_s: float = 2.0

@@ -218,7 +218,7 @@ def _wait(predicate: object, timeout_s: float) -> bool:
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGKILL], ids=["sigterm", "sigkill"])
 def test_sanav_record_killed_stops_the_wheels(signum: int, tmp_path: Path) -> None:
     """SIGTERM: the recorder stops the wheels and closes the log. SIGKILL (Protocol 2.0): nothing
-    in the host runs any more; the servos' bus watchdog (100 ms) stops them."""
+    in the host runs any more; the servos' bus watchdog (SafetyParams.bus_watchdog_ms) stops them."""
     with EmulatorProcess(2) as bus:
         out = tmp_path / "killed.mcap"
         proc = subprocess.Popen([sys.executable, "-m", "sanav_replay.cli", "record", "--source", "sim:case1",
@@ -239,7 +239,8 @@ def test_sanav_record_killed_stops_the_wheels(signum: int, tmp_path: Path) -> No
             fired = [e for e in bus.events if e["event"] == "watchdog"]
             assert {e["id"] for e in fired} == {1, 2}
             delay_ms = (min(int(e["mono_ns"]) for e in fired) - kill_ns) / 1e6  # type: ignore[call-overload]
-            assert delay_ms <= 100 + 50, f"bus watchdog fired {delay_ms:.0f} ms after SIGKILL"
+            limit_ms = SafetyParams().bus_watchdog_ms
+            assert delay_ms <= limit_ms + 50, f"bus watchdog fired {delay_ms:.0f} ms after SIGKILL"
         else:
             assert proc.returncode == 0
             assert _recorder_meta(out)["stopped_by"] == "signal"
