@@ -41,6 +41,7 @@ from recorder.dynamixel_tables import (
     TABLES,
     Register,
     describe_error,
+    speed_rpm,
 )
 from sanav_replay.config import SafetyParams
 from sanav_replay.errors import UsageError, WheelsError
@@ -508,9 +509,7 @@ class DynamixelSink:
 
     def _rpm(self, present: int) -> float:
         """A Present Speed register value as shaft rpm (counter-clockwise positive)."""
-        if self.cfg.protocol == 1:
-            return (-1 if present & DIRECTION_BIT else 1) * (present % DIRECTION_BIT) * self.cfg.unit_rpm
-        return present * self.cfg.unit_rpm
+        return speed_rpm(self.cfg.protocol, present, self.cfg.unit_rpm)
 
     # --- bring-up ----------------------------------------------------------------------------
     def status(self) -> list[ServoStatus]:

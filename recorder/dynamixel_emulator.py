@@ -38,10 +38,13 @@ from dataclasses import dataclass, field
 from recorder.dynamixel_tables import (
     BUS_WATCHDOG_TRIPPED,
     BUS_WATCHDOG_UNIT_MS,
+    P1_RPM_PER_UNIT,
+    P2_RPM_PER_UNIT,
     P2_VELOCITY_MODE,
     TABLES,
     ControlTable,
     Register,
+    speed_rpm,
 )
 
 INST_PING = 0x01
@@ -196,13 +199,8 @@ class EmulatedServo:
 
     def present_rpm(self) -> float:
         """Signed shaft speed, rpm, counter-clockwise positive."""
-        from recorder.dynamixel_tables import DIRECTION_BIT, P1_RPM_PER_UNIT, P2_RPM_PER_UNIT
-
-        units = self.present_speed
-        if self.table.protocol == 1:
-            sign = -1.0 if units & DIRECTION_BIT else 1.0
-            return sign * (units % DIRECTION_BIT) * P1_RPM_PER_UNIT
-        return units * P2_RPM_PER_UNIT
+        unit = P1_RPM_PER_UNIT if self.table.protocol == 1 else P2_RPM_PER_UNIT
+        return speed_rpm(self.table.protocol, self.present_speed, unit)
 
     def _update_motor(self) -> None:
         running = self.torque_on and self.wheel_mode and self.watchdog_tripped_ns is None

@@ -109,6 +109,13 @@ P2_ERRORS = {1: "result fail", 2: "instruction error", 3: "CRC error", 4: "data 
 P2_ALERT_BIT = 0x80
 
 
+def speed_rpm(protocol: int, units: int, rpm_per_unit: float) -> float:
+    """A speed register value (P1 magnitude + direction bit, P2 signed) as shaft rpm, CCW positive."""
+    if protocol == 1:
+        return (-1.0 if units & DIRECTION_BIT else 1.0) * (units % DIRECTION_BIT) * rpm_per_unit
+    return units * rpm_per_unit
+
+
 def describe_error(protocol: int, error: int) -> str:
     """The status packet's error byte in words ('' when 0)."""
     if error == 0:

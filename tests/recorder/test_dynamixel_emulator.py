@@ -120,8 +120,8 @@ def test_bus_watchdog_stops_the_motor_and_locks_the_goal(p2_bus: BusEmulator) ->
         assert ph.write1ByteTxRx(port, 1, 64, 1) == (0, 0)
         assert ph.write4ByteTxRx(port, 1, 104, 200) == (0, 0)
         assert ph.write1ByteTxRx(port, 1, 98, 5) == (0, 0)  # 5 x 20 ms
-        silent_from = time.monotonic_ns()
         time.sleep(0.25)
+        silent_from = p2_bus.received[-1].mono_ns  # the last instruction packet on the bus
         fired = [e for e in p2_bus.events if e[1] == "watchdog" and e[2] == 1]
         assert fired and 100e6 <= fired[0][0] - silent_from <= 100e6 + 50e6
         assert p2_bus.snapshot()[1]["present"] == 0
