@@ -554,3 +554,7 @@ class ServoFeedback:
 
     def wire_units(self) -> tuple[int, int, bool]:
         return self.wheels.wire_units()
+
+    @property
+    def watchdog_stops(self) -> int:
+        return self.wheels.watchdog_stops

@@ -193,7 +193,7 @@ def record_run(
                 messages = messages_from_step(step, frame.truth)
                 if isinstance(sink, WireSink):
                     messages = with_wire_units(messages, sink.wire_units(), frame.stamp_ns)
-                for topic, msg in messages:
+                for topic, msg in messages + monitor.sink_events(sink, frame.stamp_ns):
                     rec.submit(topic, msg, produced_ns)
                 frames += 1
                 last_stamp = frame.stamp_ns

@@ -37,6 +37,7 @@ class RunMonitor:
         self._arrived = 0
         self._had_fix = False
         self._lost_since: int | None = None
+        self._watchdog_stops = 0
 
     def frame_arrived(self) -> None:
         self._arrived = self._clock()
@@ -63,10 +64,20 @@ class RunMonitor:
             return "track_lost"
         return None
 
+    def sink_events(self, sink: object, stamp_ns: int) -> list[tuple[str, object]]:
+        """An event when the sink's host watchdog stopped the wheels since the previous frame."""
+        stops = int(getattr(sink, "watchdog_stops", 0))
+        if stops <= self._watchdog_stops:
+            return []
+        self._watchdog_stops = stops
+        return [(t.EVENTS, m.EventMsg(stamp_ns, t.EVENT_WHEELS_WATCHDOG,
+                                      f"no wheel command in time: wheels stopped ({stops} so far)", m.LOG_WARN))]
+
     def metadata(self) -> dict[str, str]:
         """Camera rate and command latency (ms) for ``sanav.recorder``; empty on a simulated clock."""
         if not self.measure or len(self._arrivals) < 2:
             return {}
+        watchdog = {"wheels_watchdog_stops": str(self._watchdog_stops)} if self._watchdog_stops else {}
         arrivals = np.asarray(self._arrivals, dtype=np.float64)
         intervals_ms = np.diff(arrivals) / 1e6
         span_s = (arrivals[-1] - arrivals[0]) / 1e9
@@ -83,7 +94,7 @@ class RunMonitor:
                 "command_latency_ms.p99": f"{np.percentile(lat_ms, 99):.3f}",
                 "command_latency_ms.max": f"{lat_ms.max():.3f}",
             })
-        return out
+        return {**out, **watchdog}
 
 
 def with_wire_units(messages: list[tuple[str, object]], wire: tuple[int, int, bool],

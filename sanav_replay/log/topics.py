@@ -65,7 +65,10 @@ EVENT_NO_PATH = "no_path"
 EVENT_TRACK_LOST = "track_lost"
 EVENT_DROPS = "drops"
 EVENT_GOAL_REACHED = "goal_reached"
-EVENT_KINDS = (EVENT_REPLAN, EVENT_NO_PATH, EVENT_TRACK_LOST, EVENT_DROPS, EVENT_GOAL_REACHED)
+EVENT_WHEELS_WATCHDOG = "wheels_watchdog"
+"""The host watchdog stopped the wheels between two frames (no command within its timeout)."""
+EVENT_KINDS = (EVENT_REPLAN, EVENT_NO_PATH, EVENT_TRACK_LOST, EVENT_DROPS, EVENT_GOAL_REACHED,
+               EVENT_WHEELS_WATCHDOG)
 """Known event kinds (the ``name`` field of rcl_interfaces/msg/Log); others are allowed."""
 
 # --- topic names -----------------------------------------------------------------------------

@@ -16,15 +16,19 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from recorder.dynamixel import DynamixelSink, ServoFeedback, parse_wheels, shaft_units
 from recorder.dynamixel_emulator import EmulatorProcess
+from recorder.dynamixel_tables import speed_rpm
 from recorder.live import LiveSummary, RunInfo, record_run
 from recorder.runs import task_from_scenario
 from recorder.sources import CapturedFrame, SimulatorSource
 from recorder.writer import BackgroundRecorder
 from sanav_replay.config import PipelineConfig, SafetyParams
 from sanav_replay.errors import EXIT_BAD_INPUT, RecorderError, UsageError, WheelsError
+from sanav_replay.kinematics import RPM_TO_RAD_S
 from sanav_replay.log import topics as t
 from sanav_replay.log.reader import LogReader
 from sanav_replay.log.writer import LogWriter
@@ -73,6 +77,21 @@ def test_units_direction_bit_and_signs() -> None:
     assert shaft_units(-10 * drive, 1, p1, 1023) == (2047, 2047, True)
     wire, recorded, _ = shaft_units(drive, -1, p2, 350)
     assert wire == -round(33.3 / 0.229) and recorded == 1024 + round(33.3 / 0.229)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.floats(-12.0, 12.0), st.sampled_from([1, -1]), st.sampled_from([1, 2]))
+def test_units_round_trip_through_the_register(rate: float, sign: int, protocol: int) -> None:
+    cfg = parse_wheels(f"dynamixel:/dev/x?protocol={protocol}")
+    limit = 1023 if protocol == 1 else 350
+    wire, recorded, saturated = shaft_units(rate, sign, cfg, limit)
+    back_rad_s = sign * speed_rpm(protocol, wire, cfg.unit_rpm) * RPM_TO_RAD_S
+    if saturated:
+        assert abs(back_rad_s) == pytest.approx(limit * cfg.unit_rpm * RPM_TO_RAD_S)
+        assert back_rad_s * rate > 0
+    else:
+        assert abs(back_rad_s - rate) <= 0.5 * cfg.unit_rpm * RPM_TO_RAD_S + 1e-12  # half a unit
+    assert speed_rpm(1, recorded, 1.0) == pytest.approx(speed_rpm(protocol, wire, 1.0))  # recorded = sent
 
 
 def test_missing_or_wrong_servo_is_one_line_before_anything_moves(bus: EmulatorProcess, tmp_path: Path) -> None:
@@ -206,6 +225,27 @@ def test_host_watchdog_stops_the_wheels_on_a_frame_stall(bus: EmulatorProcess) -
         assert motors.watchdog_stops == 1
 
 
+def test_a_frame_stall_mid_run_is_stopped_and_logged(bus: EmulatorProcess, tmp_path: Path) -> None:
+    stalled: dict[str, object] = {}
+
+    def stall_at_80(frame: CapturedFrame) -> CapturedFrame:
+        if frame.index == 80:
+            time.sleep(SAFETY.command_timeout_s + 0.35)  # the camera hangs while the robot drives
+            stalled["snapshot"] = bus.snapshot()
+            stalled["stamp"] = frame.stamp_ns
+        return frame
+
+    path = tmp_path / "stall.mcap"
+    summary = _run(bus, path, frames_hook=stall_at_80)
+    assert summary.stopped_by == "goal"  # the run went on after the stall
+    snap = stalled["snapshot"]
+    assert isinstance(snap, dict) and all(s["present"] == 0 for s in snap.values())
+    with LogReader(path) as reader:
+        events = [lm.msg for lm in reader.messages([t.EVENTS]) if lm.msg.kind == t.EVENT_WHEELS_WATCHDOG]
+    # logged with the first frame after the stall (a loaded machine may add another stop elsewhere)
+    assert [e for e in events if e.stamp_ns == stalled["stamp"] and "wheels stopped" in e.text]
+
+
 def _wait(predicate: object, timeout_s: float) -> bool:
     end = time.monotonic() + timeout_s
     while time.monotonic() < end:
@@ -215,9 +255,9 @@ def _wait(predicate: object, timeout_s: float) -> bool:
     return False
 
 
-@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGKILL], ids=["sigterm", "sigkill"])
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM, signal.SIGKILL], ids=["sigint", "sigterm", "sigkill"])
 def test_sanav_record_killed_stops_the_wheels(signum: int, tmp_path: Path) -> None:
-    """SIGTERM: the recorder stops the wheels and closes the log. SIGKILL (Protocol 2.0): nothing
+    """SIGINT (Ctrl-C) and SIGTERM: the recorder stops the wheels and closes the log. SIGKILL (Protocol 2.0): nothing
     in the host runs any more; the servos' bus watchdog (SafetyParams.bus_watchdog_ms) stops them."""
     with EmulatorProcess(2) as bus:
         out = tmp_path / "killed.mcap"
