@@ -246,6 +246,10 @@ def test_a_frame_stall_mid_run_is_stopped_and_logged(bus: EmulatorProcess, tmp_p
     assert [e for e in events if e.stamp_ns == stalled["stamp"] and "wheels stopped" in e.text]
 
 
+KILL_WATCHDOG_MS = 300
+"""The bus watchdog of the kill test: long enough that a loaded test machine does not trip it while driving."""
+
+
 def _wait(predicate: object, timeout_s: float) -> bool:
     end = time.monotonic() + timeout_s
     while time.monotonic() < end:
@@ -262,11 +266,13 @@ def test_sanav_record_killed_stops_the_wheels(signum: int, tmp_path: Path) -> No
     with EmulatorProcess(2) as bus:
         out = tmp_path / "killed.mcap"
         proc = subprocess.Popen([sys.executable, "-m", "sanav_replay.cli", "record", "--source", "sim:case1",
-                                 "--out", str(out), "--quiet", "--wheels", _spec(bus)],
+                                 "--out", str(out), "--quiet", "--wheels", _spec(bus),
+                                 "--safety", f"bus_watchdog_ms={KILL_WATCHDOG_MS}"],
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE)
         try:
             assert _wait(lambda: any(s["present"] != 0 for s in bus.snapshot().values()), 60.0), "never moved"
             time.sleep(1.0)
+            assert proc.poll() is None, proc.stderr.read().decode() if proc.stderr else ""
             kill_ns = time.monotonic_ns()
             proc.send_signal(signum)
             assert _wait(lambda: _stopped(bus), 2.0)
@@ -279,8 +285,8 @@ def test_sanav_record_killed_stops_the_wheels(signum: int, tmp_path: Path) -> No
             fired = [e for e in bus.events if e["event"] == "watchdog"]
             assert {e["id"] for e in fired} == {1, 2}
             delay_ms = (min(int(e["mono_ns"]) for e in fired) - kill_ns) / 1e6  # type: ignore[call-overload]
-            limit_ms = SafetyParams().bus_watchdog_ms
-            assert delay_ms <= limit_ms + 50, f"bus watchdog fired {delay_ms:.0f} ms after SIGKILL"
+            print(f"bus watchdog ({KILL_WATCHDOG_MS} ms) fired {delay_ms:.0f} ms after SIGKILL")
+            assert 0 < delay_ms <= KILL_WATCHDOG_MS + 50, f"bus watchdog fired {delay_ms:.0f} ms after SIGKILL"
         else:
             assert proc.returncode == 0
             assert _recorder_meta(out)["stopped_by"] == "signal"
