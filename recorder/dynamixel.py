@@ -22,8 +22,10 @@ from __future__ import annotations
 import contextlib
 import json
 import math
+import termios
 import threading
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -331,7 +333,9 @@ class DynamixelSink:
         if not self._open:
             return
         try:
-            self._sync_write(0, 0)
+            # a dead port cannot be stopped through; the caller's stop() already said so
+            with contextlib.suppress(WheelsError):
+                self._sync_write(0, 0)
             if self._torque and self.safety.torque_off_at_end:
                 for dxl_id in self.ids:
                     if self.cfg.protocol == 2:
@@ -373,9 +377,20 @@ class DynamixelSink:
         return self._limit
 
     # --- register access -------------------------------------------------------------------
+    @contextlib.contextmanager
+    def _bus(self) -> Iterator[None]:
+        """Hold the bus; an unplugged adapter (pyserial's SerialException, OSError) becomes one WheelsError."""
+        with self._lock:
+            try:
+                yield
+            except (OSError, ValueError, TypeError, termios.error) as err:  # SerialException is an OSError
+                self._port.is_using = False  # the SDK leaves the port "busy" after a failed transfer
+                raise WheelsError(f"the serial port {self.cfg.port} failed ({err})",
+                                  hint="check the USB adapter; the run was stopped") from None
+
     def _write(self, dxl_id: int, reg: Register, value: int) -> None:
         data = int(value).to_bytes(reg.size, "little", signed=reg.signed)
-        with self._lock:
+        with self._bus():
             if reg.size == 1:
                 result, error = self._ph.write1ByteTxRx(self._port, dxl_id, reg.address, data[0])
             elif reg.size == 2:
@@ -390,7 +405,7 @@ class DynamixelSink:
             self._write(dxl_id, reg, value)
 
     def _read(self, dxl_id: int, reg: Register) -> int:
-        with self._lock:
+        with self._bus():
             data, result, error = self._ph.readTxRx(self._port, dxl_id, reg.address, reg.size)
             self._state.last_tx_mono = time.monotonic()
         self._check(dxl_id, f"read of register {reg.address}", result, error)
@@ -409,7 +424,7 @@ class DynamixelSink:
         group = self._sdk.GroupSyncWrite(self._port, self._ph, reg.address, reg.size)
         for dxl_id, value in ((self.cfg.left_id, left), (self.cfg.right_id, right)):
             group.addParam(dxl_id, list(int(value).to_bytes(reg.size, "little", signed=reg.signed)))
-        with self._lock:
+        with self._bus():
             result = group.txPacket()
             now = time.monotonic()
             self._state.last_write_ns = time.perf_counter_ns()
@@ -482,8 +497,8 @@ class DynamixelSink:
                     dxl_id = self.ids[turn % 2]
                     turn += 1
                     self._health(dxl_id)
-            except WheelsError as err:
-                self._state.fault = str(err.what)
+            except Exception as err:  # noqa: BLE001 - whatever breaks, the next command must say so
+                self._state.fault = str(getattr(err, "what", err))
                 with contextlib.suppress(WheelsError):
                     self._sync_write(0, 0)
 

@@ -250,6 +250,21 @@ KILL_WATCHDOG_MS = 300
 """The bus watchdog of the kill test: long enough that a loaded test machine does not trip it while driving."""
 
 
+def test_an_unplugged_adapter_is_one_wheels_error() -> None:
+    bus = EmulatorProcess(1)
+    motors = DynamixelSink(parse_wheels(f"dynamixel:{bus.port}"), safety=SafetyParams())
+    motors.open()
+    try:
+        motors.send_wheel_rates(1.0, 1.0)
+        bus.close()  # the adapter (the pty's other end) is gone
+        with pytest.raises(WheelsError, match=r"serial port .* failed|does not answer"):
+            for _ in range(50):
+                motors.send_wheel_rates(1.0, 1.0)
+                time.sleep(0.02)
+    finally:
+        motors.close()
+
+
 def _wait(predicate: object, timeout_s: float) -> bool:
     end = time.monotonic() + timeout_s
     while time.monotonic() < end:
