@@ -13,6 +13,7 @@ SYNC_WRITE bytes were handed to the serial port (``os.write`` on the pty returne
 
 - ``null sink``        baseline: the same loop, the command goes nowhere (pipeline + recorder)
 - ``dynamixel P1/P2``  the Dynamixel sink: conversion, sync write of both wheels, watchdog thread
+- ``in the sink``      of that, the time inside the sink's send (conversion, lock, SYNC_WRITE)
 - ``sync write alone`` a bare dynamixel-sdk GroupSyncWrite.txPacket() of two wheels
 
 The first frame (obstacle detection + planning) is reported separately as ``first``.
@@ -70,19 +71,21 @@ class _Timed:
 
     def __init__(self, sink: WheelSink) -> None:
         self.sink = sink
+        self.called: list[int] = []
         self.sent: list[int] = []
 
     def _note(self) -> None:
         self.sent.append(getattr(self.sink, "last_write_ns", 0) or time.perf_counter_ns())
 
     def send_wheel_rates(self, left_rad_s: float, right_rad_s: float) -> None:
+        self.called.append(time.perf_counter_ns())
         self.sink.send_wheel_rates(left_rad_s, right_rad_s)
         self._note()
 
     def stop(self) -> None:
+        self.called.append(time.perf_counter_ns())
         self.sink.stop()
-        if len(self.sent) < 10**9:
-            self._note()
+        self._note()
 
 
 def _render(scenario: Scenario, config: PipelineConfig, seconds: float) -> list[np.ndarray]:
@@ -96,14 +99,16 @@ def _render(scenario: Scenario, config: PipelineConfig, seconds: float) -> list[
 
 
 def _run(images: list[np.ndarray], sink: WheelSink, scenario: Scenario, config: PipelineConfig,
-         out: Path) -> np.ndarray:
+         out: Path) -> tuple[np.ndarray, np.ndarray]:
+    """(frame handed over -> bytes written, sink called -> bytes written), ms per frame."""
     source = _Paced(images)
     timed = _Timed(sink)
     cal = SimulatorSource(scenario, config.robot, seed=0, realtime=False).camera.true_calibration()
     record_run(source, out, config=config, calibration=cal, task=task_from_scenario(scenario),
                run=RunInfo(scenario.name, 1, 0, source.name, source.clock), sink=timed)
     n = min(len(source.arrivals), len(timed.sent))
-    return (np.asarray(timed.sent[:n]) - np.asarray(source.arrivals[:n])) / 1e6
+    sent = np.asarray(timed.sent[:n])
+    return (sent - np.asarray(source.arrivals[:n])) / 1e6, (sent - np.asarray(timed.called[:n])) / 1e6
 
 
 def _sync_write_alone(port: str, protocol: int, n: int = 600) -> np.ndarray:
@@ -147,20 +152,21 @@ def main() -> None:
     scenario = load_scenario("case1")
     config = PipelineConfig()
     images = _render(scenario, config, args.seconds)
-    print(f"{len(images)} frames at {FPS:.0f} fps per run; host pinned to {args.cores or 'all'} core(s); "
+    print(f"load average {os.getloadavg()[0]:.1f}; {len(images)} frames at {FPS:.0f} fps per run; host pinned to {args.cores or 'all'} core(s); "
           f"latency = frame handed over -> command bytes written to the serial port (ms)")
     print(f"{'sink':<18} {'frames':>6} {'p50':>8} {'p99':>8} {'max':>8} {'first':>9}")
     try:
         with tempfile.TemporaryDirectory() as tmp:
             _run(images[:30], NullWheelSink(), scenario, config, Path(tmp) / "warm.mcap")  # JIT, caches
-            base = _run(images, NullWheelSink(), scenario, config, Path(tmp) / "null.mcap")
+            base, _ = _run(images, NullWheelSink(), scenario, config, Path(tmp) / "null.mcap")
             print(_row("null sink", base), flush=True)
             for protocol, bus in buses.items():
                 spec = f"dynamixel:{bus.port}?protocol={protocol}&baud=1000000"
                 with DynamixelSink(parse_wheels(spec), safety=SAFETY) as motors:
-                    lat = _run(images, motors, scenario, config, Path(tmp) / f"p{protocol}.mcap")
+                    lat, own = _run(images, motors, scenario, config, Path(tmp) / f"p{protocol}.mcap")
                 print(_row(f"dynamixel P{protocol}", lat) + f"   p99 / null p99 = "
                       f"{np.percentile(lat[1:], 99) / np.percentile(base[1:], 99):.2f}", flush=True)
+                print(_row("  in the sink", own), flush=True)
                 alone = _sync_write_alone(bus.port, protocol)
                 print(f"{'sync write alone':<18} {len(alone):6d} {np.percentile(alone, 50):8.3f} "
                       f"{np.percentile(alone, 99):8.3f} {alone.max():8.3f}", flush=True)

@@ -55,19 +55,14 @@ BAUD_RATES = (9600, 19200, 38400, 57600, 115200, 230400, 460800, 500000, 576000,
 """The rates dynamixel-sdk's PortHandler accepts."""
 P2_VELOCITY_UNITS_MAX = 1023
 """The largest |Goal Velocity| recorded (X series Velocity Limit range is 0..1023)."""
-RX_MARGIN_MS = 250.0
-"""Added to the SDK's status-packet timeout (16 ms latency timer x 2 + 2 ms + bytes): the SDK times
-the wait with the wall clock while it polls, so a thread that waits for the GIL behind the
-pipeline would otherwise report a servo that did answer as missing."""
-
-
-def _port_handler(port: str) -> Any:
+def _port_handler(port: str, margin_ms: float) -> Any:
+    """dynamixel-sdk's PortHandler with ``SafetyParams.reply_margin_ms`` added to its status timeout."""
     import dynamixel_sdk as sdk
 
     class PortHandler(sdk.PortHandler):  # type: ignore[misc]
         def setPacketTimeout(self, packet_length: int) -> None:  # noqa: N802 - the SDK's name
             super().setPacketTimeout(packet_length)
-            self.packet_timeout += RX_MARGIN_MS
+            self.packet_timeout += margin_ms
 
     return PortHandler(port)
 
@@ -248,7 +243,7 @@ class DynamixelSink:
         self.safety = safety or SafetyParams()
         self._sdk = sdk
         self.table = TABLES[cfg.protocol]
-        self._port = port_handler if port_handler is not None else _port_handler(cfg.port)
+        self._port = port_handler if port_handler is not None else _port_handler(cfg.port, self.safety.reply_margin_ms)
         self._ph = sdk.PacketHandler(float(cfg.protocol))
         self._limit = max_speed_units if cfg.protocol == 1 else P2_VELOCITY_UNITS_MAX
         self._lock = threading.RLock()

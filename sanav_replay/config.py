@@ -210,6 +210,10 @@ class SafetyParams:
     """Switch torque off after the final speed-0 command."""
     health_period_s: float = 0.2
     """The watchdog thread reads one servo register this often; a servo that stops answering ends the run."""
+    reply_margin_ms: float = 250.0
+    """Added to dynamixel-sdk's status-packet timeout (2 x 16 ms latency timer + 2 ms + bytes): the SDK
+    times its wait on the wall clock while polling, so a host thread that waits for the CPU or the GIL
+    would otherwise report a servo that did answer as missing."""
 
     def with_overrides(self, assignments: Iterable[str]) -> SafetyParams:
         """Apply ``name=value`` assignments (``--safety camera_stall_s=0.5``)."""

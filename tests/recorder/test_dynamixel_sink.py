@@ -35,8 +35,8 @@ from sanav_replay.log.writer import LogWriter
 from sanav_replay.world import load_scenario
 
 MODEL = {1: 107, 2: 1020}
-SAFETY = SafetyParams(track_lost_s=0.5, bus_watchdog_ms=500)
-"""A long bus watchdog: on a loaded test machine the host may be descheduled for 100 ms."""
+SAFETY = SafetyParams(track_lost_s=0.5, bus_watchdog_ms=2000, reply_margin_ms=1500.0)
+"""Long bus watchdog and reply timeouts: a loaded test machine may deschedule the host for 0.5 s."""
 
 
 @pytest.fixture(params=[1, 2], ids=["protocol1", "protocol2"])

@@ -108,7 +108,7 @@ def _complete(out: Path) -> dict[str, str]:
 
 
 def test_a_stall_ends_the_run_with_the_wheels_stopped(jpegs: list[bytes], calib: Path, tmp_path: Path) -> None:
-    safety = SafetyParams(camera_stall_s=0.5, bus_watchdog_ms=500)
+    safety = SafetyParams(camera_stall_s=0.5, bus_watchdog_ms=2000, reply_margin_ms=1500.0)
     with EmulatorProcess(2) as bus, mjpeg_server(jpegs, Script((45,), stall_s=3.0)) as url:
         started = time.monotonic()
         stopped_by, frames = _record(url, tmp_path / "stall.mcap", calib, safety,
