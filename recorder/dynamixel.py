@@ -251,6 +251,8 @@ class DynamixelSink:
         self._open = False
         self._torque = False
         self._armed = False
+        self._next_health = 0.0
+        self._health_turn = 0
         self._bus_watchdog = (max(1, min(127, round(self.safety.bus_watchdog_ms / BUS_WATCHDOG_UNIT_MS)))
                               if cfg.protocol == 2 and self.safety.bus_watchdog_ms > 0 else 0)
         self._stop_thread = threading.Event()
@@ -448,12 +450,23 @@ class DynamixelSink:
             self._sync_write(lw, rw)
             self._state.recorded = (lrec, rrec, lsat or rsat)
             self._state.last_command_mono = time.monotonic()
+            self._health_if_due()  # after the command is on the wire: its latency does not pay for the read
+
+    def _health_if_due(self) -> None:
+        """Read one servo's health register when ``health_period_s`` has passed (alternating sides)."""
+        now = time.monotonic()
+        if now < self._next_health:
+            return
+        self._next_health = now + self.safety.health_period_s
+        self._health_turn += 1
+        self._health(self.ids[self._health_turn % 2])
 
     def stop(self) -> None:
         with self._lock:
             self._sync_write(0, 0)
             self._state.recorded = (0, 0, False)
             self._state.last_command_mono = time.monotonic()
+            self._health_if_due()
 
     def wire_units(self) -> tuple[int, int, bool]:
         """The last command as sent (sign-magnitude: 0..1023, +1024 clockwise) and whether it saturated."""
@@ -473,8 +486,6 @@ class DynamixelSink:
         s = self.safety
         keepalive = self._bus_watchdog * BUS_WATCHDOG_UNIT_MS / 1000.0 / 3.0 if self._bus_watchdog else math.inf
         period = min(s.command_timeout_s / 4.0, keepalive, s.health_period_s / 2.0, 0.05)
-        next_health = time.monotonic() + s.health_period_s
-        turn = 0
         while not self._stop_thread.wait(period):
             now = time.monotonic()
             try:
@@ -487,11 +498,8 @@ class DynamixelSink:
                         st.watchdog_stops += 1
                     elif now - st.last_tx_mono > keepalive:
                         self._sync_write(st.left, st.right)  # feeds the servos' bus watchdog
-                if now >= next_health:
-                    next_health = now + s.health_period_s
-                    dxl_id = self.ids[turn % 2]
-                    turn += 1
-                    self._health(dxl_id)
+                    if now - st.last_command_mono > s.health_period_s:
+                        self._health_if_due()  # no commands (a stall): the thread reads instead
             except Exception as err:  # noqa: BLE001 - whatever breaks, the next command must say so
                 self._state.fault = str(getattr(err, "what", err))
                 with contextlib.suppress(WheelsError):
