@@ -39,8 +39,8 @@ from sanav_replay.config import PipelineConfig, SafetyParams
 from sanav_replay.world import Scenario, load_scenario
 
 FPS = 30.0
-SAFETY = SafetyParams(bus_watchdog_ms=1000)
-"""A long bus watchdog: on a shared, loaded machine one pinned core may be taken from us for 200 ms."""
+SAFETY = SafetyParams(bus_watchdog_ms=1000, reply_margin_ms=1500.0)
+"""Long bus watchdog and reply timeouts: on a shared, loaded machine one pinned core may be taken from us."""
 
 
 class _Paced:
