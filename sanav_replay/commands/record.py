@@ -25,7 +25,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "or a robot .json file")
     parser.add_argument("--safety", action="append", default=[], metavar="NAME=VALUE",
                         help="a stop rule: command_timeout_s, bus_watchdog_ms, track_lost_s, camera_stall_s, "
-                             "camera_reconnects, torque_off_at_end, health_period_s")
+                             "camera_reconnects, torque_off_at_end, health_period_s, reply_margin_ms")
 
 
 def run(args: argparse.Namespace) -> int:
