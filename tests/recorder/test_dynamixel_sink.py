@@ -282,7 +282,8 @@ def test_sanav_record_killed_stops_the_wheels(signum: int, tmp_path: Path) -> No
         out = tmp_path / "killed.mcap"
         proc = subprocess.Popen([sys.executable, "-m", "sanav_replay.cli", "record", "--source", "sim:case1",
                                  "--out", str(out), "--quiet", "--wheels", _spec(bus),
-                                 "--safety", f"bus_watchdog_ms={KILL_WATCHDOG_MS}"],
+                                 "--safety", f"bus_watchdog_ms={KILL_WATCHDOG_MS if signum == signal.SIGKILL else 2000}",
+                                 "--safety", "reply_margin_ms=1500"],
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE)
         try:
             assert _wait(lambda: any(s["present"] != 0 for s in bus.snapshot().values()), 60.0), "never moved"
