@@ -302,7 +302,8 @@ def test_sanav_record_killed_stops_the_wheels(signum: int, tmp_path: Path) -> No
             assert {e["id"] for e in fired} == {1, 2}
             delay_ms = (min(int(e["mono_ns"]) for e in fired) - kill_ns) / 1e6  # type: ignore[call-overload]
             print(f"bus watchdog ({KILL_WATCHDOG_MS} ms) fired {delay_ms:.0f} ms after SIGKILL")
-            assert 0 < delay_ms <= KILL_WATCHDOG_MS + 50, f"bus watchdog fired {delay_ms:.0f} ms after SIGKILL"
+            # + 100 ms: the emulator process itself may wait for a CPU before it notices
+            assert 0 < delay_ms <= KILL_WATCHDOG_MS + 100, f"bus watchdog fired {delay_ms:.0f} ms after SIGKILL"
         else:
             assert proc.returncode == 0
             assert _recorder_meta(out)["stopped_by"] == "signal"

@@ -48,8 +48,10 @@ def jpegs() -> list[bytes]:
 
 
 @contextmanager
-def mjpeg_server(jpegs: list[bytes], script: Script) -> Iterator[str]:
+def mjpeg_server(jpegs: list[bytes], script: Script, sent: list[float] | None = None) -> Iterator[str]:
+    """Serve ``script`` on 127.0.0.1 (a free port); ``sent`` collects each frame's send time (monotonic s)."""
     connections = iter(script.frames)
+    sent = [] if sent is None else sent
 
     class Handler(http.server.BaseHTTPRequestHandler):
         def log_message(self, *_args: object) -> None:
@@ -69,6 +71,7 @@ def mjpeg_server(jpegs: list[bytes], script: Script) -> Iterator[str]:
                     self.wfile.write(b"--frame\r\nContent-Type: image/jpeg\r\nContent-Length: %d\r\n\r\n"
                                      % len(jpeg) + jpeg + b"\r\n")
                     self.wfile.flush()
+                    sent.append(time.monotonic())
                     time.sleep(1.0 / FPS)
                 time.sleep(script.stall_s)
             except (BrokenPipeError, ConnectionResetError):
@@ -109,7 +112,8 @@ def _complete(out: Path) -> dict[str, str]:
 
 def test_a_stall_ends_the_run_with_the_wheels_stopped(jpegs: list[bytes], calib: Path, tmp_path: Path) -> None:
     safety = SafetyParams(camera_stall_s=0.5, bus_watchdog_ms=2000, reply_margin_ms=1500.0)
-    with EmulatorProcess(2) as bus, mjpeg_server(jpegs, Script((45,), stall_s=3.0)) as url:
+    sent: list[float] = []
+    with EmulatorProcess(2) as bus, mjpeg_server(jpegs, Script((45,), stall_s=3.0), sent) as url:
         started = time.monotonic()
         stopped_by, frames = _record(url, tmp_path / "stall.mcap", calib, safety,
                                      wheels=f"dynamixel:{bus.port}?protocol=2")
@@ -121,7 +125,8 @@ def test_a_stall_ends_the_run_with_the_wheels_stopped(jpegs: list[bytes], calib:
     assert all(s["goal"] == 0 and s["present"] == 0 and not s["torque"] for s in snap.values())
     meta = _complete(tmp_path / "stall.mcap")
     assert meta["stopped_by"] == "camera_lost" and int(meta["images"]) == frames
-    assert 20.0 < float(meta["camera_fps_measured"]) < 40.0  # measured, at the server's ~30 fps
+    served_fps = (len(sent) - 1) / (sent[-1] - sent[0])
+    assert float(meta["camera_fps_measured"]) == pytest.approx(served_fps, rel=0.25)  # the rate it was served at
     assert float(meta["command_latency_ms.p50"]) > 0.0
 
 
