@@ -192,6 +192,42 @@ class TrackerParams:
 
 
 @dataclass(frozen=True)
+class SafetyParams:
+    """How a live run with real wheels stops (not part of the pipeline tree: no replay needs it)."""
+
+    command_timeout_s: float = 0.25
+    """Host watchdog: wheels to speed 0 when no new command was sent for this long (a frame stall)."""
+    bus_watchdog_ms: int = 200
+    """Protocol 2.0 Bus Watchdog(98) armed at this period (multiple of 20 ms, 20..2540; 0 = off):
+    the servos stop by themselves when the host is silent this long (even after SIGKILL)."""
+    track_lost_s: float = 2.0
+    """End the run (stopped_by=track_lost) when the tracker has been lost this long after a first fix."""
+    camera_stall_s: float = 2.0
+    """A network or USB camera that delivers no frame for this long is lost (stopped_by=camera_lost)."""
+    camera_reconnects: int = 0
+    """Reopen a lost camera this many times before ending the run."""
+    torque_off_at_end: bool = True
+    """Switch torque off after the final speed-0 command."""
+    health_period_s: float = 0.2
+    """The watchdog thread reads one servo register this often; a servo that stops answering ends the run."""
+    reply_margin_ms: float = 250.0
+    """Added to dynamixel-sdk's status-packet timeout (2 x 16 ms latency timer + 2 ms + bytes): the SDK
+    times its wait on the wall clock while polling, so a host thread that waits for the CPU or the GIL
+    would otherwise report a servo that did answer as missing."""
+
+    def with_overrides(self, assignments: Iterable[str]) -> SafetyParams:
+        """Apply ``name=value`` assignments (``--safety camera_stall_s=0.5``)."""
+        params = self
+        known = [f.name for f in fields(SafetyParams)]
+        for assignment in assignments:
+            name, sep, raw = (part.strip() for part in assignment.partition("="))
+            if not sep or name not in known:
+                raise ConfigError(f"unknown safety setting {assignment!r}", hint=f"valid names: {', '.join(known)}")
+            params = replace(params, **{name: _coerce(raw, _resolved_type(SafetyParams, name), name)})
+        return params
+
+
+@dataclass(frozen=True)
 class PipelineConfig:
     """Every parameter of the pipeline, as one tree."""
 
