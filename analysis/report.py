@@ -147,7 +147,7 @@ def summary_text(stats: AnalysisStats) -> str:
     """The terminal summary: one aligned row per scenario, then the notes."""
     if not stats.overview:
         return "no scenarios analysed"
-    text = format_text_table(SUMMARY_HEADERS, summary_rows(stats))
+    text = format_text_table(SUMMARY_HEADERS, summary_rows(stats), drop_order=(4, 6, 11, 10, 2))  # CIs, x-track
     legend = ("err %: eq. 5.14 error, mean +- std over trials of each trial's mean over the nodes it "
               "reached (CI of the geometric mean, log scale); KLT-KF pp: mean over trials of the paired "
               "difference (positive = KF better), p: paired t-test with the trial as the unit; x-track: "

@@ -1,18 +1,40 @@
-"""The ``sanav`` command line: a thin parser over the subcommand modules.
+# PYTHON_ARGCOMPLETE_OK
+"""The ``sanav`` command line: one parser over the subcommand modules in sanav_replay/commands/.
 
-Exit codes: 0 ok, 1 a check failed, 2 usage error, 3 bad or damaged input.
-Every :class:`~sanav_replay.errors.SanavError` becomes one line on stderr and its exit code.
+Exit codes: 0 ok, 1 a check failed or no path, 2 usage error, 3 bad or damaged input.
+Every :class:`~sanav_replay.errors.SanavError` becomes one line on stderr and its exit code;
+with ``--json`` it is also the JSON error object on stdout (see :mod:`sanav_replay.output`).
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 from collections.abc import Sequence
+from typing import Any
 
 from sanav_replay import __version__
-from sanav_replay.errors import EXIT_USAGE, SanavError
+from sanav_replay.errors import SanavError, UsageError
+
+DESCRIPTION = """\
+Record differential-drive robot runs under an overhead camera to MCAP logs, replay them
+offline through obstacle detection, shape-aware A* planning and Viola-Jones/KLT/Kalman
+tracking, compare with what was recorded, write Rerun (.rrd) files and compute
+repeatability statistics over repeated trials."""
+
+EPILOG = """\
+examples:
+  sanav demo                                     replay the shipped sample logs, write a report
+  sanav simulate --scenario case1 --trials 3 --out runs/
+  sanav replay runs/ --set detection.threshold=180 --rrd out/
+  sanav check sample_logs/                       regression check (exit 1 if anything moved)
+  sanav params planner                           parameters with defaults, units and ranges
+
+Every reporting command takes --json (schemas in sanav_replay/schemas/).
+exit codes: 0 ok, 1 check failed or no path, 2 usage error, 3 bad or damaged input.
+shell completion: eval "$(register-python-argcomplete sanav)"  (bash/zsh; fish: see argcomplete)"""
 
 COMMANDS: dict[str, str] = {
     # name: module under sanav_replay.commands (each adds one line here)
@@ -28,39 +50,100 @@ COMMANDS: dict[str, str] = {
     "stats": "stats",
     "demo": "demo",
     "wheels": "wheels",
+    "params": "params",
 }
+
+
+class _Formatter(argparse.RawDescriptionHelpFormatter):
+    """Keeps the epilog's layout and appends "(default: X)" to options whose help does not say it."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        default = action.default
+        if ("default" in text or default in (None, False, [], argparse.SUPPRESS)
+                or not action.option_strings):
+            return text
+        return f"{text} (default: %(default)s)"
+
+
+class _ArgumentError(UsageError):
+    """An argparse mistake; carries the usage line of the (sub)command it was made on."""
+
+    def __init__(self, message: str, *, prog: str, usage: str) -> None:
+        super().__init__(message, hint=f"see `{prog} --help`")
+        self.usage = usage
 
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # type: ignore[override]
-        self.print_usage(sys.stderr)
-        print(f"sanav: error: {message}", file=sys.stderr)
-        raise SystemExit(EXIT_USAGE)
+        raise _ArgumentError(message, prog=self.prog, usage=self.format_usage())
+
+
+def _examples(module: Any) -> str:
+    lines = [line for line in getattr(module, "EXAMPLES", "").strip().splitlines()]
+    return "examples:\n" + "\n".join(f"  {line}" for line in lines) if lines else ""
+
+
+def _complete_parameter(prefix: str, **_: Any) -> list[str]:
+    """argcomplete completer for ``--set``: parameter names, then ``NAME=`` and the default."""
+    from sanav_replay.config import parameter_info
+
+    name, eq, _value = prefix.partition("=")
+    if eq:
+        return [f"{p.name}={p.default}" for p in parameter_info() if p.name == name]
+    return [f"{p.name}=" for p in parameter_info() if p.name.startswith(prefix)]
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="sanav", description=__doc__.splitlines()[0] if __doc__ else None)
+    parser = _Parser(prog="sanav", description=DESCRIPTION, epilog=EPILOG, formatter_class=_Formatter)
     parser.add_argument("--version", action="version", version=f"sanav-replay {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
     for name, module_name in COMMANDS.items():
         module = importlib.import_module(f"sanav_replay.commands.{module_name}")
-        cmd = sub.add_parser(name, help=module.HELP, description=module.HELP)
+        cmd = sub.add_parser(name, help=module.HELP, description=module.HELP, formatter_class=_Formatter)
         module.add_arguments(cmd)
+        cmd.epilog = "\n\n".join(t for t in (cmd.epilog, _examples(module)) if t) or None
+        cmd.formatter_class = _Formatter
+        for action in cmd._actions:
+            if "--set" in action.option_strings:
+                action.completer = _complete_parameter  # type: ignore[attr-defined]
         cmd.set_defaults(_run=module.run)
     return parser
 
 
+def _command_of(argv: Sequence[str]) -> str:
+    return next((a for a in argv if a in COMMANDS), "")
+
+
+def _report_error(err: SanavError, command: str, *, as_json: bool) -> None:
+    if as_json:
+        from sanav_replay.output import error_object, print_json
+
+        print_json(error_object(err))
+    elif isinstance(err, _ArgumentError):
+        sys.stderr.write(err.usage)  # the usage line first, as argparse does
+    print(f"sanav{' ' + command if command else ''}: error: {err}", file=sys.stderr)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    os.environ.setdefault("OPENCV_LOG_LEVEL", "OFF")  # our own errors say what failed; no C++ log lines
+    args_list = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
-    args = parser.parse_args(argv)
+    if "_ARGCOMPLETE" in os.environ:
+        import argcomplete
+
+        argcomplete.autocomplete(parser)
+    command = _command_of(args_list)
+    as_json = "--json" in args_list
     try:
+        args = parser.parse_args(args_list)
         return int(args._run(args))
     except SanavError as err:
-        print(f"sanav {args.command}: error: {err}", file=sys.stderr)
+        _report_error(err, command, as_json=as_json)
         return err.exit_code
     except KeyboardInterrupt:
-        print(f"sanav {args.command}: interrupted", file=sys.stderr)
+        print(f"sanav {command}: interrupted", file=sys.stderr)
         return 130
     except BrokenPipeError:
         return 0

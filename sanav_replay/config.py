@@ -22,23 +22,32 @@ from sanav_replay.errors import ConfigError
 T = TypeVar("T")
 
 
+def param(default: Any, *, unit: str = "", ge: float | None = None, gt: float | None = None,
+          le: float | None = None, lt: float | None = None) -> Any:
+    """A parameter field: its default, unit and allowed range (bounds inclusive for ge/le,
+    exclusive for gt/lt). The attribute docstring under the field is its one-line meaning;
+    ``sanav params`` lists all four and ``--set`` enforces the range."""
+    bounds = {k: v for k, v in (("ge", ge), ("gt", gt), ("le", le), ("lt", lt)) if v is not None}
+    return field(default=default, metadata={"unit": unit, "bounds": bounds})
+
+
 @dataclass(frozen=True)
 class RobotParams:
     """The differential-drive robot (chapter 5.2; SPEC facts)."""
 
-    length_m: float = 0.30
+    length_m: float = param(0.30, unit="m", gt=0)
     """Body length L along the heading."""
-    breadth_m: float = 0.30
+    breadth_m: float = param(0.30, unit="m", gt=0)
     """Body breadth B across the heading."""
-    axle_length_m: float = 0.175
+    axle_length_m: float = param(0.175, unit="m", gt=0)
     """Wheel separation (the L of the kinematic equations)."""
-    wheel_diameter_m: float = 0.102
+    wheel_diameter_m: float = param(0.102, unit="m", gt=0)
     """Driven wheel diameter (0.102 m is the value behind the chapter's velocity figures)."""
-    speed_units: int = 300
+    speed_units: int = param(300, unit="speed unit", ge=0, le=1023)
     """Dynamixel EX-106 wheel-mode speed value used for driving (of 0..1023 per direction)."""
-    rpm_per_unit: float = 0.111
+    rpm_per_unit: float = param(0.111, unit="rpm", gt=0)
     """Dynamixel EX-106 wheel-mode speed resolution, rpm per speed unit."""
-    max_speed_units: int = 1023
+    max_speed_units: int = param(1023, unit="speed unit", ge=1, le=1023)
     """Motor limit per direction in Dynamixel speed units."""
 
     @property
@@ -60,10 +69,13 @@ class RobotParams:
 class CameraParams:
     """How frames are stored (the camera's geometry lives in the calibration)."""
 
-    width_px: int = 640
-    height_px: int = 480
-    fps_nominal: float = 30.0
-    jpeg_quality: int = 80
+    width_px: int = param(640, unit="px", ge=1)
+    """Frame width as stored in the log."""
+    height_px: int = param(480, unit="px", ge=1)
+    """Frame height as stored in the log."""
+    fps_nominal: float = param(30.0, unit="frames/s", gt=0)
+    """Nominal camera frame rate."""
+    jpeg_quality: int = param(80, ge=0, le=100)
     """JPEG quality used when frames are encoded at capture (0-100)."""
 
 
@@ -71,20 +83,20 @@ class CameraParams:
 class DetectionParams:
     """Obstacle detection (chapter 5.5): gray, global binary threshold, erosion, clustering."""
 
-    threshold: int = 200
+    threshold: int = param(200, unit="grey level", ge=0, le=255)
     """Global binary threshold on the gray image (0-255); pixels above it are obstacle."""
-    erode_kernel_px: int = 3
+    erode_kernel_px: int = param(3, unit="px", ge=1)
     """Side of the square (rectangular) erosion kernel in pixels."""
-    cluster_distance_px: float = 25.0
+    cluster_distance_px: float = param(25.0, unit="px", gt=0)
     """White pixels closer than this (Euclidean, px) belong to one obstacle."""
-    min_area_px: int = 30
+    min_area_px: int = param(30, unit="px", ge=0)
     """Clusters with fewer white pixels than this are noise, not obstacles."""
-    restore_eroded: bool = True
+    restore_eroded: bool = param(True)
     """Dilate the eroded mask back with the same kernel (a morphological opening) before clustering
     and measuring, so the erosion removes specks but does not shrink obstacles by a pixel per side."""
-    success_tolerance: float = 0.10
+    success_tolerance: float = param(0.10, unit="fraction", gt=0, le=1)
     """A detection is correct when position and size errors are within this fraction."""
-    redetect_every_frames: int = 0
+    redetect_every_frames: int = param(0, unit="frames", ge=0)
     """Re-run obstacle detection every N frames (0 = once at start, as in the chapter)."""
 
 
@@ -92,15 +104,15 @@ class DetectionParams:
 class PlannerParams:
     """Grid and A* / shape-aware planning (steps 1 and 3)."""
 
-    cell_size_m: float = 0.12
+    cell_size_m: float = param(0.12, unit="m", gt=0)
     """Grid resolution; the chapter uses 0.12 m and 0.15 m."""
-    margin_m: float = 0.05
+    margin_m: float = param(0.05, unit="m", ge=0)
     """Safety margin: a gap d is passable iff d > M + margin; clearance margin/2 each side."""
-    turn_cost_per_45deg: float = 0.05
+    turn_cost_per_45deg: float = param(0.05, unit="cells", ge=0)
     """Extra cost (in cell lengths) per 45 degrees of heading change in the shape-aware search."""
-    shape_aware: bool = True
+    shape_aware: bool = param(True)
     """Re-plan with the robot's shape when the plain plan is infeasible for the body."""
-    gap_report_max_m: float = 1.0
+    gap_report_max_m: float = param(1.0, unit="m", ge=0)
     """Gaps (obstacle-obstacle or obstacle-wall) up to this width, metres, are listed in plans."""
 
 
@@ -108,9 +120,9 @@ class PlannerParams:
 class SmoothingParams:
     """Corner smoothing (step 4)."""
 
-    sample_spacing_m: float = 0.02
+    sample_spacing_m: float = param(0.02, unit="m", gt=0)
     """Maximum distance between consecutive samples of the smoothed path."""
-    corner_cut_m: float = 0.12
+    corner_cut_m: float = param(0.12, unit="m", ge=0)
     """How far before and after a corner the spline starts and ends (at most half a segment)."""
 
 
@@ -118,15 +130,15 @@ class SmoothingParams:
 class ControllerParams:
     """Path following (step 5)."""
 
-    lookahead_m: float = 0.20
+    lookahead_m: float = param(0.20, unit="m", gt=0)
     """Pure-pursuit look-ahead distance along the smoothed path."""
-    goal_tolerance_m: float = 0.05
+    goal_tolerance_m: float = param(0.05, unit="m", gt=0)
     """The goal is reached when the robot centre is this close to it."""
-    heading_gain: float = 2.0
+    heading_gain: float = param(2.0, unit="1/s", gt=0)
     """Proportional gain on heading error when turning in place (1/s)."""
-    turn_in_place_deg: float = 60.0
+    turn_in_place_deg: float = param(60.0, unit="deg", ge=0, le=180)
     """Heading errors larger than this are removed by turning in place first."""
-    turn_align_deg: float = 3.0
+    turn_align_deg: float = param(3.0, unit="deg", gt=0, le=180)
     """A turn in place (at a sharp path corner or above turn_in_place_deg) ends within this heading error."""
 
 
@@ -134,60 +146,67 @@ class ControllerParams:
 class TrackerParams:
     """Viola-Jones detection, KLT tracking and Kalman filtering (steps 6 and 7)."""
 
-    cascade: str = ""
+    cascade: str = param("")
     """Path of the cascade XML; empty = the cascade shipped with the package."""
-    vj_scale_factor: float = 1.1
-    vj_min_neighbors: int = 3
-    vj_search_crop_px: int = 160
+    vj_scale_factor: float = param(1.1, gt=1)
+    """Viola-Jones image pyramid step between scanned window sizes (OpenCV scaleFactor)."""
+    vj_min_neighbors: int = param(3, ge=0)
+    """Overlapping raw detections needed to accept a robot window (OpenCV minNeighbors)."""
+    vj_search_crop_px: int = param(160, unit="px", ge=24)
     """Side of the square crop around the predicted position searched by Viola-Jones."""
-    vj_size_tolerance: float = 0.2
+    vj_size_tolerance: float = param(0.2, unit="fraction", ge=0, lt=1)
     """Window sides within +-this fraction of the expected one (from the calibration) are scanned."""
-    vj_full_frame_after_lost_s: float = 0.0
+    vj_full_frame_after_lost_s: float = param(0.0, unit="s", ge=0)
     """Search the whole frame instead of the predicted crop once the robot has been lost for
     longer than this, s (0: from the second frame without a measurement on, at any frame rate)."""
-    klt_max_corners: int = 40
-    klt_quality_level: float = 0.01
-    klt_min_distance_px: int = 3
-    klt_window_px: int = 15
-    klt_pyramid_levels: int = 2
-    klt_crop_px: int = 128
+    klt_max_corners: int = param(40, ge=1)
+    """Most Shi-Tomasi corners selected on the robot for KLT tracking."""
+    klt_quality_level: float = param(0.01, gt=0, lt=1)
+    """Shi-Tomasi corner quality, relative to the best corner in the crop."""
+    klt_min_distance_px: int = param(3, unit="px", ge=0)
+    """Least distance between two selected corners."""
+    klt_window_px: int = param(15, unit="px", ge=3)
+    """Side of the Lucas-Kanade search window at each pyramid level."""
+    klt_pyramid_levels: int = param(2, ge=0)
+    """Pyramid levels above the full image used by Lucas-Kanade (0 = full image only)."""
+    klt_crop_px: int = param(128, unit="px", ge=8)
     """Side of the square crop around the robot on which optical flow runs."""
-    klt_fb_max_error_px: float = 1.0
+    klt_fb_max_error_px: float = param(1.0, unit="px", gt=0)
     """Forward-backward round-trip error above which a KLT point is dropped."""
-    klt_min_points: int = 6
+    klt_min_points: int = param(6, ge=1)
     """Re-detect with Viola-Jones when fewer KLT points survive."""
-    redetect_interval_s: float = 0.5
+    redetect_interval_s: float = param(0.5, unit="s", ge=0)
     """Re-detect with Viola-Jones this long after the last detection even when KLT is healthy, s
     (chosen with the process and displacement noise below on the selection seeds of
     ``benchmarks/tracker_fps.py``: they hold at 10, 15 and 30 fps)."""
-    kalman_model: Literal["cv", "unicycle"] = "cv"
+    kalman_model: Literal["cv", "unicycle"] = param("cv")
     """'cv' = constant velocity (KalmanFilter); 'unicycle' = prediction from wheel commands (EKF)."""
-    kalman_process_noise: float = 0.01
+    kalman_process_noise: float = param(0.01, unit="m^2/s^3", gt=0)
     """Process noise spectral density of the 'cv' filter, m^2/s^3 (white acceleration noise; the
     per-step covariance follows from each frame's dt, so the setting does not depend on the fps)."""
-    kalman_measurement_noise_m: float = 0.01
+    kalman_measurement_noise_m: float = param(0.01, unit="m", gt=0)
     """Standard deviation of the KLT position measurement, metres."""
-    kalman_detection_noise_m: float = 0.006
+    kalman_detection_noise_m: float = param(0.006, unit="m", gt=0)
     """Standard deviation of a re-detected (Viola-Jones window centre) position, metres."""
-    kalman_klt_displacement_noise_px: float = 0.1
+    kalman_klt_displacement_noise_px: float = param(0.1, unit="px", gt=0)
     """Std of one median KLT displacement measurement between two frames, px (an error of the
     feature positions, not a rate); the 'cv' filter takes displacement / dt as a velocity with
     std this * (m per px) / dt."""
-    kalman_gate_sigma: float = 5.0
+    kalman_gate_sigma: float = param(5.0, unit="sigma", gt=0)
     """Measurements farther than this many sigmas (Mahalanobis) from the prediction are rejected."""
-    kalman_initial_position_sigma_m: float = 0.05
+    kalman_initial_position_sigma_m: float = param(0.05, unit="m", gt=0)
     """Initial position standard deviation (m) when a track starts."""
-    kalman_initial_speed_sigma_m_s: float = 0.3
+    kalman_initial_speed_sigma_m_s: float = param(0.3, unit="m/s", gt=0)
     """Initial velocity standard deviation (m/s) of the 'cv' filter."""
-    kalman_initial_heading_sigma_rad: float = 0.1
+    kalman_initial_heading_sigma_rad: float = param(0.1, unit="rad", gt=0)
     """Initial heading std (rad) when an initial pose is given (pi without one)."""
-    unicycle_wheel_noise: float = 0.06
+    unicycle_wheel_noise: float = param(0.06, unit="fraction", ge=0)
     """Relative std of each wheel's travel against its command (slip, speed error) in the EKF."""
-    unicycle_position_noise_m_s: float = 0.02
+    unicycle_position_noise_m_s: float = param(0.02, unit="m/sqrt(s)", ge=0)
     """Additive position random walk of the EKF, m per sqrt(s)."""
-    unicycle_heading_noise_rad_s: float = 0.05
+    unicycle_heading_noise_rad_s: float = param(0.05, unit="rad/sqrt(s)", ge=0)
     """Additive heading random walk of the EKF, rad per sqrt(s)."""
-    rts_smoothing: bool = False
+    rts_smoothing: bool = param(False)
     """Offline only: run a Rauch-Tung-Striebel smoother over the whole track."""
 
 
@@ -309,6 +328,145 @@ def parameter_names() -> list[str]:
     return names
 
 
+@dataclass(frozen=True)
+class ParamInfo:
+    """What ``sanav params`` shows about one parameter."""
+
+    name: str
+    """Dotted name, e.g. ``detection.threshold``."""
+    type: str
+    """``int``, ``float``, ``bool``, ``str`` or ``choice``."""
+    default: Any
+    unit: str
+    """Physical unit ('' when dimensionless or not a quantity)."""
+    bounds: dict[str, float]
+    """Allowed range: any of ge/gt/le/lt; empty = any value of the type."""
+    choices: tuple[str, ...]
+    """The allowed values of a choice parameter."""
+    meaning: str
+    """One line: what the parameter does."""
+
+    @property
+    def range_text(self) -> str:
+        """The allowed range as text: ``0..255``, ``> 0``, ``cv|unicycle``, ``-`` (any)."""
+        if self.choices:
+            return "|".join(self.choices)
+        b = self.bounds
+        if set(b) == {"ge", "le"}:
+            return f"{b['ge']:g}..{b['le']:g}"
+        if b:
+            return ", ".join(f"{_BOUND_TEST[k][1]} {v:g}" for k, v in sorted(b.items(), key=lambda kv: "gl".index(kv[0][0])))
+        return "true|false" if self.type == "bool" else "-"
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"name": self.name, "type": self.type, "default": self.default, "unit": self.unit,
+                "range": self.range_text, "bounds": dict(self.bounds), "choices": list(self.choices),
+                "meaning": self.meaning}
+
+
+@functools.cache
+def _attribute_docs(cls: type) -> dict[str, str]:
+    """Field name -> first line of the docstring written under it in the class body."""
+    import ast
+    import inspect
+    import textwrap
+
+    try:
+        tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
+    except (OSError, TypeError):
+        return {}
+    body = tree.body[0].body if tree.body and isinstance(tree.body[0], ast.ClassDef) else []
+    docs: dict[str, str] = {}
+    for node, after in zip(body, body[1:], strict=False):
+        if (isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name)
+                and isinstance(after, ast.Expr) and isinstance(after.value, ast.Constant)
+                and isinstance(after.value.value, str)):
+            docs[node.target.id] = " ".join(after.value.value.split())
+    return docs
+
+
+def _type_name(target: Any) -> str:
+    if typing.get_origin(target) is Literal:
+        return "choice"
+    return getattr(target, "__name__", str(target))
+
+
+@functools.cache
+def parameter_info() -> tuple[ParamInfo, ...]:
+    """Every parameter with its default, unit, range and meaning, in tree order."""
+    out = []
+    for section in fields(PipelineConfig):
+        sub = _resolved_type(PipelineConfig, section.name)
+        docs = _attribute_docs(sub)
+        for leaf in fields(sub):
+            target = _resolved_type(sub, leaf.name)
+            choices = tuple(map(str, typing.get_args(target))) if typing.get_origin(target) is Literal else ()
+            out.append(ParamInfo(
+                name=f"{section.name}.{leaf.name}", type=_type_name(target), default=leaf.default,
+                unit=str(leaf.metadata.get("unit", "")), bounds=dict(leaf.metadata.get("bounds", {})),
+                choices=choices, meaning=docs.get(leaf.name, ""),
+            ))
+    return tuple(out)
+
+
+def suggest_names(name: str, *, limit: int = 3) -> list[str]:
+    """The parameter names closest to a misspelt one (difflib), best first; leaf names count too."""
+    import difflib
+
+    names = parameter_names()
+    leaf = name.rpartition(".")[2]
+    same_leaf = [n for n in names if n.rpartition(".")[2] == leaf]  # right name, wrong or no section
+    close = (difflib.get_close_matches(name, names, n=limit, cutoff=0.8)
+             or difflib.get_close_matches(name, names, n=1, cutoff=0.6))
+    if not close:
+        leaves: dict[str, list[str]] = {}
+        for n in names:
+            leaves.setdefault(n.rpartition(".")[2], []).append(n)
+        close = [n for m in difflib.get_close_matches(leaf, list(leaves), n=limit, cutoff=0.7) for n in leaves[m]]
+    return list(dict.fromkeys(same_leaf + close))[:limit]
+
+
+def _unknown_name(name: str) -> ConfigError:
+    close = suggest_names(name)
+    hint = (f"did you mean {' or '.join(close)}?" if close
+            else "`sanav params` lists every parameter with its default, unit and range")
+    return ConfigError(f"unknown parameter {name!r}", hint=hint)
+
+
+_BOUND_TEST = {"ge": (lambda v, b: v >= b, ">="), "gt": (lambda v, b: v > b, ">"),
+               "le": (lambda v, b: v <= b, "<="), "lt": (lambda v, b: v < b, "<")}
+
+
+def _check_range(info: ParamInfo, value: Any) -> None:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        return
+    for key, bound in info.bounds.items():
+        test, sign = _BOUND_TEST[key]
+        if not test(value, bound):
+            unit = f" {info.unit}" if info.unit and not info.unit.startswith(("fraction", "Dyn")) else ""
+            raise ConfigError(f"{info.name}={value:g} is out of range: it must be {sign} {bound:g}{unit}",
+                              hint=f"allowed: {info.range_text} (default {info.default})")
+
+
+def override_values(assignments: Iterable[str]) -> dict[str, Any]:
+    """``{"detection.threshold": 180}``: the typed values of valid ``--set`` assignments."""
+    cfg = PipelineConfig().with_overrides(assignments)
+    names = [a.partition("=")[0].strip() for a in assignments]
+    return {n: getattr(getattr(cfg, n.partition(".")[0]), n.partition(".")[2]) for n in names}
+
+
+def describe_overrides(assignments: Iterable[str]) -> str:
+    """``detection.threshold=180 (default 200), ...`` for the applied ``--set`` assignments."""
+    info = {p.name: p for p in parameter_info()}
+    parts = []
+    for assignment in assignments:
+        name, _, raw = assignment.partition("=")
+        p = info.get(name.strip())
+        default = "" if p is None else f" (default {p.default})"
+        parts.append(f"{name.strip()}={raw.strip()}{default}")
+    return ", ".join(parts)
+
+
 @functools.cache
 def _type_hints(cls: type) -> dict[str, Any]:
     return typing.get_type_hints(cls)
@@ -371,10 +529,7 @@ def _from_dict(cls: type[T], data: Mapping[str, Any], prefix: str) -> T:
     kwargs: dict[str, Any] = {}
     for key, value in data.items():
         if key not in known:
-            raise ConfigError(
-                f"unknown parameter {prefix}{key}",
-                hint=f"valid names: {', '.join(parameter_names())}",
-            )
+            raise _unknown_name(f"{prefix}{key}")
         target = _resolved_type(cls, key)
         if is_dataclass(target):
             kwargs[key] = _from_dict(target, value, prefix=f"{prefix}{key}.")  # type: ignore[arg-type]
@@ -386,10 +541,9 @@ def _from_dict(cls: type[T], data: Mapping[str, Any], prefix: str) -> T:
 def _set_dotted(cfg: PipelineConfig, name: str, raw: str) -> PipelineConfig:
     section, dot, leaf = name.partition(".")
     if not dot or name not in parameter_names():
-        raise ConfigError(
-            f"unknown parameter {name!r}", hint=f"valid names: {', '.join(parameter_names())}"
-        )
+        raise _unknown_name(name)
     sub = getattr(cfg, section)
     target = _resolved_type(type(sub), leaf)
     value = _coerce(raw, target, name)
+    _check_range(next(p for p in parameter_info() if p.name == name), value)
     return replace(cfg, **{section: replace(sub, **{leaf: value})})

@@ -96,19 +96,30 @@ def read_golden(log_path: str | Path) -> dict[str, Any]:
 
 @dataclass(frozen=True)
 class CheckItem:
+    """One checked quantity; ``golden`` and ``now`` keep their types (number, text or None)."""
+
     log: str
     quantity: str
-    golden: str
-    now: str
+    golden: float | int | str | None
+    now: float | int | str | None
     tolerance: str
     ok: bool
 
+    @property
+    def golden_text(self) -> str:
+        return show_value(self.golden)
+
+    @property
+    def now_text(self) -> str:
+        return show_value(self.now)
+
 
 def _item(log: str, quantity: str, golden: Any, now: Any, tol: str, ok: bool) -> CheckItem:
-    return CheckItem(log, quantity, _show(golden), _show(now), tol, ok)
+    return CheckItem(log, quantity, golden, now, tol, ok)
 
 
-def _show(v: Any) -> str:
+def show_value(v: Any) -> str:
+    """A checked value for the table (floats to 6 significant digits)."""
     if isinstance(v, float):
         return f"{v:.6g}"
     return str(v)

@@ -28,7 +28,7 @@ from sanav_replay.compare import (
     compare_series,
 )
 from sanav_replay.config import PipelineConfig
-from sanav_replay.errors import BadInputError, MissingTopicError
+from sanav_replay.errors import MissingTopicError, UsageError
 from sanav_replay.log import messages as m
 from sanav_replay.log import topics as t
 from sanav_replay.log.reader import LogReader
@@ -176,7 +176,8 @@ class ReplayReport:
 
     log: str
     scenario: str
-    trial: str
+    trial: int | None
+    """Trial number from the log's run metadata (None when the log does not say)."""
     frames: int
     state: str
     """Pipeline end state: done (goal reached), no_path, following, waiting."""
@@ -258,6 +259,13 @@ class _Collector:
         self.reached_goal |= any(e.kind == t.EVENT_GOAL_REACHED for e in step.events)
 
 
+def _trial_number(text: str | None) -> int | None:
+    try:
+        return int(text) if text is not None else None
+    except ValueError:
+        return None
+
+
 def replay_log(
     path: str | Path,
     *,
@@ -287,8 +295,9 @@ def replay_log(
     hi = first_stamp + int(to_s * 1e9) if to_s is not None else None
     selected = [i for i, f in enumerate(run.frames) if (lo is None or f.stamp_ns >= lo) and (hi is None or f.stamp_ns <= hi)]
     if not selected:
-        raise BadInputError(f"no frames of {path} fall in the range --from {from_s} --to {to_s}",
-                            hint=f"the log spans {(run.frames[-1].stamp_ns - first_stamp) / 1e9:.2f} s")
+        window = " ".join(f"{flag} {t:g} s" for flag, t in (("--from", from_s), ("--to", to_s)) if t is not None)
+        raise UsageError(f"no frames of {path} fall in {window}",
+                         hint=f"the log spans 0..{(run.frames[-1].stamp_ns - first_stamp) / 1e9:.2f} s")
     t_load = time.perf_counter()
     pipeline = Pipeline(config, run.calibration, run.task, truth_obstacles=run.obstacles_truth)
     sink = None
@@ -371,7 +380,7 @@ def replay_log(
         "frames_per_s": n / (decode_s + step_s) if decode_s + step_s > 0 else float("nan"),
     }
     return ReplayReport(
-        log=str(path), scenario=run.scenario, trial=run.run.get("trial", ""), frames=n, state=pipeline.state,
+        log=str(path), scenario=run.scenario, trial=_trial_number(run.run.get("trial")), frames=n, state=pipeline.state,
         no_path_reason=collector.no_path_reason, events=tuple(collector.events), overrides=tuple(overrides),
         obstacles=obstacles_cmp, plans=plans, series=series, node_errors=node_errors,
         replayed_plans={k: v.round(9).tolist() for k, v in collector.plans.items() if k != "smoothed"},

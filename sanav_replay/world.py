@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from sanav_replay.errors import ScenarioError
+from sanav_replay.errors import ScenarioError, UsageError
 
 
 @dataclass(frozen=True)
@@ -209,8 +209,8 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         source = str(path)
     else:
         names = builtin_scenario_names()
-        if str(name_or_path) not in names:
-            raise ScenarioError(
+        if str(name_or_path) not in names:  # a mistyped name is a usage error, not bad input
+            raise UsageError(
                 f"unknown scenario {name_or_path!r}", hint=f"choose one of {', '.join(names)} or give a .json path"
             )
         text = (resources.files("sanav_replay") / "scenarios" / f"{name_or_path}.json").read_text()

@@ -17,6 +17,7 @@ from sanav_replay.calibration import (
     find_board_corners,
     floor_homography,
 )
+from sanav_replay.commands.argtypes import positive_float, positive_int
 from sanav_replay.errors import BadInputError, CalibrationError, UsageError
 from sanav_replay.log.output import refuse_existing
 
@@ -42,14 +43,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.formatter_class = argparse.RawDescriptionHelpFormatter
     parser.add_argument("images", nargs="+", type=Path, metavar="IMAGE", help="checkerboard views")
     parser.add_argument("--board", default="9x6", help="inner corners COLSxROWS (default 9x6)")
-    parser.add_argument("--square", type=float, default=0.025, help="square side in metres (default 0.025)")
+    parser.add_argument("--square", type=positive_float, default=0.025, help="square side in metres (default 0.025)")
     parser.add_argument("--out", type=Path, required=True, help="calibration JSON to write")
     parser.add_argument("--force", action="store_true", help="replace --out if it exists")
     parser.add_argument("--floor-points", type=Path, metavar="FILE", help="JSON of pixel / floor pairs")
     parser.add_argument("--floor-board", type=Path, metavar="IMAGE", help="image of a board lying on the floor")
     parser.add_argument("--floor-origin", metavar="X,Y[,DEG]", help="floor pose of the floor board's first corner")
     parser.add_argument("--floor-square", type=float, help="floor board square side, metres (default --square)")
-    parser.add_argument("--min-views", type=int, default=3, help="fewest usable board views (default 3)")
+    parser.add_argument("--min-views", type=positive_int, default=3, help="fewest usable board views (default 3)")
 
 
 def _parse_board(text: str) -> tuple[int, int]:

@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
+
+from sanav_replay.commands.argtypes import positive_int
 
 HELP = "replay logs and compare with the golden results stored beside them (exit 1 if anything moved)"
 
@@ -13,7 +14,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("logs", nargs="+", help="MCAP log files, directories of them or URLs (s3://bucket/run.mcap)")
     parser.add_argument("--update-golden", action="store_true",
                         help="write the current results as the new golden files instead of checking")
-    parser.add_argument("--jobs", type=int, default=1, help="replay logs in N processes")
+    parser.add_argument("--jobs", type=positive_int, default=1, help="replay logs in N processes")
     parser.add_argument("--scheduler", default=None, metavar="ADDRESS",
                         help="run each log as a task on this dask.distributed scheduler (e.g. tcp://host:8786; "
                              "needs the [dask] extra); overrides --jobs")
@@ -27,8 +28,9 @@ def run(args: argparse.Namespace) -> int:
     from sanav_replay.batch import find_logs, log_name, run_batch
     from sanav_replay.errors import EXIT_BAD_INPUT, EXIT_CHECK_FAILED, SanavError
     from sanav_replay.golden import compare_golden, read_golden, write_golden
+    from sanav_replay.output import error_object, print_json
     from sanav_replay.replay import replay_log
-    from sanav_replay.text_table import format_text_table
+    from sanav_replay.table import format_table
 
     logs = find_logs(args.logs)
     if not args.update_golden:
@@ -45,17 +47,17 @@ def run(args: argparse.Namespace) -> int:
     items = [item for p, r in reports for item in compare_golden(r, goldens[p])]
     moved = [i for i in items if not i.ok]
     if args.json:
-        json.dump({"items": [asdict(i) for i in items], "moved": len(moved),
-                   "failed_logs": [str(p) for p, _ in failures]}, sys.stdout, indent=2)
-        sys.stdout.write("\n")
+        print_json({"logs_checked": len(reports), "items": [asdict(i) for i in items], "moved": len(moved),
+                    "failed_logs": [{"log": str(p), **error_object(e)} for p, e in failures]})
     else:
         shown = items if args.all else moved
-        if shown or failures:
-            print(format_text_table(["log", "quantity", "golden", "now", "tolerance", "status"],
-                                    [[i.log, i.quantity, i.golden, i.now, i.tolerance, "ok" if i.ok else "MOVED"]
-                                     for i in shown]
-                                    + [[log_name(p), "(log)", "-", str(e), "-", "FAILED"] for p, e in failures],
-                                    right_align_from=2))
+        if shown:
+            print(format_table(["log", "quantity", "golden", "now", "tolerance", "status"],
+                               [[i.log, i.quantity, i.golden_text, i.now_text, i.tolerance,
+                                 "ok" if i.ok else "MOVED"] for i in shown],
+                               right_align_from=2, drop_order=(4,)))
+        for p, e in failures:
+            print(f"{log_name(p)}: FAILED: {e}")
         print(f"{len(reports)} logs checked, {len(items)} quantities, {len(moved)} moved, "
               f"{len(failures)} logs failed")
     if failures:

@@ -6,6 +6,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from sanav_replay.commands.argtypes import positive_int
+
 HELP = "replay the shipped sample logs, write .rrd files and the report under out/demo/"
 
 
@@ -17,7 +19,7 @@ def default_sample_dir() -> Path:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--logs", default=None, help="directory of logs (default: the shipped sample_logs/)")
     parser.add_argument("--out", default="out/demo", help="output directory (default out/demo)")
-    parser.add_argument("--jobs", type=int, default=2, help="processes (default 2)")
+    parser.add_argument("--jobs", type=positive_int, default=2, help="processes (default 2)")
 
 
 def run(args: argparse.Namespace) -> int:

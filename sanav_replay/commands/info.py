@@ -3,13 +3,17 @@
 from __future__ import annotations
 
 import argparse
-import json
 
-from sanav_replay.errors import CorruptLogError, TruncatedLogError
+from sanav_replay.errors import CorruptLogError, SanavError, TruncatedLogError
 from sanav_replay.log.inspect import format_summary, status_line, summarize_log
 from sanav_replay.log.reader import RECOVER_HINT
 
 HELP = "summarise an MCAP log: topics, counts, rates, frame intervals, metadata, completeness"
+
+EXAMPLES = """\
+sanav info sample_logs/case1_trial1.mcap
+sanav info run.mcap --json        exit 3 (and the reason) when the log is truncated or damaged
+"""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -18,15 +22,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Print the summary; a truncated or damaged log also exits 3 with one line on stderr."""
+    """Print the summary; a truncated or damaged log also exits 3 with one line on stderr
+    (with ``--json``: the summary object carries the error, hint and exit code)."""
+    from sanav_replay.output import error_object, print_json
+
     summary = summarize_log(args.log)
+    problem: SanavError | None = None
+    if not summary.intact:
+        hint = RECOVER_HINT.format(path=args.log)
+        error = TruncatedLogError if not summary.complete else CorruptLogError
+        problem = error(f"{args.log} is {status_line(summary)}", hint=hint)
     if args.json:
-        print(json.dumps(summary.to_dict(), indent=2, sort_keys=False))
-    else:
-        print(format_summary(summary))
-    if summary.intact:
-        return 0
-    hint = RECOVER_HINT.format(path=args.log)
-    if not summary.complete:
-        raise TruncatedLogError(f"{args.log} is {status_line(summary)}", hint=hint)
-    raise CorruptLogError(f"{args.log} is {status_line(summary)}", hint=hint)
+        print_json({**summary.to_dict(), **(error_object(problem) if problem else {})})
+        return problem.exit_code if problem else 0
+    print(format_summary(summary))
+    if problem:
+        raise problem
+    return 0

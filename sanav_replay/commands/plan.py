@@ -3,16 +3,16 @@
 from __future__ import annotations
 
 import argparse
-import json
-import math
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from sanav_replay.config import PipelineConfig
-from sanav_replay.errors import BadInputError
+from sanav_replay.commands.argtypes import positive_float
+from sanav_replay.config import PipelineConfig, describe_overrides, override_values
+from sanav_replay.errors import BadInputError, NoPathError
+from sanav_replay.output import error_object, print_json
 from sanav_replay.planning.grid import format_heading_change, node_heading_changes_deg
 from sanav_replay.planning.shape_aware import PlanResult, plan_paths
 from sanav_replay.planning.smoothing import SmoothedPath, smooth_path
@@ -25,7 +25,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scenario", required=True, help="shipped scenario name (case1, ...) or a .json path")
     parser.add_argument("--image", type=Path, help="overhead frame to detect the obstacles in (needs --calib)")
     parser.add_argument("--calib", type=Path, help="calibration JSON (sanav calibrate) for --image")
-    parser.add_argument("--cell", type=float, help="grid cell size in metres (planner.cell_size_m)")
+    parser.add_argument("--cell", type=positive_float, help="grid cell size in metres (planner.cell_size_m)")
     parser.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                         help="override a parameter, e.g. --set planner.margin_m=0.08 (repeatable)")
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
@@ -108,18 +108,25 @@ def run(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario)
     config = PipelineConfig().with_overrides(args.set)
     if args.cell is not None:
-        if not (args.cell > 0 and math.isfinite(args.cell)):
-            raise BadInputError(f"--cell {args.cell} is not a positive size in metres", hint="e.g. --cell 0.15")
         config = replace(config, planner=replace(config.planner, cell_size_m=float(args.cell)))
     obstacles = (scenario.obstacles if args.image is None
                  else ids_from_truth(_detected_obstacles(args.image, args.calib, config), scenario.obstacles))
-    plan = plan_paths(obstacles, scenario.map_size_m, scenario.start, scenario.goal_xy_m,
-                      config.robot, config.planner)
+    try:
+        plan = plan_paths(obstacles, scenario.map_size_m, scenario.start, scenario.goal_xy_m,
+                          config.robot, config.planner)
+    except NoPathError as err:
+        if not args.json:
+            raise
+        print_json({"scenario": scenario.name, "cell_size_m": config.planner.cell_size_m,
+                    "overrides": override_values(args.set), "path_found": False, **error_object(err)})
+        return err.exit_code
     smoothed = smooth_path(plan.shape_aware_xy_m, obstacles, scenario.map_size_m, config.robot,
                            config.planner, config.smoothing, goal_xy_m=scenario.goal_xy_m)
     data = result_dict(plan, smoothed, scenario.name, config.planner.cell_size_m)
     if args.json:
-        print(json.dumps(data, indent=2))
+        print_json({**data, "overrides": override_values(args.set), "path_found": True})
     else:
+        if args.set:
+            print(f"with --set {describe_overrides(args.set)}")
         _print_text(data)
     return 0

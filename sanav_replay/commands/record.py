@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from sanav_replay.commands.argtypes import positive_float
+
 HELP = "record a live run (camera:INDEX|URL, video:PATH or sim:SCENARIO) to an MCAP log"
 
 
@@ -12,7 +14,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", default=None,
                         help="output .mcap file (default: sanav_YYYY_MM_DD-HH_MM_SS.mcap here)")
     parser.add_argument("--force", action="store_true", help="replace --out if it exists")
-    parser.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
+    parser.add_argument("--duration", type=positive_float, default=None, help="stop after this many seconds")
     parser.add_argument("--calib", default=None, help="calibration JSON from sanav calibrate (required for camera/video)")
     parser.add_argument("--scenario", default=None, help="map and goal for camera/video sources (name or .json)")
     parser.add_argument("--trial", type=int, default=1, help="trial number written into the log")

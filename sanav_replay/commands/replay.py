@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 from pathlib import Path
 from typing import Any
+
+from sanav_replay.commands.argtypes import non_negative_float, positive_int
 
 HELP = "re-run detection, planning and tracking on recorded logs and compare with what was recorded"
 
@@ -19,16 +20,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--force", action="store_true", help="replace .rrd files that exist")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="NAME=VALUE",
                         help="override a recorded parameter, e.g. detection.threshold=180 (repeatable)")
-    parser.add_argument("--from", dest="from_s", type=float, default=None, metavar="T",
+    parser.add_argument("--from", dest="from_s", type=non_negative_float, default=None, metavar="T",
                         help="compare from T seconds after the first frame on, starting from the run's recorded "
                              "state at T (the frames before T are run first, not compared)")
     parser.add_argument("--replan", action="store_true",
                         help="with --from: start a fresh pipeline at T instead (senses and plans from the pose at T, "
                              "so plans and wheel commands differ from the recording)")
-    parser.add_argument("--to", dest="to_s", type=float, default=None, metavar="T",
+    parser.add_argument("--to", dest="to_s", type=non_negative_float, default=None, metavar="T",
                         help="stop at T seconds after the first frame")
     parser.add_argument("--realtime", action="store_true", help="pace frames at their recorded rate")
-    parser.add_argument("--jobs", type=int, default=1, help="replay logs in N processes")
+    parser.add_argument("--jobs", type=positive_int, default=1, help="replay logs in N processes")
     parser.add_argument("--scheduler", default=None, metavar="ADDRESS",
                         help="run each log as a task on this dask.distributed scheduler (e.g. tcp://host:8786; "
                              "needs the [dask] extra); overrides --jobs")
@@ -80,7 +81,7 @@ def _fmt(x: float | None, digits: int = 3) -> str:
 def summary_table(reports: list[Any], failures: list[tuple[Any, Any]] | None = None) -> str:
     """The results table; ``failures`` ((log, SanavError) pairs) add one row each with the reason."""
     from sanav_replay.batch import log_name
-    from sanav_replay.text_table import format_text_table
+    from sanav_replay.table import format_table
 
     rows = []
     for r in reports:
@@ -106,16 +107,22 @@ def summary_table(reports: list[Any], failures: list[tuple[Any, Any]] | None = N
         headers.append("error")
         rows = [[*row, ""] for row in rows]
         rows += [[log_name(p), "-", "FAILED", *["-"] * 9, str(e)] for p, e in failures]
-    return format_text_table(headers, rows)
+    # to fit a narrow terminal: hide frames/s, KF rms, wheels, Hausdorff, KF err, obstacles, nodes; errors go
+    # under their row
+    return format_table(headers, rows, drop_order=(11, 8, 7, 6, 10, 4, 3), free=12 if failures else None)
 
 
 def run(args: argparse.Namespace) -> int:
     from sanav_replay.batch import find_logs, run_batch
-    from sanav_replay.config import PipelineConfig
-    from sanav_replay.errors import EXIT_BAD_INPUT, SanavError
+    from sanav_replay.config import PipelineConfig, describe_overrides, override_values
+    from sanav_replay.errors import EXIT_BAD_INPUT, SanavError, UsageError
     from sanav_replay.log.output import file_size_text, refuse_existing
+    from sanav_replay.output import error_object, print_json
 
-    PipelineConfig().with_overrides(args.overrides)  # validate names and types before any work
+    PipelineConfig().with_overrides(args.overrides)  # validate names, types and ranges before any work
+    if args.from_s is not None and args.to_s is not None and args.to_s <= args.from_s:
+        raise UsageError(f"--to {args.to_s:g} is not after --from {args.from_s:g}",
+                         hint="give a time window with --from T1 --to T2, T1 < T2 seconds")
     logs = find_logs(args.logs)
     kwargs = {"overrides": tuple(args.overrides), "from_s": args.from_s, "to_s": args.to_s,
               "realtime": args.realtime, "replan": args.replan}
@@ -131,11 +138,11 @@ def run(args: argparse.Namespace) -> int:
     reports = [r for r in results if not isinstance(r, SanavError)]
     failures = [(p, r) for (p, _), r in zip(items, results, strict=True) if isinstance(r, SanavError)]
     if args.json:
-        out = {"logs": [r.to_dict() for r in reports],
-               "failed": [{"log": str(p), "error": str(e), "exit_code": e.exit_code} for p, e in failures]}
-        json.dump(out, sys.stdout, indent=2)
-        sys.stdout.write("\n")
+        print_json({"overrides": override_values(args.overrides), "logs": [r.to_dict() for r in reports],
+                    "failed": [{"log": str(p), **error_object(e)} for p, e in failures]})
     else:
+        if args.overrides:
+            print(f"with --set {describe_overrides(args.overrides)}")
         if reports or failures:
             print(summary_table(reports, failures))
         for r in reports:

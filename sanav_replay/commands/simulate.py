@@ -6,6 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from sanav_replay.commands.argtypes import positive_float, positive_int
 from sanav_replay.config import PipelineConfig
 
 HELP = "run simulated trials of a scenario as fast as possible, one MCAP log per trial"
@@ -13,12 +14,12 @@ HELP = "run simulated trials of a scenario as fast as possible, one MCAP log per
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scenario", required=True, help="shipped scenario name (case1, case2, nopath, widegap) or a .json file")
-    parser.add_argument("--trials", type=int, default=3, help="number of trials (default 3)")
+    parser.add_argument("--trials", type=positive_int, default=3, help="number of trials (default 3)")
     parser.add_argument("--seed", type=int, default=0, help="base seed; trial n uses seed + 1000 n")
     parser.add_argument("--out", required=True, help="output directory")
     parser.add_argument("--force", action="store_true", help="replace trial logs that exist in --out")
-    parser.add_argument("--fps", type=float, default=None, help="camera frame rate (default: the scenario's)")
-    parser.add_argument("--duration", type=float, default=None, help="longest run in seconds (default: the scenario's)")
+    parser.add_argument("--fps", type=positive_float, default=None, help="camera frame rate (default: the scenario's)")
+    parser.add_argument("--duration", type=positive_float, default=None, help="longest run in seconds (default: the scenario's)")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="NAME=VALUE",
                         help="override a parameter, e.g. planner.cell_size_m=0.15")
     parser.add_argument("--quiet", action="store_true", help="no progress output")
