@@ -39,7 +39,7 @@ def run(args: argparse.Namespace) -> int:
                     "report": {"html": result.files.html, "markdown": result.files.markdown,
                                "stats_json": result.files.stats_json},
                     "stats_rrd": result.stats_rrd,
-                    "failed": [{"log": str(p), "error": str(e), "exit_code": EXIT_BAD_INPUT}
+                    "failed": [{"log": str(p), "error": str(e), "hint": "", "exit_code": EXIT_BAD_INPUT}
                                for p, e in result.failed]})
     else:
         print(result.summary)
