@@ -34,7 +34,8 @@ examples:
 
 Every reporting command takes --json (schemas in sanav_replay/schemas/).
 exit codes: 0 ok, 1 check failed or no path, 2 usage error, 3 bad or damaged input.
-shell completion: eval "$(register-python-argcomplete sanav)"  (bash/zsh; fish: see argcomplete)"""
+shell completion: eval "$(register-python-argcomplete sanav)"   (bash, zsh)
+                  register-python-argcomplete --shell fish sanav | source   (fish)"""
 
 COMMANDS: dict[str, str] = {
     # name: module under sanav_replay.commands (each adds one line here)
@@ -108,6 +109,7 @@ def build_parser() -> argparse.ArgumentParser:
         for action in cmd._actions:
             if "--set" in action.option_strings:
                 action.completer = _complete_parameter  # type: ignore[attr-defined]
+                action.help = f"{action.help}; `sanav params` lists the names, defaults and ranges"
         cmd.set_defaults(_run=module.run)
     return parser
 

@@ -28,6 +28,28 @@ def terminal_width() -> int | None:
     return None
 
 
+def shorten(text: str, width: int) -> str:
+    """``text`` cut to ``width`` characters with an ellipsis when longer."""
+    return text if len(text) <= width else text[: max(width - 1, 0)] + "…"
+
+
+def fit_text(text: str, *, width: int | None = None, indent: str = INDENT) -> str:
+    """Prose lines wrapped at word boundaries to ``width`` (default :func:`terminal_width`),
+    continuation lines indented; lines that fit are kept as they are."""
+    width = terminal_width() if width is None else width
+    if width is None:
+        return text
+    out: list[str] = []
+    for line in text.splitlines():
+        if len(line) <= width:
+            out.append(line)
+            continue
+        lead = line[: len(line) - len(line.lstrip())]
+        out += textwrap.wrap(line, width, initial_indent="", subsequent_indent=lead + indent,
+                             break_on_hyphens=False) or [line]
+    return "\n".join(out)
+
+
 def _heading_width(header: str) -> int:
     return max((len(w) for w in header.split()), default=0)
 

@@ -23,6 +23,11 @@ from sanav_replay.log.output import refuse_existing
 
 HELP = "calibrate the overhead camera from checkerboard images and floor reference points"
 
+EXAMPLES = """\
+sanav calibrate boards/*.png --board 9x6 --square 0.025 --floor-points floor.json --out calib.json
+sanav calibrate boards/*.png --floor-board floor.png --floor-origin 0.5,0.5,0 --out calib.json
+"""
+
 EPILOG = """\
 The floor homography (undistorted pixels -> floor metres) needs one of:
   --floor-points FILE   JSON with >= 4 raw-pixel / floor-metre pairs, e.g.

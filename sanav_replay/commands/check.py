@@ -9,6 +9,11 @@ from sanav_replay.commands.argtypes import positive_int
 
 HELP = "replay logs and compare with the golden results stored beside them (exit 1 if anything moved)"
 
+EXAMPLES = """\
+sanav check sample_logs/                 exit 1 and a table when a result moved
+sanav check my_logs/ --update-golden
+"""
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("logs", nargs="+", help="MCAP log files, directories of them or URLs (s3://bucket/run.mcap)")
@@ -30,7 +35,7 @@ def run(args: argparse.Namespace) -> int:
     from sanav_replay.golden import compare_golden, read_golden, write_golden
     from sanav_replay.output import error_object, print_json
     from sanav_replay.replay import replay_log
-    from sanav_replay.table import format_table
+    from sanav_replay.table import fit_text, format_table, shorten
 
     logs = find_logs(args.logs)
     if not args.update_golden:
@@ -51,13 +56,15 @@ def run(args: argparse.Namespace) -> int:
                     "failed_logs": [{"log": str(p), **error_object(e)} for p, e in failures]})
     else:
         shown = items if args.all else moved
-        if shown:
-            print(format_table(["log", "quantity", "golden", "now", "tolerance", "status"],
-                               [[i.log, i.quantity, i.golden_text, i.now_text, i.tolerance,
-                                 "ok" if i.ok else "MOVED"] for i in shown],
-                               right_align_from=2, drop_order=(4,)))
+        for log in dict.fromkeys(i.log for i in shown):  # one table per log, in check order
+            print(f"{log}:")
+            print(format_table(["quantity", "golden", "now", "tolerance", "status"],
+                               [[i.quantity, shorten(i.golden_text, 24), shorten(i.now_text, 24), i.tolerance,
+                                 "ok" if i.ok else "MOVED"]
+                                for i in shown if i.log == log],
+                               right_align_from=1, drop_order=(3,)))
         for p, e in failures:
-            print(f"{log_name(p)}: FAILED: {e}")
+            print(fit_text(f"{log_name(p)}: FAILED: {e}"))
         print(f"{len(reports)} logs checked, {len(items)} quantities, {len(moved)} moved, "
               f"{len(failures)} logs failed")
     if failures:

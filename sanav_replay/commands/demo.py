@@ -10,6 +10,11 @@ from sanav_replay.commands.argtypes import positive_int
 
 HELP = "replay the shipped sample logs, write .rrd files and the report under out/demo/"
 
+EXAMPLES = """\
+sanav demo
+sanav demo --logs runs/ --out out/mine
+"""
+
 
 def default_sample_dir() -> Path:
     """sample_logs/ of the source checkout (the demo runs from a clone)."""

@@ -25,6 +25,7 @@ def run(args: argparse.Namespace) -> int:
     """Print the summary; a truncated or damaged log also exits 3 with one line on stderr
     (with ``--json``: the summary object carries the error, hint and exit code)."""
     from sanav_replay.output import error_object, print_json
+    from sanav_replay.table import fit_text
 
     summary = summarize_log(args.log)
     problem: SanavError | None = None
@@ -35,7 +36,7 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print_json({**summary.to_dict(), **(error_object(problem) if problem else {})})
         return problem.exit_code if problem else 0
-    print(format_summary(summary))
+    print(fit_text(format_summary(summary)))
     if problem:
         raise problem
     return 0

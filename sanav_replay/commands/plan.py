@@ -20,6 +20,11 @@ from sanav_replay.world import Obstacle, ids_from_truth, load_scenario
 
 HELP = "plan a scenario: plain A*, shape-aware re-plan, smoothing (exit 1 when there is no path)"
 
+EXAMPLES = """\
+sanav plan --scenario case1 --cell 0.15
+sanav plan --scenario case1 --image frame.png --calib calib.json --json
+"""
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scenario", required=True, help="shipped scenario name (case1, ...) or a .json path")
@@ -83,25 +88,29 @@ def result_dict(plan: PlanResult, smoothed: SmoothedPath, scenario: str, cell: f
 
 
 def _print_text(data: dict[str, Any]) -> None:
-    print(f"scenario {data['scenario']}, cells {data['cell_size_m']:g} m")
+    from sanav_replay.table import fit_text
+
+    lines: list[str] = []
+    lines.append(f"scenario {data['scenario']}, cells {data['cell_size_m']:g} m")
     for g in data["gaps"]:
         other = f"the {g['boundary']} wall" if g["obstacle_b"] == 0 else f"obstacle {g['obstacle_b']}"
         state = "passable" if g["passable"] else "CLOSED"
-        print(f"  gap {g['width_m']:.2f} m between obstacle {g['obstacle_a']} and {other}: {state}")
+        lines.append(f"  gap {g['width_m']:.2f} m between obstacle {g['obstacle_a']} and {other}: {state}")
     for key, title in (("astar", "plain A*"), ("shape_aware", "shape-aware" if data["replanned"] else "plan")):
         p = data[key]
         if p is None:
-            print(f"{title}: no path")
+            lines.append(f"{title}: no path")
             continue
-        print(f"{title}: {p['length_m']:.3f} m, {len(p['nodes_xy_m'])} nodes, "
-              f"{p['rotations']} rotations, {p['rotation_deg']:.0f} deg total")
-    print(f"{'re-planned' if data['replanned'] else 'not re-planned'}: {data['reason']}")
+        lines.append(f"{title}: {p['length_m']:.3f} m, {len(p['nodes_xy_m'])} nodes, "
+                     f"{p['rotations']} rotations, {p['rotation_deg']:.0f} deg total")
+    lines.append(f"{'re-planned' if data['replanned'] else 'not re-planned'}: {data['reason']}")
     s = data["smoothed"]
-    print(f"smoothed: {s['length_m']:.3f} m, {s['samples']} samples, {s['sharp_corners']} sharp corners")
+    lines.append(f"smoothed: {s['length_m']:.3f} m, {s['samples']} samples, {s['sharp_corners']} sharp corners")
     plan = data["shape_aware"]
-    print("node  x_m    y_m    heading change")
+    lines.append("node  x_m    y_m    heading change")
     for i, ((x, y), change) in enumerate(zip(plan["nodes_xy_m"], plan["heading_change"], strict=True)):
-        print(f"{i + 1:4d}  {x:5.2f}  {y:5.2f}  {change}")
+        lines.append(f"{i + 1:4d}  {x:5.2f}  {y:5.2f}  {change}")
+    print(fit_text("\n".join(lines)))
 
 
 def run(args: argparse.Namespace) -> int:

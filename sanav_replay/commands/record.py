@@ -8,6 +8,11 @@ from sanav_replay.commands.argtypes import positive_float
 
 HELP = "record a live run (camera:INDEX|URL, video:PATH or sim:SCENARIO) to an MCAP log"
 
+EXAMPLES = """\
+sanav record --source sim:case1 --out run.mcap --duration 30
+sanav record --source camera:0 --calib calib.json --scenario case1 --out run.mcap
+"""
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--source", required=True, help="camera:0, camera:rtsp://..., video:run.mp4 or sim:case1")

@@ -23,10 +23,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from sanav_replay.output import print_json
+    from sanav_replay.table import fit_text
 
     report = recover(args.broken, args.fixed, overwrite=args.force)
     if args.json:
         print_json(report)
     else:
-        print(format_report(report))
+        print(fit_text(format_report(report)))
     return 0

@@ -12,6 +12,11 @@ from sanav_replay.commands.argtypes import non_negative_float, positive_int
 
 HELP = "re-run detection, planning and tracking on recorded logs and compare with what was recorded"
 
+EXAMPLES = """\
+sanav replay sample_logs/case1_trial1.mcap --rrd case1.rrd
+sanav replay runs/ --set detection.threshold=180 --jobs 2 --json
+"""
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("logs", nargs="+", help="MCAP log files, directories of them or URLs (s3://bucket/run.mcap)")
@@ -118,6 +123,7 @@ def run(args: argparse.Namespace) -> int:
     from sanav_replay.errors import EXIT_BAD_INPUT, SanavError, UsageError
     from sanav_replay.log.output import file_size_text, refuse_existing
     from sanav_replay.output import error_object, print_json
+    from sanav_replay.table import fit_text
 
     PipelineConfig().with_overrides(args.overrides)  # validate names, types and ranges before any work
     if args.from_s is not None and args.to_s is not None and args.to_s <= args.from_s:
@@ -147,9 +153,9 @@ def run(args: argparse.Namespace) -> int:
             print(summary_table(reports, failures))
         for r in reports:
             if r.no_path_reason:
-                print(f"{Path(r.log).name}: no path: {r.no_path_reason}")
+                print(fit_text(f"{Path(r.log).name}: no path: {r.no_path_reason}"))
             if r.damage:
-                print(f"{Path(r.log).name}: damaged log, replayed what is readable: {r.damage}")
+                print(fit_text(f"{Path(r.log).name}: damaged log, replayed what is readable: {r.damage}"))
         for rr_ in rrds:
             if rr_ is not None and any(Path(rp.log).stem == Path(rr_).stem or len(rrds) == 1 for rp in reports):
                 size = f" ({file_size_text(rr_)})" if Path(rr_).is_file() else ""

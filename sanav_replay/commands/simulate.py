@@ -11,6 +11,11 @@ from sanav_replay.config import PipelineConfig
 
 HELP = "run simulated trials of a scenario as fast as possible, one MCAP log per trial"
 
+EXAMPLES = """\
+sanav simulate --scenario case1 --trials 3 --out runs/
+sanav simulate --scenario my_map.json --trials 10 --seed 7 --set planner.cell_size_m=0.15 --out runs/
+"""
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scenario", required=True, help="shipped scenario name (case1, case2, nopath, widegap) or a .json file")

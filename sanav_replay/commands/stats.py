@@ -32,6 +32,7 @@ def run(args: argparse.Namespace) -> int:
     from sanav_replay.batch import find_logs
     from sanav_replay.errors import EXIT_BAD_INPUT
     from sanav_replay.output import print_json
+    from sanav_replay.table import fit_text
 
     result = run_study(find_logs(args.logs), args.out, jobs=args.jobs, scheduler=args.scheduler)
     if args.json:
@@ -42,7 +43,7 @@ def run(args: argparse.Namespace) -> int:
                     "failed": [{"log": str(p), "error": str(e), "hint": "", "exit_code": EXIT_BAD_INPUT}
                                for p, e in result.failed]})
     else:
-        print(result.summary)
+        print(fit_text(result.summary))
         print(f"\nreport: {result.files.html}\n        {result.files.markdown}\n"
               f"statistics recording: {result.stats_rrd}")
     for path, err in result.failed:

@@ -10,6 +10,11 @@ from sanav_replay.errors import BadInputError, UsageError
 
 HELP = "train the robot's Haar cascade (Viola-Jones) from simulator renders and/or image folders"
 
+EXAMPLES = """\
+sanav train-detector --out robot_cascade.xml
+sanav train-detector --out my_cascade.xml --positives crops/ --negatives empty_floor/
+"""
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, type=Path, help="cascade XML to write (e.g. robot_cascade.xml)")

@@ -179,13 +179,13 @@ def format_summary(s: LogSummary) -> str:
         f"messages    {s.message_count}",
         "",
     ]
-    w = max([len("topic")] + [len(tp.name) for tp in s.topics])
-    wt = max([len("type")] + [len(tp.msgtype) for tp in s.topics])
-    lines.append(f"{'topic':<{w}}  {'type':<{wt}}  {'count':>7}  {'rate Hz':>8}  schema")
-    for tp in s.topics:
-        rate = f"{tp.rate_hz:8.2f}" if tp.rate_hz is not None else f"{'-':>8}"
-        lines.append(f"{tp.name:<{w}}  {tp.msgtype:<{wt}}  {tp.count:>7}  {rate}  "
-                     f"{'sanav' if tp.known else 'foreign'}")
+    from sanav_replay.table import format_table
+
+    lines.append(format_table(  # on a narrow terminal the schema, then the rate column are hidden
+        ["topic", "type", "count", "rate Hz", "schema"],
+        [[tp.name, tp.msgtype, str(tp.count), f"{tp.rate_hz:.2f}" if tp.rate_hz is not None else "-",
+          "sanav" if tp.known else "foreign"] for tp in s.topics],
+        right_align_from=2, drop_order=(4, 3)))
     for f in s.frames:
         lines.append("")
         if f.mean_interval_s is None:
