@@ -93,6 +93,64 @@ def find_logs(inputs: Sequence[str]) -> list[LogRef]:
     return logs
 
 
+_FRAME_SINK: Callable[[int, int, int], None] | None = None
+"""Where ``(item index, frames done, frames total)`` reports go in this process (None: nowhere)."""
+
+
+def _queue_sink(queue: Any) -> None:
+    """Pool worker initializer: frame reports go to the parent through ``queue``."""
+    global _FRAME_SINK
+    _FRAME_SINK = lambda i, done, total: queue.put((i, done, total))  # noqa: E731
+
+
+@dataclass(frozen=True)
+class _FrameReporting:
+    """Picklable wrapper: runs ``fn(item, on_frame=...)`` on an ``(index, item)`` pair, reporting
+    frames to this process's sink (every ``every``-th frame and the last)."""
+
+    fn: Callable[..., Any]
+    every: int = 10
+
+    def __call__(self, indexed: tuple[int, Any], **kwargs: Any) -> Any:
+        index, item = indexed
+        sink = _FRAME_SINK
+        if sink is not None:
+            def on_frame(done: int, total: int) -> None:
+                if done % self.every == 0 or done == total:
+                    sink(index, done, total)
+
+            kwargs["on_frame"] = on_frame
+        return self.fn(item, **kwargs)
+
+
+class _FrameBar:
+    """One bar over the frames of a whole batch; logs not started yet count as the mean known length."""
+
+    def __init__(self, bar: Any, n: int) -> None:
+        import threading
+
+        self.bar, self.n = bar, n
+        self.done: dict[int, int] = {}
+        self.total: dict[int, int] = {}
+        self._lock = threading.Lock()  # reports come from the queue listener thread too
+
+    def report(self, index: int, done: int, total: int) -> None:
+        with self._lock:
+            self.done[index], self.total[index] = done, total
+            known = sum(self.total.values())
+            self.bar.total = known + round(known / len(self.total) * (self.n - len(self.total)))
+            self.bar.update(sum(self.done.values()) - self.bar.n)
+
+    def finished(self, index: int, outcome: Any) -> None:
+        frames = getattr(outcome, "frames", None)  # a log replayed where no frames were reported
+        if index not in self.total and isinstance(frames, int):
+            self.report(index, frames, frames)
+
+    @property
+    def frames(self) -> int:
+        return sum(self.done.values())
+
+
 def _guard(fn: Callable[..., R], item: Any, kwargs: dict[str, Any]) -> R | SanavError:
     try:
         return fn(item, **kwargs)
@@ -120,9 +178,10 @@ class _LocalPool:
     def label(self) -> str:
         return f"{self.jobs} local processes"
 
-    def run(self, fn: Callable[..., Any], items: Sequence[Any], kwargs: dict[str, Any]
-            ) -> Iterator[tuple[int, Outcome]]:
-        with ProcessPoolExecutor(max_workers=self.jobs) as pool:
+    def run(self, fn: Callable[..., Any], items: Sequence[Any], kwargs: dict[str, Any],
+            frame_queue: Any = None) -> Iterator[tuple[int, Outcome]]:
+        init = {} if frame_queue is None else {"initializer": _queue_sink, "initargs": (frame_queue,)}
+        with ProcessPoolExecutor(max_workers=self.jobs, **init) as pool:
             futures = {pool.submit(_guard, fn, item, kwargs): i for i, item in enumerate(items)}
             for fut in as_completed(futures):
                 yield futures[fut], fut.result()
@@ -192,6 +251,7 @@ def run_batch(
     scheduler: str | None = None,
     progress: bool = True,
     desc: str = "logs",
+    frames: bool = False,
     **kwargs: Any,
 ) -> list[R | SanavError]:
     """``fn(item, **kwargs)`` for every item (a log, or a tuple with one), results in input
@@ -200,27 +260,67 @@ def run_batch(
     ``scheduler`` (a dask.distributed address) runs each item as a task on that cluster,
     otherwise ``jobs`` local processes do. With ``progress`` the bar shows logs done, failed,
     remaining and throughput, and a one-line summary goes to stderr at the end of a batch.
+
+    ``frames``: ``fn`` takes ``on_frame(done, total)`` (as :func:`~sanav_replay.replay.replay_log`
+    does); the bar then counts frames across the whole batch, also for a single log (local
+    processes report through a queue; on a cluster a log's frames count when it finishes).
     """
+    global _FRAME_SINK
     executor = make_executor(jobs, scheduler)
     n = len(items)
-    bar = tqdm(total=n, desc=desc, unit="log",
-               disable=not progress or n < 2 or not sys.stderr.isatty(),
-               file=sys.stderr, leave=False)
+    on_tty = progress and sys.stderr.isatty()
+    bar = tqdm(total=None if frames else n, desc=desc, unit="frame" if frames else "log",
+               disable=not on_tty or (n < 2 and not frames), file=sys.stderr, leave=False)
+    frame_bar = _FrameBar(bar, n)
     results: list[R | SanavError | None] = [None] * n
     failed = done = 0
     t0 = time.perf_counter()
+    run_fn, run_items, queue, listener = fn, items, None, None
+    if frames:
+        run_fn, run_items = _FrameReporting(fn), list(enumerate(items))
+        if isinstance(executor, _LocalPool) and on_tty:
+            queue, listener = _frame_listener(frame_bar)
+        elif isinstance(executor, _Serial) and on_tty:
+            _FRAME_SINK = frame_bar.report
     try:
-        for i, outcome in executor.run(fn, items, kwargs):
+        outcomes = (executor.run(run_fn, run_items, kwargs, queue) if queue is not None
+                    else executor.run(run_fn, run_items, kwargs))
+        for i, outcome in outcomes:
             results[i] = outcome
             done += 1
             failed += isinstance(outcome, SanavError)
-            bar.set_postfix(failed=failed, left=n - done,
-                            logs_per_min=f"{60.0 * done / max(time.perf_counter() - t0, 1e-9):.1f}")
-            bar.update()
+            if frames:
+                frame_bar.finished(i, outcome)
+                bar.set_postfix(logs=f"{done}/{n}", failed=failed)
+            else:
+                bar.set_postfix(failed=failed, left=n - done,
+                                logs_per_min=f"{60.0 * done / max(time.perf_counter() - t0, 1e-9):.1f}")
+                bar.update()
     finally:
+        _FRAME_SINK = None
+        if queue is not None and listener is not None:
+            queue.put(None)
+            listener.join(timeout=5)
         bar.close()
     if progress and n >= 2:
         elapsed_s = time.perf_counter() - t0
-        print(f"{desc}: {n} logs, {n - failed} ok, {failed} failed in {elapsed_s:.1f} s "
+        counted = f", {frame_bar.frames} frames ({frame_bar.frames / max(elapsed_s, 1e-9):.0f}/s)" if frame_bar.frames else ""
+        print(f"{desc}: {n} logs, {n - failed} ok, {failed} failed{counted} in {elapsed_s:.1f} s "
               f"({3600.0 * n / max(elapsed_s, 1e-9):.0f} logs/h) on {executor.label}", file=sys.stderr)
     return results  # type: ignore[return-value]
+
+
+def _frame_listener(frame_bar: _FrameBar) -> tuple[Any, Any]:
+    """A queue the pool workers report frames to, and the thread that moves them onto the bar."""
+    import multiprocessing
+    import threading
+
+    queue = multiprocessing.get_context().Queue()
+
+    def drain() -> None:
+        while (msg := queue.get()) is not None:
+            frame_bar.report(*msg)
+
+    thread = threading.Thread(target=drain, name="sanav-frame-progress", daemon=True)
+    thread.start()
+    return queue, thread

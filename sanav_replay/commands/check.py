@@ -40,7 +40,7 @@ def run(args: argparse.Namespace) -> int:
     logs = find_logs(args.logs)
     if not args.update_golden:
         goldens = {p: read_golden(p) for p in logs}  # fail fast, before replaying anything
-    results = run_batch(replay_log, logs, jobs=args.jobs, scheduler=args.scheduler, desc="check")
+    results = run_batch(replay_log, logs, jobs=args.jobs, scheduler=args.scheduler, desc="check", frames=True)
     failures = [(p, r) for p, r in zip(logs, results, strict=True) if isinstance(r, SanavError)]
     reports = [(p, r) for p, r in zip(logs, results, strict=True) if not isinstance(r, SanavError)]
     for p, e in failures:

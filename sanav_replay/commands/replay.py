@@ -62,23 +62,6 @@ def replay_item(item: tuple[Path | str, str | None], **kwargs: Any) -> Any:
     return replay_log(item[0], rrd_path=item[1], **kwargs)
 
 
-def _replay_one_with_progress(item: tuple[Path | str, str | None], kwargs: dict[str, Any]) -> Any:
-    """One log on a terminal: a frame progress bar while it replays."""
-    from tqdm import tqdm
-
-    from sanav_replay.errors import SanavError
-
-    with tqdm(desc=f"replay {Path(item[0]).name}", unit="frame", file=sys.stderr, leave=False) as bar:
-        def on_frame(done: int, total: int) -> None:
-            bar.total = total
-            bar.update(done - bar.n)
-
-        try:
-            return replay_item(item, on_frame=on_frame, **kwargs)
-        except SanavError as err:
-            return err
-
-
 def _fmt(x: float | None, digits: int = 3) -> str:
     return "-" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.{digits}f}"
 
@@ -137,10 +120,8 @@ def run(args: argparse.Namespace) -> int:
         if rrd is not None:
             refuse_existing(rrd, force=args.force)
     items = [(p, r) for p, r in zip(logs, rrds, strict=True)]
-    if len(items) == 1 and args.scheduler is None and sys.stderr.isatty():
-        results = [_replay_one_with_progress(items[0], kwargs)]
-    else:
-        results = run_batch(replay_item, items, jobs=args.jobs, scheduler=args.scheduler, desc="replay", **kwargs)
+    results = run_batch(replay_item, items, jobs=args.jobs, scheduler=args.scheduler, desc="replay", frames=True,
+                        **kwargs)
     reports = [r for r in results if not isinstance(r, SanavError)]
     failures = [(p, r) for (p, _), r in zip(items, results, strict=True) if isinstance(r, SanavError)]
     if args.json:
