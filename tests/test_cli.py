@@ -7,7 +7,10 @@ it takes ``--json``, a schema file sanav_replay/schemas/<command>.json.
 from __future__ import annotations
 
 import json
+import os
 import shutil
+import subprocess
+import sys
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -220,3 +223,50 @@ def test_json_numbers_are_numbers(files: Files, capsys: pytest.CaptureFixture[st
     assert main(["check", str(files.moved), "--json"]) == 1
     frames = next(i for i in json.loads(capsys.readouterr().out)["items"] if i["quantity"] == "frames")
     assert frames["golden"] == frames["now"] + 1 and not frames["ok"]
+
+
+def _help(argv: list[str], capsys: pytest.CaptureFixture[str]) -> str:
+    with pytest.raises(SystemExit) as info:
+        main([*argv, "--help"])
+    assert info.value.code == 0
+    return capsys.readouterr().out
+
+
+def test_top_level_help_describes_the_tool(capsys: pytest.CaptureFixture[str]) -> None:
+    text = _help([], capsys)
+    assert "thin parser" not in text and "replay them" in text
+    assert "examples:" in text and "register-python-argcomplete sanav" in text and "exit codes:" in text
+
+
+@pytest.mark.parametrize("command", list(COMMANDS))
+def test_subcommand_help_has_examples_and_defaults(command: str, capsys: pytest.CaptureFixture[str]) -> None:
+    text = _help([command], capsys)
+    examples = text.split("examples:\n", 1)[1].splitlines()
+    assert examples and all(line.startswith(f"  sanav {command}") for line in examples if line.strip())
+    flat = " ".join(text.split())
+    parser = next(a for a in build_parser()._actions if a.dest == "command").choices[command]  # type: ignore[index]
+    for action in parser._actions:
+        if action.option_strings and action.default not in (None, False, [], "==SUPPRESS=="):
+            assert f"(default: {action.default})" in flat or "default" in (action.help or ""), action.dest
+    if any("--set" in a.option_strings for a in parser._actions):
+        assert "`sanav params` lists the names" in flat
+
+
+def _run(argv: list[str]) -> subprocess.CompletedProcess[str]:
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
+    env.pop("OPENCV_LOG_LEVEL", None)
+    return subprocess.run([sys.executable, "-m", "sanav_replay.cli", *argv], env=env, capture_output=True,
+                          text=True, timeout=300, check=False)
+
+
+def test_a_missing_camera_is_one_line_without_opencv_warnings(tmp_path: Path) -> None:
+    proc = _run(["record", "--source", "camera:97", "--calib", str(tmp_path / "c.json"), "--scenario", "case1",
+                 "--out", str(tmp_path / "run.mcap")])
+    assert proc.returncode == 3
+    assert proc.stderr.splitlines() == [proc.stderr.strip()] and proc.stderr.startswith("sanav record: error: ")
+
+
+def test_normal_use_prints_no_third_party_warnings(files: Files) -> None:
+    proc = _run(["replay", str(files.log), "--to", "1"])
+    assert proc.returncode == 0 and proc.stderr == ""
+    assert proc.stdout.splitlines()[0].startswith("log")
