@@ -180,8 +180,9 @@ class _LocalPool:
 
     def run(self, fn: Callable[..., Any], items: Sequence[Any], kwargs: dict[str, Any],
             frame_queue: Any = None) -> Iterator[tuple[int, Outcome]]:
-        init = {} if frame_queue is None else {"initializer": _queue_sink, "initargs": (frame_queue,)}
-        with ProcessPoolExecutor(max_workers=self.jobs, **init) as pool:
+        pool_ = (ProcessPoolExecutor(max_workers=self.jobs) if frame_queue is None
+                 else ProcessPoolExecutor(max_workers=self.jobs, initializer=_queue_sink, initargs=(frame_queue,)))
+        with pool_ as pool:
             futures = {pool.submit(_guard, fn, item, kwargs): i for i, item in enumerate(items)}
             for fut in as_completed(futures):
                 yield futures[fut], fut.result()

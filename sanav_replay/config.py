@@ -414,22 +414,38 @@ def suggest_names(name: str, *, limit: int = 3) -> list[str]:
     import difflib
 
     names = parameter_names()
-    leaf = name.rpartition(".")[2]
+    section, _, leaf = name.rpartition(".")
     same_leaf = [n for n in names if n.rpartition(".")[2] == leaf]  # right name, wrong or no section
-    close = (difflib.get_close_matches(name, names, n=limit, cutoff=0.8)
-             or difflib.get_close_matches(name, names, n=1, cutoff=0.6))
-    if not close:
-        leaves: dict[str, list[str]] = {}
-        for n in names:
-            leaves.setdefault(n.rpartition(".")[2], []).append(n)
-        close = [n for m in difflib.get_close_matches(leaf, list(leaves), n=limit, cutoff=0.7) for n in leaves[m]]
+    in_section = {n.rpartition(".")[2]: n for n in names if n.partition(".")[0] == section}
+    if in_section:  # a known section: the closest leaves in it
+        close = [in_section[m] for m in difflib.get_close_matches(leaf, list(in_section), n=limit, cutoff=0.6)]
+    else:
+        close = difflib.get_close_matches(name, names, n=limit, cutoff=0.8)
+        if not close:
+            leaves: dict[str, list[str]] = {}
+            for n in names:
+                leaves.setdefault(n.rpartition(".")[2], []).append(n)
+            close = [n for m in difflib.get_close_matches(leaf, list(leaves), n=limit, cutoff=0.7)
+                     for n in leaves[m]]
     return list(dict.fromkeys(same_leaf + close))[:limit]
+
+
+SECTION_LIST_MAX = 8
+"""A wrong leaf in a section with at most this many parameters lists them all."""
 
 
 def _unknown_name(name: str) -> ConfigError:
     close = suggest_names(name)
-    hint = (f"did you mean {' or '.join(close)}?" if close
-            else "`sanav params` lists every parameter with its default, unit and range")
+    section = name.partition(".")[0]
+    in_section = [n for n in parameter_names() if n.partition(".")[0] == section]
+    if close:
+        hint = f"did you mean {' or '.join(close)}?"
+    elif in_section and len(in_section) <= SECTION_LIST_MAX:
+        hint = f"{section} has {', '.join(in_section)}"
+    elif in_section:
+        hint = f"`sanav params {section}` lists its {len(in_section)} parameters"
+    else:
+        hint = "`sanav params` lists every parameter with its default, unit and range"
     return ConfigError(f"unknown parameter {name!r}", hint=hint)
 
 
