@@ -154,6 +154,7 @@ CASES: dict[str, dict[str, Case]] = {
         "usage": Case(lambda f: ["check", str(f.log), "--jobs", "0", "--json"], 2, "error"),
         "bad": Case(lambda f: ["check", str(f.garbage), "--json"], 3, "error"),
         "moved": Case(lambda f: ["check", str(f.moved), "--json"], 1, "check"),
+        "update": Case(lambda f: ["check", str(f.log2), "--update-golden", "--json"], 0, "check"),
     },
     "stats": {
         "good": Case(lambda f: ["stats", str(f.log), str(f.log2), "--out", f.out("report"), "--json"], 0, "stats"),

@@ -46,8 +46,12 @@ def run(args: argparse.Namespace) -> int:
     for p, e in failures:
         print(f"sanav check: error: {p}: {e}", file=sys.stderr)
     if args.update_golden:
-        for _, r in reports:
-            print(f"wrote {write_golden(r)}")
+        written = [write_golden(r) for _, r in reports]
+        if args.json:
+            print_json({"logs_checked": 0, "items": [], "moved": 0, "written": written,
+                        "failed_logs": [{"log": str(p), **error_object(e)} for p, e in failures]})
+        else:
+            print("\n".join(f"wrote {w}" for w in written))
         return EXIT_BAD_INPUT if failures else 0
     items = [item for p, r in reports for item in compare_golden(r, goldens[p])]
     moved = [i for i in items if not i.ok]

@@ -40,7 +40,7 @@ def run(args: argparse.Namespace) -> int:
 
     from recorder.live import Progress
     from recorder.runs import record_live
-    from sanav_replay.config import PipelineConfig, SafetyParams
+    from sanav_replay.config import PipelineConfig, SafetyParams, describe_overrides
     from sanav_replay.errors import UsageError
     from sanav_replay.log.output import claim_output, file_size_text, timestamped_path
 
@@ -49,6 +49,8 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--out {out} is a directory", hint="give a file name such as run.mcap")
     config = PipelineConfig().with_overrides(args.overrides)
     safety = SafetyParams().with_overrides(args.safety)
+    if args.overrides:
+        print(f"with --set {describe_overrides(args.overrides)}")
     with claim_output(out, force=args.force):  # created exclusively, locked for the whole run
         summary = record_live(args.source, out, config=config, duration_s=args.duration,
                               calib_path=args.calib, trial=args.trial, seed=args.seed,

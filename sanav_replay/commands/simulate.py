@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from sanav_replay.commands.argtypes import positive_float, positive_int
-from sanav_replay.config import PipelineConfig
+from sanav_replay.config import PipelineConfig, describe_overrides
 
 HELP = "run simulated trials of a scenario as fast as possible, one MCAP log per trial"
 
@@ -41,6 +41,8 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--trials {args.trials} must be at least 1")
     scenario = load_scenario(args.scenario)
     config = PipelineConfig().with_overrides(args.overrides)
+    if args.overrides:
+        print(f"with --set {describe_overrides(args.overrides)}")
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out {out} is a file", hint="give a directory for the trial logs")
