@@ -35,7 +35,7 @@ def run(args: argparse.Namespace) -> int:
     from sanav_replay.golden import compare_golden, read_golden, write_golden
     from sanav_replay.output import error_object, print_json
     from sanav_replay.replay import replay_log
-    from sanav_replay.table import fit_text, format_table, shorten
+    from sanav_replay.text_table import fit_text, format_table, shorten
 
     logs = find_logs(args.logs)
     if not args.update_golden:

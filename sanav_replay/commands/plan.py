@@ -88,7 +88,7 @@ def result_dict(plan: PlanResult, smoothed: SmoothedPath, scenario: str, cell: f
 
 
 def _print_text(data: dict[str, Any]) -> None:
-    from sanav_replay.table import fit_text
+    from sanav_replay.text_table import fit_text
 
     lines: list[str] = []
     lines.append(f"scenario {data['scenario']}, cells {data['cell_size_m']:g} m")

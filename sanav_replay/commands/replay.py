@@ -69,7 +69,7 @@ def _fmt(x: float | None, digits: int = 3) -> str:
 def summary_table(reports: list[Any], failures: list[tuple[Any, Any]] | None = None) -> str:
     """The results table; ``failures`` ((log, SanavError) pairs) add one row each with the reason."""
     from sanav_replay.batch import log_name
-    from sanav_replay.table import format_table
+    from sanav_replay.text_table import format_table
 
     rows = []
     for r in reports:
@@ -106,7 +106,7 @@ def run(args: argparse.Namespace) -> int:
     from sanav_replay.errors import EXIT_BAD_INPUT, SanavError, UsageError
     from sanav_replay.log.output import file_size_text, refuse_existing
     from sanav_replay.output import error_object, print_json
-    from sanav_replay.table import fit_text
+    from sanav_replay.text_table import fit_text
 
     PipelineConfig().with_overrides(args.overrides)  # validate names, types and ranges before any work
     if args.from_s is not None and args.to_s is not None and args.to_s <= args.from_s:

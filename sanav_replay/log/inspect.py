@@ -179,7 +179,7 @@ def format_summary(s: LogSummary) -> str:
         f"messages    {s.message_count}",
         "",
     ]
-    from sanav_replay.table import format_table
+    from sanav_replay.text_table import format_table
 
     lines.append(format_table(  # on a narrow terminal the schema, then the rate column are hidden
         ["topic", "type", "count", "rate Hz", "schema"],
