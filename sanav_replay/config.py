@@ -453,9 +453,19 @@ _BOUND_TEST = {"ge": (lambda v, b: v >= b, ">="), "gt": (lambda v, b: v > b, ">"
                "le": (lambda v, b: v <= b, "<="), "lt": (lambda v, b: v < b, "<")}
 
 
-def _check_range(info: ParamInfo, value: Any) -> None:
+@functools.cache
+def _bounds(name: str) -> tuple[dict[str, float], str, Any]:
+    """(bounds, unit, default) of a parameter from its field metadata (no docstrings parsed)."""
+    section, _, leaf = name.partition(".")
+    f = next(f for f in fields(_resolved_type(PipelineConfig, section)) if f.name == leaf)
+    return dict(f.metadata.get("bounds", {})), str(f.metadata.get("unit", "")), f.default
+
+
+def _check_range(name: str, value: Any) -> None:
     if isinstance(value, bool) or not isinstance(value, int | float):
         return
+    bounds, unit_name, default = _bounds(name)
+    info = ParamInfo(name, "", default, unit_name, bounds, (), "")
     for key, bound in info.bounds.items():
         test, sign = _BOUND_TEST[key]
         if not test(value, bound):
@@ -561,5 +571,5 @@ def _set_dotted(cfg: PipelineConfig, name: str, raw: str) -> PipelineConfig:
     sub = getattr(cfg, section)
     target = _resolved_type(type(sub), leaf)
     value = _coerce(raw, target, name)
-    _check_range(next(p for p in parameter_info() if p.name == name), value)
+    _check_range(name, value)
     return replace(cfg, **{section: replace(sub, **{leaf: value})})

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import fcntl
 import io
+import json
 import os
 import pty
 import select
@@ -79,7 +80,7 @@ def test_single_log_replay_shows_frame_progress_on_a_terminal() -> None:
     master, slave = pty.openpty()
     fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 100, 0, 0))
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
-    proc = subprocess.Popen([sys.executable, "-m", "sanav_replay.cli", "replay", str(LOGS[0]), "--to", "1.5"],
+    proc = subprocess.Popen([sys.executable, "-m", "sanav_replay.cli", "replay", str(LOGS[0]), "--to", "1.5", "--json"],
                             stdout=subprocess.PIPE, stderr=slave, env=env)
     os.close(slave)
     seen = b""
@@ -99,6 +100,6 @@ def test_single_log_replay_shows_frame_progress_on_a_terminal() -> None:
     os.close(master)
     assert proc.returncode == 0
     text = seen.decode(errors="replace")
-    frames = int(out.decode().splitlines()[2].split()[1])  # the table's frames column
+    frames = json.loads(out)["logs"][0]["frames"]
     assert f"{frames}/{frames}" in _last_bar(text)
     assert text.endswith("\r") and not text.split("\r")[-2].strip()  # the bar line is blanked at the end

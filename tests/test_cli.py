@@ -256,6 +256,7 @@ def test_subcommand_help_has_examples_and_defaults(command: str, capsys: pytest.
 def _run(argv: list[str]) -> subprocess.CompletedProcess[str]:
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
     env.pop("OPENCV_LOG_LEVEL", None)
+    env.pop("COLUMNS", None)
     return subprocess.run([sys.executable, "-m", "sanav_replay.cli", *argv], env=env, capture_output=True,
                           text=True, timeout=300, check=False)
 
@@ -270,4 +271,4 @@ def test_a_missing_camera_is_one_line_without_opencv_warnings(tmp_path: Path) ->
 def test_normal_use_prints_no_third_party_warnings(files: Files) -> None:
     proc = _run(["replay", str(files.log), "--to", "1"])
     assert proc.returncode == 0 and proc.stderr == ""
-    assert proc.stdout.splitlines()[0].startswith("log")
+    assert proc.stdout.splitlines()[0].startswith("log") and "case1_trial1" in proc.stdout

@@ -77,6 +77,12 @@ def logs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     return out
 
 
+def _ends_in_a_long_path(line: str) -> bool:
+    """``report: /a/very/long/path``: a path is not wrapped; only what comes before it must fit."""
+    last = line.split()[-1]
+    return "/" in last and len(line) - len(last) <= 80
+
+
 DEFAULT_OUTPUTS = {
     "replay": lambda L: ["replay", str(L["case1_trial1"]), str(L["nopath_trial1"]), str(L["garbage"]),
                          "--set", "detection.threshold=190"],
@@ -99,7 +105,7 @@ def test_no_default_output_line_is_over_80_columns(command: str, logs: dict[str,
     main(DEFAULT_OUTPUTS[command](logs))
     out = capsys.readouterr().out
     assert out.strip()
-    too_long = [line for line in out.splitlines() if len(line) > 80]
+    too_long = [line for line in out.splitlines() if len(line) > 80 and not _ends_in_a_long_path(line)]
     assert not too_long, "\n".join(too_long)
     if command == "replay":
         assert "with --set detection.threshold=190 (default 200)" in out
