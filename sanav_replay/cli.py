@@ -3,7 +3,7 @@
 
 Exit codes: 0 ok, 1 a check failed or no path, 2 usage error, 3 bad or damaged input.
 Every :class:`~sanav_replay.errors.SanavError` becomes one line on stderr and its exit code;
-with ``--json`` it is also the JSON error object on stdout (see :mod:`sanav_replay.output`).
+with ``--json`` it is also the JSON error object on stdout (see :mod:`sanav_replay.json_output`).
 """
 
 from __future__ import annotations
@@ -120,7 +120,7 @@ def _command_of(argv: Sequence[str]) -> str:
 
 def _report_error(err: SanavError, command: str, *, as_json: bool) -> None:
     if as_json:
-        from sanav_replay.output import error_object, print_json
+        from sanav_replay.json_output import error_object, print_json
 
         print_json(error_object(err))
     elif isinstance(err, _ArgumentError):

@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 
 from sanav_replay.cli import COMMANDS, build_parser, main
-from sanav_replay.output import schema, schema_names
+from sanav_replay.json_output import schema, schema_names
 
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLE = ROOT / "sample_logs"

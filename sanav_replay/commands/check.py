@@ -33,7 +33,7 @@ def run(args: argparse.Namespace) -> int:
     from sanav_replay.batch import find_logs, log_name, run_batch
     from sanav_replay.errors import EXIT_BAD_INPUT, EXIT_CHECK_FAILED, SanavError
     from sanav_replay.golden import compare_golden, read_golden, write_golden
-    from sanav_replay.output import error_object, print_json
+    from sanav_replay.json_output import error_object, print_json
     from sanav_replay.replay import replay_log
     from sanav_replay.text_table import fit_text, format_table, shorten
 

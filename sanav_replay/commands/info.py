@@ -24,7 +24,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     """Print the summary; a truncated or damaged log also exits 3 with one line on stderr
     (with ``--json``: the summary object carries the error, hint and exit code)."""
-    from sanav_replay.output import error_object, print_json
+    from sanav_replay.json_output import error_object, print_json
     from sanav_replay.text_table import fit_text
 
     summary = summarize_log(args.log)

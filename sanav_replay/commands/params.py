@@ -23,7 +23,7 @@ def run(args: argparse.Namespace) -> int:
 
     from sanav_replay.config import parameter_info, suggest_names
     from sanav_replay.errors import UsageError
-    from sanav_replay.output import print_json
+    from sanav_replay.json_output import print_json
     from sanav_replay.text_table import format_table
 
     shown = [p for p in parameter_info() if p.name.startswith(args.prefix)]

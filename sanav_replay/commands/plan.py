@@ -12,7 +12,7 @@ import numpy as np
 from sanav_replay.commands.argtypes import positive_float
 from sanav_replay.config import PipelineConfig, describe_overrides, override_values
 from sanav_replay.errors import BadInputError, NoPathError
-from sanav_replay.output import error_object, print_json
+from sanav_replay.json_output import error_object, print_json
 from sanav_replay.planning.grid import format_heading_change, node_heading_changes_deg
 from sanav_replay.planning.shape_aware import PlanResult, plan_paths
 from sanav_replay.planning.smoothing import SmoothedPath, smooth_path

@@ -22,7 +22,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from sanav_replay.output import print_json
+    from sanav_replay.json_output import print_json
     from sanav_replay.text_table import fit_text
 
     report = recover(args.broken, args.fixed, overwrite=args.force)

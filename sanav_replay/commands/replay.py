@@ -104,8 +104,8 @@ def run(args: argparse.Namespace) -> int:
     from sanav_replay.batch import find_logs, run_batch
     from sanav_replay.config import PipelineConfig, describe_overrides, override_values
     from sanav_replay.errors import EXIT_BAD_INPUT, SanavError, UsageError
+    from sanav_replay.json_output import error_object, print_json
     from sanav_replay.log.output import file_size_text, refuse_existing
-    from sanav_replay.output import error_object, print_json
     from sanav_replay.text_table import fit_text
 
     PipelineConfig().with_overrides(args.overrides)  # validate names, types and ranges before any work

@@ -31,7 +31,7 @@ def run(args: argparse.Namespace) -> int:
     from analysis.study import run_study
     from sanav_replay.batch import find_logs
     from sanav_replay.errors import EXIT_BAD_INPUT
-    from sanav_replay.output import print_json
+    from sanav_replay.json_output import print_json
     from sanav_replay.text_table import fit_text
 
     result = run_study(find_logs(args.logs), args.out, jobs=args.jobs, scheduler=args.scheduler)
