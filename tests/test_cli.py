@@ -271,4 +271,4 @@ def test_a_missing_camera_is_one_line_without_opencv_warnings(tmp_path: Path) ->
 def test_normal_use_prints_no_third_party_warnings(files: Files) -> None:
     proc = _run(["replay", str(files.log), "--to", "1"])
     assert proc.returncode == 0 and proc.stderr == ""
-    assert proc.stdout.splitlines()[0].startswith("log") and "case1_trial1" in proc.stdout
+    assert proc.stdout.splitlines()[0].startswith("log") and files.log.name in proc.stdout
