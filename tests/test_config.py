@@ -37,7 +37,8 @@ def test_unknown_name_suggests_the_closest_names() -> None:
 @pytest.mark.parametrize("typo, expected", [
     ("margin_m", ["planner.margin_m"]),  # the leaf without its section
     ("planner.cell_size", ["planner.cell_size_m"]),
-    ("redetect_every_frames", ["detection.redetect_every_frames", "tracker.redetect_every_frames"]),
+    ("redetect_interval", ["tracker.redetect_interval_s"]),
+    ("cascade", ["tracker.cascade"]),
     ("tracker.kalman_modle", ["tracker.kalman_model"]),
 ])
 def test_suggestions(typo: str, expected: list[str]) -> None:
