@@ -166,12 +166,19 @@ CASES: dict[str, dict[str, Case]] = {
         "usage": Case(lambda f: ["--jobs", "0"], 2),
         "bad": Case(lambda f: ["--logs", str(f.dir / "junk"), "--out", f.out("demo2")], 3),
     },
+    "wheels": {  # the good run needs the servo-bus emulator: tests/test_wheels_command.py
+        "usage": Case(lambda f: ["wheels", "spin", "--wheels", "x"], 2),
+        "bad": Case(lambda f: ["wheels", "check", "--wheels", f"dynamixel:{f.dir / 'no_such_tty'}?ids=1,2"], 3),
+    },
     "params": {
         "good": Case(lambda f: ["params", "planner", "--json"], 0, "params"),
         "usage": Case(lambda f: ["params", "plannr", "--json"], 2, "error"),
         "usage-flag": Case(lambda f: ["params", "--jsn"], 2),
     },
 }
+
+
+GOOD_RUN_ELSEWHERE = {"wheels": "tests/test_wheels_command.py (against the servo-bus emulator)"}
 
 
 def _argv(command: str, case: Case, files: Files) -> list[str]:
@@ -204,7 +211,7 @@ def test_exit_code_and_json_schema(command: str, kind: str, files: Files, capsys
 def test_every_command_has_cases_and_every_json_command_a_schema() -> None:
     assert set(CASES) == set(COMMANDS), "add the new command's good/usage/bad cases to CASES"
     for command, kinds in CASES.items():
-        assert {"good", "usage"} <= set(kinds), command
+        assert {"good", "usage"} <= set(kinds) or command in GOOD_RUN_ELSEWHERE, command
     parser = build_parser()
     sub = next(a for a in parser._actions if a.dest == "command")
     with_json = {name for name, p in sub.choices.items()  # type: ignore[union-attr]

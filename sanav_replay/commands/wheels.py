@@ -12,6 +12,11 @@ import argparse
 
 HELP = "check (ping, model, voltage, temperature, speed) or jog Dynamixel wheels"
 
+EXAMPLES = """\
+sanav wheels check --wheels "dynamixel:/dev/ttyUSB0?ids=1,2&protocol=1"
+sanav wheels jog --wheels robot.json --left 50 --right 50 --seconds 1
+"""
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("action", choices=("check", "jog"), help="check: read only; jog: drive briefly")
