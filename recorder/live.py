@@ -16,7 +16,7 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import cv2
 
@@ -30,6 +30,9 @@ from sanav_replay.log import messages as m
 from sanav_replay.log import topics as t
 from sanav_replay.log.convert import messages_from_step
 from sanav_replay.pipeline import Pipeline, Task, gray_from_jpeg
+
+if TYPE_CHECKING:
+    from sanav_replay.live_view import LiveViewers
 
 GOAL_LINGER_S = 1.0
 """Keep recording this long after the goal is reached or planning gave up."""
@@ -152,9 +155,11 @@ def record_run(
     stop_check: Callable[[], bool] | None = None,
     safety: SafetyParams | None = None,
     extra_metadata: dict[str, dict[str, str]] | None = None,
+    viewer: LiveViewers | None = None,
 ) -> LiveSummary:
     """Run the live loop until the source ends, the duration passes, the goal is reached
-    (plus :data:`GOAL_LINGER_S`), a signal arrives or writing fails."""
+    (plus :data:`GOAL_LINGER_S`), a signal arrives or writing fails. ``viewer`` (``--view``,
+    ``--foxglove``) is handed every frame without ever blocking the loop."""
     if sink is None:
         sink = source if isinstance(source, WheelSink) else NullWheelSink()
     simulated = run.clock == t.CLOCK_SIMULATED
@@ -175,15 +180,19 @@ def record_run(
                 monitor.frame_arrived()
                 if first_stamp is None:
                     first_stamp = frame.stamp_ns
-                    _write_header(rec, config, calibration, task, run, frame.stamp_ns, source, extra_metadata)
+                    header = _write_header(rec, config, calibration, task, run, frame.stamp_ns, source,
+                                           extra_metadata)
                     state_written = True
+                    if viewer is not None:
+                        viewer.start(f"{run.scenario}-{run.trial}", task, frame.stamp_ns, header)
                 ok, buf = cv2.imencode(".jpg", frame.image_bgr, quality)
                 if not ok:
                     raise BadInputError(f"frame {frame.index} cannot be JPEG-encoded",
                                         hint="check the source delivers 8-bit BGR images")
                 jpeg = buf.tobytes()
                 receive_ns = frame.stamp_ns if simulated else time.time_ns()
-                rec.submit(t.CAMERA_IMAGE, m.CompressedFrame(frame.stamp_ns, jpeg), receive_ns)
+                image = m.CompressedFrame(frame.stamp_ns, jpeg)
+                rec.submit(t.CAMERA_IMAGE, image, receive_ns)
                 step = pipeline.step(gray_from_jpeg(jpeg), frame.stamp_ns)
                 if step.command is not None:
                     sink.send_wheel_rates(step.command.left_rad_s, step.command.right_rad_s)
@@ -196,6 +205,8 @@ def record_run(
                     messages = with_wire_units(messages, sink.wire_units(), frame.stamp_ns)
                 for topic, msg in messages + monitor.sink_events(sink, frame.stamp_ns):
                     rec.submit(topic, msg, produced_ns)
+                if viewer is not None:
+                    viewer.frame(frames, receive_ns, jpeg, step, frame.truth, [(t.CAMERA_IMAGE, image), *messages])
                 frames += 1
                 last_stamp = frame.stamp_ns
                 if progress is not None:
@@ -256,7 +267,13 @@ def record_run(
 
 def _write_header(rec: BackgroundRecorder, config: PipelineConfig, calibration: Calibration, task: Task,
                   run: RunInfo, stamp_ns: int, source: FrameSource,
-                  extra_metadata: dict[str, dict[str, str]] | None = None) -> None:
+                  extra_metadata: dict[str, dict[str, str]] | None = None) -> list[tuple[str, object]]:
+    """Run facts, config, task, calibration and the once-topics; returns the once-topics'
+    messages (camera info, true obstacles) for the viewers."""
+    messages: list[tuple[str, object]] = [(t.CAMERA_INFO, m.CameraInfoMsg.from_calibration(stamp_ns, calibration))]
+    if isinstance(source, SimulatorSource):
+        messages.append((t.OBSTACLES_TRUTH, m.ObstacleArrayMsg.from_obstacles(stamp_ns, source.scenario.obstacles)))
+
     def header(writer: Any) -> None:
         writer.write_run_info(scenario=run.scenario, trial=run.trial, seed=run.seed, start_time_ns=stamp_ns,
                               clock=run.clock, source=run.source)
@@ -265,9 +282,8 @@ def _write_header(rec: BackgroundRecorder, config: PipelineConfig, calibration: 
         for name, record in (extra_metadata or {}).items():
             writer.add_metadata(name, record)
         writer.write_calibration(calibration.to_json(), stamp_ns)
-        writer.write(t.CAMERA_INFO, m.CameraInfoMsg.from_calibration(stamp_ns, calibration), stamp_ns)
-        if isinstance(source, SimulatorSource):
-            writer.write(t.OBSTACLES_TRUTH, m.ObstacleArrayMsg.from_obstacles(stamp_ns, source.scenario.obstacles),
-                         stamp_ns)
+        for topic, msg in messages:
+            writer.write(topic, msg, stamp_ns)
 
     rec.call(header)
+    return messages

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from recorder.dynamixel import DynamixelSink, ServoFeedback, parse_wheels
 from recorder.live import LiveSummary, Progress, RunInfo, record_run
@@ -15,6 +16,9 @@ from sanav_replay.errors import UsageError
 from sanav_replay.log import topics as t
 from sanav_replay.pipeline import Task
 from sanav_replay.world import Scenario, load_scenario
+
+if TYPE_CHECKING:
+    from sanav_replay.live_view import LiveViewers
 
 TRIAL_SEED_STRIDE = 1000
 """Trial n of a scenario runs with seed ``base_seed + n * TRIAL_SEED_STRIDE``."""
@@ -47,6 +51,7 @@ def simulate_trial(
     duration_s: float | None = None,
     realtime: bool = False,
     progress: Progress | None = None,
+    viewer: LiveViewers | None = None,
 ) -> LiveSummary:
     """One closed-loop simulator run into one log. With ``realtime=False`` the clock is
     simulated, so the same scenario, seed and parameters give the same file bit for bit."""
@@ -56,7 +61,7 @@ def simulate_trial(
     run = RunInfo(scenario.name, trial, seed, source.name, source.clock)
     return record_run(
         source, out_path, config=config, calibration=source.camera.true_calibration(),
-        task=task_from_scenario(scenario), run=run, progress=progress,
+        task=task_from_scenario(scenario), run=run, progress=progress, viewer=viewer,
     )
 
 
@@ -73,6 +78,7 @@ def record_live(
     progress: Progress | None,
     wheels: str | None = None,
     safety: SafetyParams | None = None,
+    viewer: LiveViewers | None = None,
 ) -> LiveSummary:
     """`sanav record`: any source at real time. A camera or video needs a calibration file and
     a task (map and goal, from ``--scenario``); the simulator brings both. ``wheels``
@@ -97,7 +103,7 @@ def record_live(
     run = RunInfo(scenario.name, trial, seed, source.name, source.clock if source.clock in t.CLOCKS else t.CLOCK_WALL)
     if wheels_cfg is None:
         return record_run(source, out_path, config=config, calibration=calibration, task=task_from_scenario(scenario),
-                          run=run, duration_s=duration_s, progress=progress, safety=safety)
+                          run=run, duration_s=duration_s, progress=progress, safety=safety, viewer=viewer)
     motors = DynamixelSink(wheels_cfg, safety=safety, max_speed_units=config.robot.max_speed_units)
     try:
         motors.open()
@@ -108,6 +114,7 @@ def record_live(
     try:
         return record_run(source, out_path, config=config, calibration=calibration, task=task_from_scenario(scenario),
                           run=run, sink=sink, duration_s=duration_s, progress=progress, safety=safety,
+                          viewer=viewer,
                           extra_metadata={t.METADATA_WHEELS: wheels_cfg.to_metadata()})
     finally:
         motors.close()

@@ -31,6 +31,7 @@ from sanav_replay.config import PipelineConfig
 from sanav_replay.errors import BadInputError, MissingTopicError
 from sanav_replay.log import messages as m
 from sanav_replay.log import topics as t
+from sanav_replay.log.convert import messages_from_step
 from sanav_replay.log.reader import LogReader
 from sanav_replay.metrics import distance_to_polyline_m
 from sanav_replay.pipeline import Pipeline, StepResult, Task, gray_from_jpeg
@@ -268,6 +269,7 @@ def replay_log(
     realtime: bool = False,
     on_frame: Callable[[int, int], None] | None = None,
     replan: bool = False,
+    viewers: Any = None,
 ) -> ReplayReport:
     """Replay one log; ``from_s``/``to_s`` are seconds from the log's first frame.
 
@@ -277,6 +279,8 @@ def replay_log(
     pipeline is deterministic; with ``overrides`` they are the overridden run's state at T).
     ``replan=True`` starts a fresh pipeline at ``from_s`` instead: it senses and plans from the
     pose at T, so plans and wheel commands differ from the recording by design.
+    ``viewers`` (a :class:`~sanav_replay.live_view.LiveViewers`): stream what the ``.rrd``
+    holds to Rerun and serve the replayed topics over Foxglove, as the replay runs.
     """
     t0 = time.perf_counter()
     run = load_log(path)
@@ -292,10 +296,17 @@ def replay_log(
     t_load = time.perf_counter()
     pipeline = Pipeline(config, run.calibration, run.task, truth_obstacles=run.obstacles_truth)
     sink = None
+    name = f"{run.scenario}-{run.run.get('trial', '')}"
     if rrd_path is not None:
-        from sanav_replay.rerun_adapter import REPLAYED, RerunSink
+        from sanav_replay.rerun_adapter import RerunSink
 
-        sink = RerunSink(rrd_path, recording_name=f"{run.scenario}-{run.run.get('trial', '')}")
+        sink = RerunSink(rrd_path, recording_name=name)
+    if viewers is not None:
+        sink = viewers.replay_sink(name, sink)
+    publish = viewers is not None and viewers.foxglove is not None
+    if sink is not None:
+        from sanav_replay.rerun_adapter import REPLAYED
+
         sink.log_map(run.task.map_size_m, run.task.goal_xy_m)
         if run.obstacles_truth:
             sink.log_truth_obstacles(run.obstacles_truth)
@@ -324,6 +335,9 @@ def replay_log(
         collector.add(j, step)
         if sink is not None:
             _log_step(sink, run, i, step, REPLAYED, frame.data)
+        if publish:
+            pose = Pose2D(*run.truth[i]) if run.truth is not None and np.all(np.isfinite(run.truth[i])) else None
+            viewers.publish(run.frame_log_times_ns[i], [(t.CAMERA_IMAGE, frame), *messages_from_step(step, pose)])
         d = time.perf_counter()
         decode_s += b - a
         step_s += c - b
@@ -433,26 +447,7 @@ def _log_series(sink: Any, run: RecordedRun, side: str, frames: list[int], kf_xy
 def _log_step(sink: Any, run: RecordedRun, i: int, step: StepResult, side: str, jpeg: bytes) -> None:
     sink.set_frame(i, run.frame_log_times_ns[i])
     sink.log_image(jpeg)
-    if step.obstacles is not None:
-        det = step.obstacles
-        sink.log_detection_layers(side, det.threshold, det.eroded, det.labels)
-        sink.log_obstacles(side, step.floor_obstacles,
-                           np.array([d.bbox_px for d in det.obstacles if d.floor is not None]).reshape(-1, 4))
-    if step.planning is not None:
-        plan = step.planning.plan
-        if plan is not None:
-            sink.log_grid(side, plan.grid.occupied, plan.blocked_gaps, plan.grid.cell_size_m)
-            sink.log_path(side, "astar", plan.astar_xy_m)
-            sink.log_path(side, "shape_aware", plan.shape_aware_xy_m)
-            sink.log_path(side, "smoothed", step.planning.smoothed.xy_m if step.planning.smoothed else None)
-    tr = step.track
-    sink.log_track(side, detection_box_px=tr.detection_bbox_px, klt_points_px=tr.klt_points_px,
-                   klt_xy_m=tr.klt_xy_m, kf_xy_m=np.asarray(tr.kf_xy_m), kf_cov_xy=np.asarray(tr.kf_cov_xy),
-                   estimate=tr.pose_estimate)
-    cmd = step.command
-    sink.log_wheels(side, cmd.left_rad_s if cmd else 0.0, cmd.right_rad_s if cmd else 0.0)
-    for e in step.events:
-        sink.log_event(side, e.kind, e.text, e.level)
+    sink.log_step(side, step)
     for recorded in run.events:
         if recorded.stamp_ns == step.stamp_ns:
             sink.log_event("recorded", recorded.kind, recorded.text, "INFO")

@@ -18,6 +18,8 @@ Entity paths are the contract with the viewer::
     {side}/events                       re-plans, no path, lost tracks
 
 ``side`` is ``recorded`` or ``replayed``. Timelines: ``frame`` (sequence) and ``log_time``.
+A live run (``--view`` on record/simulate) streams the ``recorded`` side in full (what the
+live pipeline computed, as it is recorded); a replay streams exactly what its ``.rrd`` holds.
 The world views draw the floor frame with y flipped (Rerun's 2D y axis points down), so
 the top-down map has the same orientation as the camera image.
 """
@@ -26,12 +28,16 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
 from sanav_replay.world import Obstacle, Pose2D
+
+if TYPE_CHECKING:
+    from sanav_replay.pipeline import StepResult
 
 RECORDED = "recorded"
 REPLAYED = "replayed"
@@ -57,8 +63,13 @@ def floor_view(xy_m: np.ndarray) -> np.ndarray:
     return np.column_stack([xy[:, 0], -xy[:, 1]])
 
 
-def blueprint() -> rrb.Blueprint:
-    """The layout the file opens on: camera | top-down world, time series below."""
+def blueprint(*, live: bool = False) -> rrb.Blueprint:
+    """The layout the file opens on: camera | top-down world, time series below.
+
+    ``live``: a live run's stream, whose ``recorded`` side carries every layer (a replay file
+    shows the replayed layers and only the recorded plans and tracks on top of them)."""
+    recorded_camera = ["recorded/camera/**"] if live else ["recorded/camera/detection", "recorded/camera/klt_points"]
+    recorded_world = ["recorded/world/**"] if live else ["recorded/world/plan/**", "recorded/world/track/**"]
     history = rrb.VisibleTimeRange(
         "frame", start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.cursor_relative()
     )
@@ -67,13 +78,11 @@ def blueprint() -> rrb.Blueprint:
             rrb.Horizontal(
                 rrb.Spatial2DView(
                     name="Camera", origin="/",
-                    contents=["camera/**", "replayed/camera/**", "recorded/camera/detection",
-                              "recorded/camera/klt_points"],
+                    contents=["camera/**", "replayed/camera/**", *recorded_camera],
                 ),
                 rrb.Spatial2DView(
                     name="World (top-down, m)", origin="/",
-                    contents=["world/**", "replayed/world/**", "recorded/world/plan/**",
-                              "recorded/world/track/**"],
+                    contents=["world/**", "replayed/world/**", *recorded_world],
                     time_ranges=[history],
                 ),
             ),
@@ -93,13 +102,39 @@ def blueprint() -> rrb.Blueprint:
 
 
 class RerunSink:
-    """Writes one recording to an ``.rrd`` file, headless (no viewer needed)."""
+    """One recording, written to an ``.rrd`` file (headless) or streamed to a viewer.
 
-    def __init__(self, path: str | Path, *, application_id: str = "sanav-replay", recording_name: str = "") -> None:
-        self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
+    ``path``: the ``.rrd`` file. ``url``: a running viewer or ``rerun --serve-grpc``
+    (``rerun+http://HOST:PORT/proxy``). ``spawn``: start a local viewer and stream to it.
+    Exactly one of the three. Streaming returns at once; :meth:`flush` waits (bounded).
+    """
+
+    def __init__(self, path: str | Path | None = None, *, url: str | None = None, spawn: bool = False,
+                 live: bool = False, application_id: str = "sanav-replay", recording_name: str = "") -> None:
+        if (path is not None) + (url is not None) + spawn != 1:
+            raise ValueError("RerunSink needs exactly one of path, url or spawn")
+        self.path = Path(path) if path is not None else None
         self.rec = rr.RecordingStream(application_id, recording_id=recording_name or None)
-        self.rec.save(str(self.path), default_blueprint=blueprint())
+        layout = blueprint(live=live)
+        if self.path is not None:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self.rec.save(str(self.path), default_blueprint=layout)
+        elif url is not None:
+            self.rec.connect_grpc(url, default_blueprint=layout)
+        else:
+            self.rec.spawn(default_blueprint=layout)
+        if self.path is None and recording_name:
+            self.rec.send_recording_name(recording_name)
+        self._last_kf: dict[str, np.ndarray] = {}
+
+    def flush(self, timeout_s: float) -> bool:
+        """Wait up to ``timeout_s`` for everything logged so far to reach the file or viewer;
+        False when it did not (a stalled or vanished viewer)."""
+        try:
+            self.rec.flush(timeout_sec=timeout_s)
+        except RuntimeError:
+            return False
+        return True
 
     # -- time ------------------------------------------------------------------------------
     def set_frame(self, frame_index: int, log_time_ns: int) -> None:
@@ -200,9 +235,56 @@ class RerunSink:
     def log_event(self, side: str, kind: str, text: str, level: str = "INFO") -> None:
         self.rec.log(f"{side}/events", rr.TextLog(f"[{kind}] {text}", level=level.upper()))
 
-    def close(self) -> None:
+    def log_step(self, side: str, step: StepResult, *, velocity: bool = False) -> None:
+        """Everything one pipeline step computed, on ``side``: detection layers and obstacles
+        (frames where sensed), grid and plans (frames where planned), track, wheels, events.
+        ``velocity``: also plot the KF track's step length (m/frame) from the previous step
+        (a live run; a replay plots it once the run is complete)."""
+        if step.obstacles is not None:
+            det = step.obstacles
+            self.log_detection_layers(side, det.threshold, det.eroded, det.labels)
+            self.log_obstacles(side, step.floor_obstacles,
+                               np.array([d.bbox_px for d in det.obstacles if d.floor is not None]).reshape(-1, 4))
+        if step.planning is not None:
+            plan = step.planning.plan
+            if plan is not None:
+                self.log_grid(side, plan.grid.occupied, plan.blocked_gaps, plan.grid.cell_size_m)
+                self.log_path(side, "astar", plan.astar_xy_m)
+                self.log_path(side, "shape_aware", plan.shape_aware_xy_m)
+                self.log_path(side, "smoothed", step.planning.smoothed.xy_m if step.planning.smoothed else None)
+        tr = step.track
+        kf = np.asarray(tr.kf_xy_m, dtype=float)
+        self.log_track(side, detection_box_px=tr.detection_bbox_px, klt_points_px=tr.klt_points_px,
+                       klt_xy_m=tr.klt_xy_m, kf_xy_m=kf, kf_cov_xy=np.asarray(tr.kf_cov_xy),
+                       estimate=tr.pose_estimate)
+        cmd = step.command
+        self.log_wheels(side, cmd.left_rad_s if cmd else 0.0, cmd.right_rad_s if cmd else 0.0)
+        for e in step.events:
+            self.log_event(side, e.kind, e.text, e.level)
+        if velocity:
+            last = self._last_kf.get(side)
+            if last is not None:
+                self.log_scalar(side, "velocity_m_per_frame", float(np.linalg.norm(kf - last)))
+            self._last_kf[side] = kf
+
+    def log_live_frame(self, index: int, log_time_ns: int, jpeg: bytes, step: StepResult,
+                       truth: Pose2D | None) -> None:
+        """One frame of a live run: the image, the simulator pose and the step, on the
+        ``recorded`` side (what the run records)."""
+        self.set_frame(index, log_time_ns)
+        self.log_image(jpeg)
+        if truth is not None:
+            self.log_truth(truth)
+        self.log_step(RECORDED, step, velocity=True)
+
+    def close(self, *, timeout_s: float | None = None) -> bool:
+        """Flush (waiting at most ``timeout_s``, None: until done) and disconnect; False when
+        the flush did not finish (the stream is then left to the process exit)."""
+        if timeout_s is not None and not self.flush(timeout_s):
+            return False
         self.rec.flush()
         self.rec.disconnect()
+        return True
 
 
 def _rectangles(obstacles: Sequence[Obstacle], color: tuple[int, int, int], radius: float) -> rr.LineStrips2D:

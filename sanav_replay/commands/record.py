@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from sanav_replay import view_args
+
 HELP = "record a live run (camera:INDEX|URL, video:PATH or sim:SCENARIO) to an MCAP log"
 
 
@@ -26,6 +28,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--safety", action="append", default=[], metavar="NAME=VALUE",
                         help="a stop rule: command_timeout_s, bus_watchdog_ms, track_lost_s, camera_stall_s, "
                              "camera_reconnects, torque_off_at_end, health_period_s, reply_margin_ms")
+    view_args.add_arguments(parser)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -42,11 +45,16 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--out {out} is a directory", hint="give a file name such as run.mcap")
     config = PipelineConfig().with_overrides(args.overrides)
     safety = SafetyParams().with_overrides(args.safety)
-    with claim_output(out, force=args.force):  # created exclusively, locked for the whole run
-        summary = record_live(args.source, out, config=config, duration_s=args.duration,
-                              calib_path=args.calib, trial=args.trial, seed=args.seed,
-                              scenario_for_task=args.scenario, progress=Progress(enabled=not args.quiet),
-                              wheels=args.wheels, safety=safety)
+    viewers = view_args.open_viewers(args.view, args.foxglove)
+    try:
+        with claim_output(out, force=args.force):  # created exclusively, locked for the whole run
+            summary = record_live(args.source, out, config=config, duration_s=args.duration,
+                                  calib_path=args.calib, trial=args.trial, seed=args.seed,
+                                  scenario_for_task=args.scenario, progress=Progress(enabled=not args.quiet),
+                                  wheels=args.wheels, safety=safety, viewer=viewers)
+    finally:
+        if viewers is not None:
+            viewers.report()
     dropped = sum(summary.dropped.values())
     print(f"{out}: {summary.frames} frames over {summary.duration_s:.1f} s, {dropped} dropped, "
           f"{file_size_text(out)}, stopped by {summary.stopped_by}, end state {summary.state}")

@@ -9,6 +9,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from sanav_replay import view_args
+
 HELP = "re-run detection, planning and tracking on recorded logs and compare with what was recorded"
 
 
@@ -33,6 +35,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="run each log as a task on this dask.distributed scheduler (e.g. tcp://host:8786; "
                              "needs the [dask] extra); overrides --jobs")
     parser.add_argument("--json", action="store_true", help="print the results as JSON")
+    view_args.add_arguments(parser)
 
 
 def rrd_paths(logs: list[Any], rrd: str | None) -> list[str | None]:
@@ -112,22 +115,33 @@ def summary_table(reports: list[Any], failures: list[tuple[Any, Any]] | None = N
 def run(args: argparse.Namespace) -> int:
     from sanav_replay.batch import find_logs, run_batch
     from sanav_replay.config import PipelineConfig
-    from sanav_replay.errors import EXIT_BAD_INPUT, SanavError
+    from sanav_replay.errors import EXIT_BAD_INPUT, SanavError, UsageError
     from sanav_replay.log.output import file_size_text, refuse_existing
 
     PipelineConfig().with_overrides(args.overrides)  # validate names and types before any work
     logs = find_logs(args.logs)
-    kwargs = {"overrides": tuple(args.overrides), "from_s": args.from_s, "to_s": args.to_s,
-              "realtime": args.realtime, "replan": args.replan}
+    watched = args.view is not None or args.foxglove is not None
+    if watched and (args.jobs > 1 or args.scheduler is not None):
+        raise UsageError("--view and --foxglove watch one replay at a time", hint="drop --jobs / --scheduler")
+    kwargs: dict[str, Any] = {"overrides": tuple(args.overrides), "from_s": args.from_s, "to_s": args.to_s,
+                              "realtime": args.realtime, "replan": args.replan}
     rrds = rrd_paths(logs, args.rrd)
     for rrd in rrds:  # before any replay runs
         if rrd is not None:
             refuse_existing(rrd, force=args.force)
     items = [(p, r) for p, r in zip(logs, rrds, strict=True)]
-    if len(items) == 1 and args.scheduler is None and sys.stderr.isatty():
-        results = [_replay_one_with_progress(items[0], kwargs)]
-    else:
-        results = run_batch(replay_item, items, jobs=args.jobs, scheduler=args.scheduler, desc="replay", **kwargs)
+    viewers = view_args.open_viewers(args.view, args.foxglove)
+    if viewers is not None:
+        kwargs["viewers"] = viewers
+    try:
+        if len(items) == 1 and args.scheduler is None and sys.stderr.isatty():
+            results = [_replay_one_with_progress(items[0], kwargs)]
+        else:
+            results = run_batch(replay_item, items, jobs=args.jobs, scheduler=args.scheduler, desc="replay",
+                                **kwargs)
+    finally:
+        if viewers is not None:
+            viewers.report()
     reports = [r for r in results if not isinstance(r, SanavError)]
     failures = [(p, r) for (p, _), r in zip(items, results, strict=True) if isinstance(r, SanavError)]
     if args.json:

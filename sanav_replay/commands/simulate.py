@@ -6,6 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from sanav_replay import view_args
 from sanav_replay.config import PipelineConfig
 
 HELP = "run simulated trials of a scenario as fast as possible, one MCAP log per trial"
@@ -22,6 +23,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="NAME=VALUE",
                         help="override a parameter, e.g. planner.cell_size_m=0.15")
     parser.add_argument("--quiet", action="store_true", help="no progress output")
+    view_args.add_arguments(parser)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -42,11 +44,17 @@ def run(args: argparse.Namespace) -> int:
     for path in paths:  # refuse before any trial runs, not after the first ones
         refuse_existing(path, force=args.force)
     out.mkdir(parents=True, exist_ok=True)
-    for trial, path in enumerate(paths, start=1):
-        seed = trial_seed(args.seed, trial)
-        with claim_output(path, force=args.force):
-            summary = simulate_trial(scenario, path, trial=trial, seed=seed, config=config, fps=args.fps,
-                                     duration_s=args.duration, progress=Progress(enabled=not args.quiet))
-        print(f"{path}: {summary.frames} frames, {summary.duration_s:.1f} s simulated, "
-              f"end state {summary.state}, {file_size_text(path)}", file=sys.stdout)
+    viewers = view_args.open_viewers(args.view, args.foxglove)
+    try:
+        for trial, path in enumerate(paths, start=1):
+            seed = trial_seed(args.seed, trial)
+            with claim_output(path, force=args.force):
+                summary = simulate_trial(scenario, path, trial=trial, seed=seed, config=config, fps=args.fps,
+                                         duration_s=args.duration, progress=Progress(enabled=not args.quiet),
+                                         viewer=viewers)
+            print(f"{path}: {summary.frames} frames, {summary.duration_s:.1f} s simulated, "
+                  f"end state {summary.state}, {file_size_text(path)}", file=sys.stdout)
+    finally:
+        if viewers is not None:
+            viewers.report()
     return 0

@@ -1,0 +1,436 @@
+"""Watch a run live: stream it to Rerun (``--view``) and serve it over the Foxglove WebSocket
+protocol (``--foxglove``) while it records, simulates or replays.
+
+Watching never slows or stops a run. Every viewer sits behind its own bounded queue
+(:data:`VIEW_QUEUE_FRAMES` frames) drained by one daemon thread; the run only ever does a
+non-blocking put, and a full queue drops that frame's viewer data (counted, reported at the
+end). Without a viewer nothing here is imported and no thread runs.
+
+- Rerun: a child process (``python -m sanav_replay.rerun_stream``) owns the Rerun
+  recording stream and streams it over gRPC (or to a spawned local viewer). The parent sends
+  it one pickled batch of :class:`~sanav_replay.rerun_adapter.RerunSink` calls per frame
+  through a pipe, so Rerun's work runs on another core, and a stalled viewer (whose gRPC
+  stream the SDK would buffer without bound, and wait for at exit) is the child's problem:
+  the child bounds its backlog with flush timeouts, and the parent kills it if it does not
+  end in time. The entities and blueprint are those of the ``.rrd`` files.
+- Foxglove: an in-process ``foxglove-sdk`` WebSocket server with one channel per log topic,
+  schema encoding ``ros2msg`` and message encoding ``cdr``: the same schemas and CDR bytes
+  as the MCAP log. Messages are encoded only for channels a client subscribed to; the
+  latest message of every once/on-change topic (camera info, plans, grids, obstacles) is
+  re-sent when a client subscribes, so late joiners see the plan. Per client the server
+  buffers :data:`FOXGLOVE_BACKLOG` messages and drops the oldest for a slow client.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import pickle
+import queue
+import socket
+import struct
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import IO, TYPE_CHECKING, Any
+from urllib.parse import urlparse
+
+from sanav_replay.errors import UsageError
+from sanav_replay.view_args import DEFAULT_FOXGLOVE_PORT as DEFAULT_FOXGLOVE_PORT
+from sanav_replay.view_args import DEFAULT_RERUN_PORT
+
+if TYPE_CHECKING:
+    from sanav_replay.pipeline import StepResult, Task
+    from sanav_replay.world import Pose2D
+
+VIEW_QUEUE_FRAMES = 120
+"""Frames each viewer may lag behind the run (4 s at 30 fps) before its data is dropped."""
+FOXGLOVE_BACKLOG = 1024
+"""Messages the Foxglove server buffers per client (oldest dropped first)."""
+DRAIN_TIMEOUT_S = 10.0
+"""At the end of a run a healthy viewer gets this long to take what is still queued."""
+EXIT_TIMEOUT_S = 5.0
+"""The Rerun child process gets this long to flush and exit before it is killed."""
+_RERUN_SCHEMES = ("rerun", "rerun+http", "rerun+https")
+_FRAME = struct.Struct("<Q")
+"""Length prefix of one pickled batch on the pipe to the Rerun child."""
+_STOP = object()
+
+Message = tuple[str, object]
+"""(log topic, message dataclass of :mod:`sanav_replay.log.messages`)."""
+
+
+@dataclass(frozen=True)
+class ViewerStats:
+    """What one viewer got: ``frames`` offered by the run, ``dropped`` of them lost to a full
+    queue, a stalled or vanished viewer (one frame = one pipeline step; a replay also sends
+    its recorded series and end-of-run plots as one update each)."""
+
+    viewer: str
+    target: str
+    frames: int
+    dropped: int
+    error: str = ""
+
+    def line(self) -> str:
+        text = f"{self.viewer} {self.target}: {self.frames - self.dropped}/{self.frames} frames shown, " \
+               f"{self.dropped} dropped"
+        return text + (f" ({self.error})" if self.error else "")
+
+
+class BoundedFeed:
+    """A bounded queue drained by one daemon thread calling ``handler(item)``.
+
+    :meth:`offer` never blocks (unless ``essential``, then at most ``essential_wait_s``); a
+    full queue, or a handler that failed once, drops the item and counts it.
+    """
+
+    def __init__(self, name: str, handler: Callable[[Any], None], *, maxsize: int = VIEW_QUEUE_FRAMES,
+                 essential_wait_s: float = 2.0) -> None:
+        self._handler = handler
+        self._queue: queue.Queue[Any] = queue.Queue(maxsize=maxsize)
+        self._essential_wait_s = essential_wait_s
+        self.offered = 0
+        self.dropped = 0
+        self.error = ""
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+        self._thread.start()
+
+    def offer(self, item: Any, *, essential: bool = False) -> bool:
+        self.offered += 1
+        if self.error:
+            self.dropped += 1
+            return False
+        try:
+            if essential:
+                self._queue.put(item, timeout=self._essential_wait_s)
+            else:
+                self._queue.put_nowait(item)
+        except queue.Full:
+            self.dropped += 1
+            return False
+        return True
+
+    def _run(self) -> None:
+        while True:
+            item = self._queue.get()
+            if item is _STOP:
+                return
+            if self.error:
+                self.dropped += 1
+                continue
+            try:
+                self._handler(item)
+            except Exception as err:  # noqa: BLE001 - a viewer failure must never reach the run
+                self.error = self.error or f"{type(err).__name__}: {err}"
+                self.dropped += 1
+
+    def close(self, timeout_s: float = DRAIN_TIMEOUT_S) -> bool:
+        """Let the thread take what is queued (at most ``timeout_s``); True when it finished.
+        Items it could not take are counted as dropped."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            try:
+                self._queue.put(_STOP, timeout=0.05)
+                break
+            except queue.Full:
+                if time.monotonic() > deadline or not self._thread.is_alive():
+                    break
+        self._thread.join(max(0.0, deadline - time.monotonic()))
+        if self._thread.is_alive():
+            self.dropped += self._queue.qsize()
+            return False
+        return True
+
+
+# --- Rerun ------------------------------------------------------------------------------------
+
+def rerun_url(spec: str) -> str:
+    """``--view`` value -> gRPC URL: a bare port means ``rerun+http://127.0.0.1:PORT/proxy``."""
+    if spec.isdigit():
+        return f"rerun+http://127.0.0.1:{int(spec)}/proxy"
+    url = urlparse(spec)
+    if url.scheme not in _RERUN_SCHEMES or url.path != "/proxy" or not url.hostname:
+        raise UsageError(f"--view {spec} is not a Rerun gRPC URL",
+                         hint="give rerun+http://HOST:PORT/proxy, a port number, or no value to spawn a viewer")
+    return spec
+
+
+def _check_reachable(url: str) -> None:
+    parsed = urlparse(url)
+    host = parsed.hostname or "127.0.0.1"
+    port = parsed.port or (443 if parsed.scheme == "rerun+https" else DEFAULT_RERUN_PORT)
+    try:
+        socket.create_connection((host, port), timeout=2.0).close()
+    except OSError as err:
+        raise UsageError(f"no Rerun viewer at {url} ({err.strerror or err})",
+                         hint=f"start one with `rerun --serve-grpc --port {port}` (headless) or `rerun --port {port}`"
+                              ", or give --view without a URL to spawn one") from None
+
+
+def display_available() -> bool:
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+class RerunStream:
+    """The Rerun child process and the batches of sink calls the run sends it.
+
+    Calls are collected with :meth:`call` into the current batch; a batch goes to the queue
+    at :meth:`end_frame`, or at ``set_frame`` once it holds an image (so a replay's per-frame
+    recorded series travels as one update, each replayed frame as one)."""
+
+    def __init__(self, url: str | None, *, queue_frames: int = VIEW_QUEUE_FRAMES) -> None:
+        """``url``: a viewer's gRPC URL, or None to spawn a local viewer."""
+        self.target = url or "spawned viewer"
+        self._stderr = tempfile.TemporaryFile()  # noqa: SIM115 - closed in close()
+        self._proc = subprocess.Popen(
+            [sys.executable, "-m", "sanav_replay.rerun_stream", url or "spawn"],
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self._stderr)
+        self._pipe: IO[bytes] = self._proc.stdin  # type: ignore[assignment]
+        self._feed = BoundedFeed("sanav-view-rerun", self._send, maxsize=queue_frames)
+        self._batch: list[tuple[str, tuple[Any, ...], dict[str, Any]]] = []
+        self._has_image = False
+        self._stats: ViewerStats | None = None
+
+    def _send(self, batch: list[Any]) -> None:
+        data = pickle.dumps(batch, protocol=pickle.HIGHEST_PROTOCOL)
+        self._pipe.write(_FRAME.pack(len(data)))
+        self._pipe.write(data)
+        self._pipe.flush()
+
+    def open_recording(self, name: str, *, live: bool) -> None:
+        """Start a new recording in the viewer (one per run, trial or replayed log); it goes
+        out with the calls that follow up to the first frame, as one update that is never
+        dropped for a full queue (it waits up to ``essential_wait_s``)."""
+        self.end_frame()
+        self._batch = [("__open__", (name, live), {})]
+
+    def call(self, name: str, *args: Any, **kwargs: Any) -> None:
+        if name == "set_frame" and self._has_image:
+            self.end_frame()
+        self._batch.append((name, args, kwargs))
+        self._has_image = self._has_image or name == "log_image"
+
+    def end_frame(self, *, essential: bool = False) -> None:
+        if self._batch:
+            self._feed.offer(self._batch, essential=essential or self._batch[0][0] == "__open__")
+        self._batch, self._has_image = [], False
+
+    def close(self) -> ViewerStats:
+        """Hand over what is queued, let the child flush and exit (killed after
+        :data:`EXIT_TIMEOUT_S`); dropped = offered - what the child confirmed delivered."""
+        if self._stats is not None:
+            return self._stats
+        self.end_frame()
+        drained = self._feed.close()
+        error = self._feed.error
+        try:
+            out, _ = self._proc.communicate(timeout=EXIT_TIMEOUT_S if drained else 0.5)
+        except subprocess.TimeoutExpired:
+            self._proc.kill()
+            out, _ = self._proc.communicate()
+            error = error or "the viewer stalled; the stream was cut"
+        lines = out.decode(errors="replace").strip().splitlines()
+        child: dict[str, Any] = json.loads(lines[-1]) if lines else {}
+        if not lines:
+            self._stderr.seek(0)
+            err_lines = [ln for ln in self._stderr.read().decode(errors="replace").splitlines() if ln.strip()]
+            error = error or f"the Rerun stream process failed: {err_lines[-1] if err_lines else 'no output'}"
+        self._stderr.close()
+        confirmed = min(int(child.get("confirmed", 0)), self._feed.offered)
+        error = error or str(child.get("error", ""))
+        self._stats = ViewerStats("rerun", self.target, self._feed.offered, self._feed.offered - confirmed, error)
+        return self._stats
+
+
+class _ReplaySink:
+    """A replay's Rerun sink: every call goes to the ``.rrd`` file (when there is one) and,
+    as a batched non-blocking update, to the live stream."""
+
+    def __init__(self, stream: RerunStream, file_sink: Any | None) -> None:
+        self._stream = stream
+        self._file = file_sink
+
+    def __getattr__(self, name: str) -> Callable[..., None]:
+        def forward(*args: Any, **kwargs: Any) -> None:
+            if self._file is not None:
+                getattr(self._file, name)(*args, **kwargs)
+            self._stream.call(name, *args, **kwargs)
+        return forward
+
+    def close(self) -> None:
+        if self._file is not None:
+            self._file.close()
+        self._stream.end_frame(essential=True)
+
+
+# --- Foxglove ---------------------------------------------------------------------------------
+
+def foxglove_address(spec: str) -> tuple[str, int]:
+    """``--foxglove`` value ``[HOST:]PORT`` -> (bind host, port); host defaults to 127.0.0.1."""
+    host, _, port = spec.rpartition(":")
+    if not port.isdigit() or not 0 <= int(port) <= 65535:
+        raise UsageError(f"--foxglove {spec} is not a port", hint="give PORT or HOST:PORT, e.g. 8765 or 0.0.0.0:8765")
+    return host or "127.0.0.1", int(port)
+
+
+class FoxgloveServer:
+    """The live topics over the Foxglove WebSocket protocol (``ws://HOST:PORT``)."""
+
+    def __init__(self, host: str, port: int, *, queue_frames: int = VIEW_QUEUE_FRAMES) -> None:
+        import foxglove
+        from foxglove.websocket import ServerListener
+
+        from sanav_replay.log import topics as t
+        from sanav_replay.log.codec import TopicCodec
+        from sanav_replay.log.schemas import schema_text
+
+        self._ctx = foxglove.Context()
+        self._channels: dict[str, Any] = {}
+        self._codecs: dict[str, TopicCodec] = {}
+        self._latched_topics = {s.name for s in t.TOPICS if s.cadence != "per_frame"}
+        self._latest: dict[str, tuple[bytes, int]] = {}
+        self._lock = threading.Lock()
+        for spec in t.TOPICS:
+            schema = foxglove.Schema(name=spec.msgtype, encoding=t.SCHEMA_ENCODING,
+                                     data=schema_text(spec.msgtype).encode())
+            self._channels[spec.name] = foxglove.Channel(spec.name, schema=schema, message_encoding=t.MESSAGE_ENCODING,
+                                                         context=self._ctx)
+            self._codecs[spec.name] = TopicCodec(spec.dataclass, spec.msgtype, schema_text(spec.msgtype))
+        by_id = {ch.id(): name for name, ch in self._channels.items()}
+        server = self
+
+        class _Listener(ServerListener):
+            def on_subscribe(self, client: Any, channel: Any) -> None:
+                topic = by_id.get(channel.id)
+                if topic in server._latched_topics:
+                    server._feed.offer(("__latched__", topic))
+
+        try:
+            self._server = foxglove.start_server(name="sanav-replay", host=host, port=port, context=self._ctx,
+                                                 server_listener=_Listener(), message_backlog_size=FOXGLOVE_BACKLOG)
+        except Exception as err:  # noqa: BLE001 - foxglove raises RuntimeError subclasses
+            raise UsageError(f"cannot serve Foxglove on {host}:{port}: {err}",
+                             hint="choose another port with --foxglove PORT") from None
+        self.target = f"ws://{host}:{self._server.port}"
+        self._feed = BoundedFeed("sanav-view-foxglove", self._publish, maxsize=queue_frames)
+
+    @property
+    def port(self) -> int:
+        return int(self._server.port)
+
+    def _publish(self, item: Any) -> None:
+        if item[0] == "__latched__":
+            with self._lock:
+                latest = self._latest.get(item[1])
+            if latest is not None:
+                self._channels[item[1]].log(latest[0], log_time=latest[1])
+            return
+        log_time_ns, messages = item
+        for topic, msg in messages:
+            channel = self._channels[topic]
+            latched = topic in self._latched_topics
+            if not latched and not channel.has_sinks():
+                continue  # nobody subscribed: no encoding cost
+            data = b"".join(self._codecs[topic].encode_parts(msg))
+            if latched:
+                with self._lock:
+                    self._latest[topic] = (data, log_time_ns)
+            channel.log(data, log_time=log_time_ns)
+
+    def publish(self, log_time_ns: int, messages: Sequence[Message], *, essential: bool = False) -> None:
+        self._feed.offer((int(log_time_ns), list(messages)), essential=essential)
+
+    def close(self) -> ViewerStats:
+        self._feed.close()
+        self._server.stop()
+        return ViewerStats("foxglove", self.target, self._feed.offered, self._feed.dropped, self._feed.error)
+
+
+# --- the observer the run calls ---------------------------------------------------------------
+
+class LiveViewers:
+    """The viewers of one command: what :func:`recorder.live.record_run` and
+    :func:`sanav_replay.replay.replay_log` call. Use as a context manager."""
+
+    def __init__(self, rerun: RerunStream | None = None, foxglove: FoxgloveServer | None = None) -> None:
+        self.rerun = rerun
+        self.foxglove = foxglove
+        self.stats: list[ViewerStats] = []
+
+    def __enter__(self) -> LiveViewers:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # live runs (record, simulate): the recorded side, frame by frame
+    def start(self, name: str, task: Task, log_time_ns: int, header: Sequence[Message]) -> None:
+        """A new run: map, goal and the header messages (camera info, true obstacles)."""
+        if self.rerun is not None:
+            from sanav_replay.log import topics as t
+
+            self.rerun.open_recording(name, live=True)
+            self.rerun.call("set_frame", 0, log_time_ns)
+            self.rerun.call("log_map", task.map_size_m, task.goal_xy_m)
+            for topic, msg in header:
+                if topic == t.OBSTACLES_TRUTH:
+                    self.rerun.call("log_truth_obstacles", msg.to_obstacles())  # type: ignore[attr-defined]
+            self.rerun.end_frame(essential=True)
+        if self.foxglove is not None:
+            self.foxglove.publish(log_time_ns, header, essential=True)
+
+    def frame(self, index: int, log_time_ns: int, jpeg: bytes, step: StepResult, truth: Pose2D | None,
+              messages: Sequence[Message]) -> None:
+        """One live frame: ``messages`` are the log messages of the frame (image included)."""
+        if self.rerun is not None:
+            self.rerun.call("log_live_frame", index, log_time_ns, jpeg, step, truth)
+            self.rerun.end_frame()
+        if self.foxglove is not None:
+            self.foxglove.publish(log_time_ns, messages)
+
+    # replay: the .rrd's calls, and the replayed topics
+    def replay_sink(self, name: str, file_sink: Any | None) -> Any | None:
+        """The sink a replay logs to: ``file_sink`` teed with the live stream (or unchanged)."""
+        if self.rerun is None:
+            return file_sink
+        self.rerun.open_recording(name, live=False)
+        return _ReplaySink(self.rerun, file_sink)
+
+    def publish(self, log_time_ns: int, messages: Sequence[Message]) -> None:
+        if self.foxglove is not None:
+            self.foxglove.publish(log_time_ns, messages)
+
+    def close(self) -> list[ViewerStats]:
+        if not self.stats:
+            self.stats = [v.close() for v in (self.rerun, self.foxglove) if v is not None]
+        return self.stats
+
+    def report(self, stream: IO[str] | None = None) -> None:
+        """One line per viewer (to stderr)."""
+        for s in self.close():
+            print(f"view: {s.line()}", file=stream or sys.stderr)
+
+
+def open_viewers(view: str | None, foxglove: str | None) -> LiveViewers | None:
+    """The viewers the command line asks for (None: no viewer, zero cost); usage errors first."""
+    if view is None and foxglove is None:
+        return None
+    url: str | None = None
+    if view is not None:
+        if view:
+            url = rerun_url(view)
+            _check_reachable(url)
+        elif not display_available():
+            raise UsageError("--view without a URL spawns a local Rerun viewer, but there is no display "
+                             "($DISPLAY and $WAYLAND_DISPLAY are unset)",
+                             hint="give --view rerun+http://HOST:PORT/proxy of a running viewer or "
+                                  "`rerun --serve-grpc`")
+    fox = FoxgloveServer(*foxglove_address(foxglove)) if foxglove is not None else None
+    if fox is not None:
+        print(f"foxglove: serving the live topics at {fox.target} (open it in the Foxglove app)", file=sys.stderr)
+    return LiveViewers(RerunStream(url) if view is not None else None, fox)
