@@ -142,9 +142,9 @@ class FoxgloveCapture:
     """topic -> (log time ns, CDR payload) in arrival order."""
 
 
-def foxglove_capture(port: int, topics: list[str], *, want: int, timeout_s: float) -> FoxgloveCapture:
-    """Connect (retrying until the server is up), subscribe to ``topics``, collect until each
-    has ``want`` messages or the server goes away / ``timeout_s`` passes."""
+def foxglove_capture(port: int, want: dict[str, int], *, timeout_s: float) -> FoxgloveCapture:
+    """Connect (retrying until the server is up), subscribe to the topics of ``want``, collect
+    until each has its number of messages, the server goes away or ``timeout_s`` passes."""
     import websockets
 
     cap = FoxgloveCapture()
@@ -175,7 +175,7 @@ def foxglove_capture(port: int, topics: list[str], *, want: int, timeout_s: floa
                         subs = []
                         for ch in msg["channels"]:
                             cap.channels[ch["topic"]] = ch
-                            if ch["topic"] in topics:
+                            if ch["topic"] in want:
                                 sid = len(sub_topic) + 1
                                 sub_topic[sid] = ch["topic"]
                                 subs.append({"id": sid, "channelId": ch["id"]})
@@ -186,7 +186,7 @@ def foxglove_capture(port: int, topics: list[str], *, want: int, timeout_s: floa
                     continue
                 sid, log_time = struct.unpack_from("<IQ", frame, 1)
                 cap.messages.setdefault(sub_topic[sid], []).append((log_time, bytes(frame[13:])))
-                if all(len(cap.messages.get(t, [])) >= want for t in topics):
+                if all(len(cap.messages.get(t, [])) >= n for t, n in want.items()):
                     return
 
     asyncio.run(run())
