@@ -30,6 +30,8 @@ RETRY_PERIOD_S = 1.0
 """While stalled, one batch per this period is tried (the others are dropped)."""
 FINAL_FLUSH_S = 3.0
 REPORT_PERIOD_S = 0.5
+NICE = 10
+"""Scheduling priority below the run's (the stream is the first to lose a contended core)."""
 _FRAME = struct.Struct("<Q")
 
 
@@ -118,6 +120,8 @@ def main(argv: list[str] | None = None) -> int:
     if len(args) != 1:
         print("usage: python -m sanav_replay.rerun_stream URL|spawn", file=sys.stderr)
         return 2
+    if hasattr(os, "nice"):
+        os.nice(NICE)  # the run comes first: on a busy machine the stream yields the CPU
     import sanav_replay.pipeline  # noqa: F401 - what the batches unpickle into, loaded while the run starts
     import sanav_replay.rerun_adapter  # noqa: F401
 
