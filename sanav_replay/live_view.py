@@ -51,8 +51,10 @@ VIEW_QUEUE_FRAMES = 120
 """Frames each viewer may lag behind the run (4 s at 30 fps) before its data is dropped."""
 FOXGLOVE_BACKLOG = 1024
 """Messages the Foxglove server buffers per client (oldest dropped first)."""
-DRAIN_TIMEOUT_S = 10.0
-"""At the end of a run a healthy viewer gets this long to take what is still queued."""
+DRAIN_TIMEOUT_S = 30.0
+"""At the end of a run a viewer gets at most this long to take what is still queued ..."""
+DRAIN_STALL_S = 2.0
+"""... and is given up on when it took nothing for this long."""
 EXIT_TIMEOUT_S = 5.0
 """The Rerun child process gets this long to flush and exit before it is killed."""
 _RERUN_SCHEMES = ("rerun", "rerun+http", "rerun+https")
@@ -96,6 +98,7 @@ class BoundedFeed:
         self._essential_wait_s = essential_wait_s
         self.offered = 0
         self.dropped = 0
+        self.handled = 0
         self.error = ""
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
         self._thread.start()
@@ -128,19 +131,28 @@ class BoundedFeed:
             except Exception as err:  # noqa: BLE001 - a viewer failure must never reach the run
                 self.error = self.error or f"{type(err).__name__}: {err}"
                 self.dropped += 1
+            self.handled += 1
 
-    def close(self, timeout_s: float = DRAIN_TIMEOUT_S) -> bool:
-        """Let the thread take what is queued (at most ``timeout_s``); True when it finished.
-        Items it could not take are counted as dropped."""
-        deadline = time.monotonic() + timeout_s
-        while True:
-            try:
-                self._queue.put(_STOP, timeout=0.05)
+    def close(self, timeout_s: float = DRAIN_TIMEOUT_S, *, stall_s: float = DRAIN_STALL_S) -> bool:
+        """Let the thread take what is queued: at most ``timeout_s``, and no longer than
+        ``stall_s`` without progress; True when it finished. Items left are counted as dropped."""
+        start = time.monotonic()
+        deadline = start + timeout_s
+        progress_at, handled = start, self.handled
+        stop_sent = False
+        while self._thread.is_alive():
+            now = time.monotonic()
+            if self.handled != handled:
+                progress_at, handled = now, self.handled
+            if now > deadline or now - progress_at > stall_s:
                 break
-            except queue.Full:
-                if time.monotonic() > deadline or not self._thread.is_alive():
-                    break
-        self._thread.join(max(0.0, deadline - time.monotonic()))
+            if not stop_sent:
+                try:
+                    self._queue.put(_STOP, timeout=0.05)
+                    stop_sent = True
+                except queue.Full:
+                    continue
+            self._thread.join(0.05)
         if self._thread.is_alive():
             self.dropped += self._queue.qsize()
             return False

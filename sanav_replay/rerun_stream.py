@@ -24,10 +24,13 @@ import sys
 import time
 from typing import IO, Any
 
-FLUSH_TIMEOUT_S = 0.5
-"""A batch not delivered within this marks the viewer stalled."""
-RETRY_PERIOD_S = 1.0
-"""While stalled, one batch per this period is tried (the others are dropped)."""
+FLUSH_TIMEOUT_S = 2.0
+"""A batch not delivered within this marks the viewer stalled (the wait is the backpressure:
+meanwhile the pipe and the run's queue fill, and the run drops viewer frames)."""
+PROBE_TIMEOUT_S = 0.1
+RETRY_PERIOD_S = 0.5
+"""While stalled, the backlog is probed once per this period (for :data:`PROBE_TIMEOUT_S`);
+batches in between are dropped unlogged."""
 FINAL_FLUSH_S = 3.0
 REPORT_PERIOD_S = 0.5
 NICE = 10
@@ -72,7 +75,7 @@ class _Streamer:
                 self.dropped += 1
                 return
             self._last_try = now
-            if not self.sink.flush(FLUSH_TIMEOUT_S):
+            if not self.sink.flush(PROBE_TIMEOUT_S):
                 self.dropped += 1
                 return
             self.stalled = False
@@ -93,6 +96,8 @@ class _Streamer:
         else:
             self.stalled = True
             self._last_try = time.monotonic()
+            self.report(final=True)
+            return
         self.report()
 
     def report(self, *, final: bool = False) -> None:

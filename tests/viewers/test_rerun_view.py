@@ -99,3 +99,30 @@ def test_a_viewer_that_stops_reading_costs_the_recorder_nothing(deaf_server: Dea
 def test_bad_viewer_options_are_usage_errors(args: list[str], message: str, tmp_path: Path) -> None:
     proc = sanav("simulate", "--scenario", "case1", "--trials", "1", "--out", str(tmp_path), *args)
     assert proc.returncode == 2 and message in proc.stderr and "Traceback" not in proc.stderr
+
+
+@pytest.mark.slow
+def test_a_rerun_server_frozen_mid_run_costs_the_recorder_nothing(rerun_server: RerunServer, tmp_path: Path) -> None:
+    import signal
+    import subprocess
+    import sys
+
+    from tests.viewers.conftest import ROOT
+
+    out = tmp_path / "run.mcap"
+    proc = subprocess.Popen([sys.executable, "-m", "sanav_replay.cli", "record", "--source", "sim:case1",
+                             "--duration", "8", "--out", str(out), "--quiet", "--view", rerun_server.url],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    time.sleep(8.0)  # start-up and a few seconds of the run
+    rerun_server.proc.send_signal(signal.SIGSTOP)  # the viewer stops reading mid-run
+    t0 = time.monotonic()
+    stdout, stderr = proc.communicate(timeout=180)
+    assert proc.returncode == 0, stderr
+    assert time.monotonic() - t0 < 60, "the frozen viewer held the run or its exit"
+    match = re.search(r"(\d+) frames over [\d.]+ s, (\d+) dropped", stdout)
+    assert match and int(match.group(2)) == 0 and int(match.group(1)) >= 230, stdout
+    with LogReader(out) as reader:
+        assert sum(1 for _ in reader.messages(topics=["/camera/image/compressed"])) == int(match.group(1))
+        assert reader.status.intact
+    shown, offered, dropped = (int(g) for g in _view_line(stderr).groups())
+    assert offered == int(match.group(1)) + 1 and shown + dropped == offered
