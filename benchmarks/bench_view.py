@@ -156,7 +156,7 @@ def main() -> None:
                   f"{cpu_fps:8.1f} {cpu_fps / REAL_TIME_FPS:5.1f}x {cpu_fps / base[1]:6.2f}x "
                   f"{1e3 * child_cpu / args.frames:20.1f}  {got}")
         print("\nwall fps: frames / wall time; CPU fps: frames / the run process's CPU time (all its threads),"
-              " i.e. the headroom on an idle core; stream CPU: the Rerun stream process (niced), per frame")
+              " i.e. the headroom on an idle core; stream CPU: the Rerun stream process, per frame")
 
 
 def _one(label: str, run: Any, rerun_port: int) -> tuple[float, float, float, str]:

@@ -23,6 +23,7 @@ end). Without a viewer nothing here is imported and no thread runs.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import pickle
@@ -53,7 +54,7 @@ FOXGLOVE_BACKLOG = 1024
 """Messages the Foxglove server buffers per client (oldest dropped first)."""
 DRAIN_TIMEOUT_S = 30.0
 """At the end of a run a viewer gets at most this long to take what is still queued ..."""
-DRAIN_STALL_S = 2.0
+DRAIN_STALL_S = 5.0
 """... and is given up on when it took nothing for this long."""
 EXIT_TIMEOUT_S = 5.0
 """The Rerun child process gets this long to flush and exit before it is killed."""
@@ -133,17 +134,20 @@ class BoundedFeed:
                 self.dropped += 1
             self.handled += 1
 
-    def close(self, timeout_s: float = DRAIN_TIMEOUT_S, *, stall_s: float = DRAIN_STALL_S) -> bool:
+    def close(self, timeout_s: float = DRAIN_TIMEOUT_S, *, stall_s: float = DRAIN_STALL_S,
+              progress: Callable[[], int] | None = None) -> bool:
         """Let the thread take what is queued: at most ``timeout_s``, and no longer than
-        ``stall_s`` without progress; True when it finished. Items left are counted as dropped."""
+        ``stall_s`` without progress (items taken, or the count ``progress()`` reports going
+        up); True when it finished. Items left are counted as dropped."""
         start = time.monotonic()
         deadline = start + timeout_s
-        progress_at, handled = start, self.handled
+        progress_at, handled = start, self.handled + (progress() if progress else 0)
         stop_sent = False
         while self._thread.is_alive():
             now = time.monotonic()
-            if self.handled != handled:
-                progress_at, handled = now, self.handled
+            done = self.handled + (progress() if progress else 0)
+            if done != handled:
+                progress_at, handled = now, done
             if now > deadline or now - progress_at > stall_s:
                 break
             if not stop_sent:
@@ -207,6 +211,21 @@ class RerunStream:
         self._batch: list[tuple[str, tuple[Any, ...], dict[str, Any]]] = []
         self._has_image = False
         self._stats: ViewerStats | None = None
+        self._child: dict[str, Any] = {}
+        """The child's latest progress line (read all along, so its stdout never fills)."""
+        self._reader = threading.Thread(target=self._read_progress, name="sanav-view-rerun-progress", daemon=True)
+        self._reader.start()
+
+    def _read_progress(self) -> None:
+        assert self._proc.stdout is not None
+        for line in self._proc.stdout:
+            with contextlib.suppress(ValueError):
+                self._child = json.loads(line)
+
+    @property
+    def confirmed(self) -> int:
+        """Updates the viewer has received so far (as the stream process last reported)."""
+        return int(self._child.get("confirmed", 0))
 
     def _send(self, batch: list[Any]) -> None:
         data = pickle.dumps(batch, protocol=pickle.HIGHEST_PROTOCOL)
@@ -238,23 +257,24 @@ class RerunStream:
         if self._stats is not None:
             return self._stats
         self.end_frame()
-        drained = self._feed.close()
+        drained = self._feed.close(progress=lambda: self.confirmed)
         error = self._feed.error
+        with contextlib.suppress(OSError):
+            self._pipe.close()
         try:
-            out, _ = self._proc.communicate(timeout=EXIT_TIMEOUT_S if drained else 0.5)
+            self._proc.wait(timeout=EXIT_TIMEOUT_S if drained else 0.5)
         except subprocess.TimeoutExpired:
             self._proc.kill()
-            out, _ = self._proc.communicate()
+            self._proc.wait()
             error = error or "the viewer stalled; the stream was cut"
-        lines = out.decode(errors="replace").strip().splitlines()
-        child: dict[str, Any] = json.loads(lines[-1]) if lines else {}
-        if not lines:
+        self._reader.join(2.0)
+        if not self._child:
             self._stderr.seek(0)
             err_lines = [ln for ln in self._stderr.read().decode(errors="replace").splitlines() if ln.strip()]
             error = error or f"the Rerun stream process failed: {err_lines[-1] if err_lines else 'no output'}"
         self._stderr.close()
-        confirmed = min(int(child.get("confirmed", 0)), self._feed.offered)
-        error = error or str(child.get("error", ""))
+        confirmed = min(self.confirmed, self._feed.offered)
+        error = error or str(self._child.get("error", ""))
         self._stats = ViewerStats("rerun", self.target, self._feed.offered, self._feed.offered - confirmed, error)
         return self._stats
 

@@ -32,9 +32,7 @@ RETRY_PERIOD_S = 0.5
 """While stalled, the backlog is probed once per this period (for :data:`PROBE_TIMEOUT_S`);
 batches in between are dropped unlogged."""
 FINAL_FLUSH_S = 3.0
-REPORT_PERIOD_S = 0.5
-NICE = 10
-"""Scheduling priority below the run's (the stream is the first to lose a contended core)."""
+REPORT_PERIOD_S = 0.2
 _FRAME = struct.Struct("<Q")
 
 
@@ -125,8 +123,6 @@ def main(argv: list[str] | None = None) -> int:
     if len(args) != 1:
         print("usage: python -m sanav_replay.rerun_stream URL|spawn", file=sys.stderr)
         return 2
-    if hasattr(os, "nice"):
-        os.nice(NICE)  # the run comes first: on a busy machine the stream yields the CPU
     import sanav_replay.pipeline  # noqa: F401 - what the batches unpickle into, loaded while the run starts
     import sanav_replay.rerun_adapter  # noqa: F401
 
