@@ -22,12 +22,13 @@ import json
 import os
 import signal
 import subprocess
-import sys
 import tempfile
 import threading
 import time
 from pathlib import Path
 from typing import Any
+
+import rerun_cli
 
 from benchmarks.bench_recorder import REAL_TIME_FPS, PreRenderedSource, _Recording
 from recorder.live import RunInfo, record_run
@@ -127,7 +128,7 @@ def main() -> None:
               f"goal: >= 5x real time ({REAL_TIME_FPS:.0f} fps) with a viewer\n")
 
         rerun_port = _free_port()
-        server = subprocess.Popen([str(Path(sys.executable).with_name("rerun")), "--port", str(rerun_port),
+        server = subprocess.Popen([str(Path(rerun_cli.__file__).parent / "rerun"), "--port", str(rerun_port),
                                    "--save", str(tmpdir / "arrived.rrd")],
                                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         labels = ("no viewer", "--view (headless rerun server)", "--foxglove (1 client, all topics)")

@@ -20,9 +20,11 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+import rerun_cli
 
 ROOT = Path(__file__).resolve().parents[2]
-RERUN = Path(sys.executable).with_name("rerun")
+RERUN = Path(rerun_cli.__file__).parent / "rerun"
+"""The viewer binary itself (the `rerun` script would leave it running when killed)."""
 
 
 def free_port() -> int:
