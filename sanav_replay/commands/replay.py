@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from sanav_replay import view_args
 from sanav_replay.commands.argtypes import non_negative_float, positive_int
 
 HELP = "re-run detection, planning and tracking on recorded logs and compare with what was recorded"
@@ -39,6 +40,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="run each log as a task on this dask.distributed scheduler (e.g. tcp://host:8786; "
                              "needs the [dask] extra); overrides --jobs")
     parser.add_argument("--json", action="store_true", help="print the results as JSON")
+    view_args.add_arguments(parser)
 
 
 def rrd_paths(logs: list[Any], rrd: str | None) -> list[str | None]:
@@ -113,15 +115,25 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--to {args.to_s:g} is not after --from {args.from_s:g}",
                          hint="give a time window with --from T1 --to T2, T1 < T2 seconds")
     logs = find_logs(args.logs)
-    kwargs = {"overrides": tuple(args.overrides), "from_s": args.from_s, "to_s": args.to_s,
-              "realtime": args.realtime, "replan": args.replan}
+    watched = args.view is not None or args.foxglove is not None
+    if watched and (args.jobs > 1 or args.scheduler is not None):
+        raise UsageError("--view and --foxglove watch one replay at a time", hint="drop --jobs / --scheduler")
+    kwargs: dict[str, Any] = {"overrides": tuple(args.overrides), "from_s": args.from_s, "to_s": args.to_s,
+                              "realtime": args.realtime, "replan": args.replan}
     rrds = rrd_paths(logs, args.rrd)
     for rrd in rrds:  # before any replay runs
         if rrd is not None:
             refuse_existing(rrd, force=args.force)
     items = [(p, r) for p, r in zip(logs, rrds, strict=True)]
-    results = run_batch(replay_item, items, jobs=args.jobs, scheduler=args.scheduler, desc="replay", frames=True,
-                        **kwargs)
+    viewers = view_args.open_viewers(args.view, args.foxglove)
+    if viewers is not None:
+        kwargs["viewers"] = viewers
+    try:
+        results = run_batch(replay_item, items, jobs=args.jobs, scheduler=args.scheduler, desc="replay",
+                            frames=True, **kwargs)
+    finally:
+        if viewers is not None:
+            viewers.report()
     reports = [r for r in results if not isinstance(r, SanavError)]
     failures = [(p, r) for (p, _), r in zip(items, results, strict=True) if isinstance(r, SanavError)]
     if args.json:
