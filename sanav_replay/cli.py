@@ -27,6 +27,7 @@ COMMANDS: dict[str, str] = {
     "check": "check",
     "stats": "stats",
     "demo": "demo",
+    "import": "import_",
 }
 
 

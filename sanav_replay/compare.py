@@ -10,7 +10,6 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 from typing import Any
 
-import cv2
 import numpy as np
 from scipy.spatial.distance import directed_hausdorff
 
@@ -46,11 +45,59 @@ class SeriesComparison:
     unit: str
 
 
+def _polygon_area(pts: np.ndarray) -> float:
+    if len(pts) < 3:
+        return 0.0
+    x, y = pts[:, 0], pts[:, 1]
+    return float(abs(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))) / 2.0)
+
+
+def _clip_convex(subject: np.ndarray, clip: np.ndarray) -> np.ndarray:
+    """Sutherland-Hodgman: ``subject`` clipped by the convex polygon ``clip`` (float64).
+
+    (cv2.intersectConvexConvex works in float32 and returns 0 for nearly coincident
+    rectangles, e.g. one obstacle detected twice with a 1e-5 rad different angle.)
+    """
+    clip = np.asarray(clip, float)
+    if _signed_area(clip) < 0:
+        clip = clip[::-1]
+    out = [tuple(p) for p in np.asarray(subject, float)]
+    for k in range(len(clip)):
+        a, b = clip[k], clip[(k + 1) % len(clip)]
+        edge = b - a
+
+        def inside(p: tuple[float, float], a: np.ndarray = a, edge: np.ndarray = edge) -> bool:
+            return bool(edge[0] * (p[1] - a[1]) - edge[1] * (p[0] - a[0]) >= 0.0)
+
+        def cross(p: tuple[float, float], q: tuple[float, float], a: np.ndarray = a,
+                  edge: np.ndarray = edge) -> tuple[float, float]:
+            d = (q[0] - p[0], q[1] - p[1])
+            den = edge[0] * d[1] - edge[1] * d[0]
+            t = (edge[0] * (a[1] - p[1]) - edge[1] * (a[0] - p[0])) / den if den else 0.0
+            return (p[0] + t * d[0], p[1] + t * d[1])
+
+        points, out = out, []
+        for i, cur in enumerate(points):
+            prev = points[i - 1]
+            if inside(cur):
+                if not inside(prev):
+                    out.append(cross(prev, cur))
+                out.append(cur)
+            elif inside(prev):
+                out.append(cross(prev, cur))
+        if not out:
+            break
+    return np.asarray(out, float).reshape(-1, 2)
+
+
+def _signed_area(pts: np.ndarray) -> float:
+    x, y = pts[:, 0], pts[:, 1]
+    return float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))) / 2.0
+
+
 def rectangle_iou(a: Obstacle, b: Obstacle) -> float:
     """Intersection over union of two rotated rectangles in the floor frame."""
-    pa = a.corners_m().astype(np.float32)
-    pb = b.corners_m().astype(np.float32)
-    inter, _ = cv2.intersectConvexConvex(pa, pb)
+    inter = _polygon_area(_clip_convex(a.corners_m(), b.corners_m()))
     area_a = a.size_xy_m[0] * a.size_xy_m[1]
     area_b = b.size_xy_m[0] * b.size_xy_m[1]
     union = area_a + area_b - float(inter)

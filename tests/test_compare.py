@@ -47,3 +47,11 @@ def test_series_skip_nan_and_use_common_prefix() -> None:
     assert cmp.frames_compared == 2
     assert cmp.max_abs_diff == pytest.approx(0.3)
     assert cmp.rms_diff == pytest.approx(math.sqrt(0.09 / 2))
+
+
+def test_rectangle_iou_of_nearly_coincident_rectangles() -> None:
+    """One obstacle seen twice with angles 1e-4 rad apart (cv2.intersectConvexConvex gave 0)."""
+    a = Obstacle(2, (1.8000205078125, 0.6776517944335938), (0.4031216967216287, 0.8071954882255349), -5.18e-05)
+    b = Obstacle(2, (1.7999697265625, 0.6776760864257813), (0.40310191431083076, 0.7946416787151276), 5.15e-05)
+    assert 0.98 < rectangle_iou(a, b) == pytest.approx(rectangle_iou(b, a))
+    assert rectangle_iou(Obstacle(1, (1, 1), (1, 1), 0), Obstacle(1, (1.5, 1), (1, 1), 0)) == pytest.approx(1 / 3)

@@ -85,6 +85,7 @@ TRACKING_KF = "/tracking/kf"
 TRACKING_POSE_ESTIMATE = "/tracking/pose_estimate"
 GROUND_TRUTH_POSE = "/ground_truth/pose"
 EVENTS = "/events"
+REFERENCE_ODOM = "/reference/odom"
 
 
 @dataclass(frozen=True)
@@ -147,6 +148,8 @@ TOPICS: tuple[TopicSpec, ...] = (
               FRAME_FLOOR, "per_frame", "simulator ground-truth robot pose"),
     TopicSpec(EVENTS, "rcl_interfaces/msg/Log", m.EventMsg, "-", "", "on_change",
               "events; kind in `name` (replan, no_path, track_lost, drops, ...)"),
+    TopicSpec(REFERENCE_ODOM, "geometry_msgs/msg/PoseStamped", m.PoseMsg, "m, rad", "odom", "per_frame",
+              "odometry of an imported bag (nav_msgs/Odometry pose), kept as a reference track"),
 )
 
 TOPIC_BY_NAME: dict[str, TopicSpec] = {t.name: t for t in TOPICS}

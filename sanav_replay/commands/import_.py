@@ -1,0 +1,71 @@
+"""`sanav import`: a ROS bag (rosbag2 MCAP/SQLite, ROS 1) or a video file -> a sanav log."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+HELP = "import a ROS bag (rosbag2 .mcap/.db3 or directory, ROS 1 .bag) or a video file as a sanav log"
+
+
+def add_source_arguments(parser: argparse.ArgumentParser, *, cut: bool = True) -> None:
+    """The options an import needs; `sanav replay` takes the same for bags on the fly."""
+    parser.add_argument("--calib", metavar="CALIB.json", default=None,
+                        help="calibration of the camera that recorded the source (sanav calibrate)")
+    parser.add_argument("--scenario", metavar="NAME|MAP.json", default=None, help="the map and goal (the task)")
+    parser.add_argument("--image-topic", default=None, help="image topic (default: the only one)")
+    parser.add_argument("--cmd-topic", default=None, help="Twist / TwistStamped topic (default: the only one)")
+    if cut:
+        parser.add_argument("--start", dest="start_s", type=float, default=None, metavar="S",
+                            help="skip the first S seconds of the source")
+        parser.add_argument("--end", dest="end_s", type=float, default=None, metavar="S",
+                            help="stop S seconds after the start of the source")
+    parser.add_argument("--lossless", action="store_true", help="store frames as PNG instead of JPEG")
+    parser.add_argument("--quality", type=int, default=90, metavar="Q", help="JPEG quality 1-100 (default 90)")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("sources", nargs="+", metavar="SOURCE",
+                        help="rosbag2 directory, .mcap or .db3 file, ROS 1 .bag file(s), or a video file")
+    parser.add_argument("--out", required=True, metavar="RUN.mcap", help="the sanav log to write")
+    parser.add_argument("--force", action="store_true", help="replace --out if it exists")
+    add_source_arguments(parser)
+
+
+def options_from_args(args: argparse.Namespace, *, start_s: float | None = None,
+                      end_s: float | None = None) -> object:
+    from sanav_replay.errors import UsageError
+    from sanav_replay.importers import ImportOptions
+
+    if args.calib is None:
+        raise UsageError("importing needs --calib CALIB.json", hint="make one with sanav calibrate")
+    if args.scenario is None:
+        raise UsageError("importing needs --scenario NAME|MAP.json for the map and goal")
+    if not 1 <= args.quality <= 100:
+        raise UsageError(f"--quality {args.quality} is not in 1..100")
+    return ImportOptions(args.calib, args.scenario, image_topic=args.image_topic, cmd_topic=args.cmd_topic,
+                         start_s=getattr(args, "start_s", start_s), end_s=getattr(args, "end_s", end_s),
+                         lossless=args.lossless, jpeg_quality=args.quality)
+
+
+def run(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from sanav_replay.importers import ImportOptions, StopFlag, check_output, import_recording
+
+    options = options_from_args(args)
+    assert isinstance(options, ImportOptions)
+    out = check_output(args.out, force=args.force)
+    stop = StopFlag()
+    with tqdm(desc=f"import {out.name}", unit="msg", file=sys.stderr, leave=False,
+              disable=not sys.stderr.isatty()) as bar:
+        def progress(done: int, total: int) -> None:
+            bar.total = total
+            if done - bar.n >= 50 or done == total:
+                bar.update(done - bar.n)
+
+        with stop.catch_sigint():
+            result = import_recording(args.sources, out, options, progress=progress, stop=stop)
+    print(f"{result.path}: {result.frames} frames, {result.commands} commands, {result.duration_s:.2f} s"
+          + (" (interrupted: the log is complete up to there)" if result.interrupted else ""))
+    return 130 if result.interrupted else 0

@@ -1,0 +1,170 @@
+"""Where an import writes: a sanav log under a temporary name, renamed when complete.
+
+The log is written to ``.<name>.<pid>.partial`` in the output's directory and renamed onto
+the output name only after its summary is written, so an error never leaves a half-written
+file under the output name (the partial file is removed) and an interrupted import leaves
+a complete, shorter log. A SIGINT during the import sets a flag the import loop polls, so
+the writer is never interrupted in the middle of a record.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import threading
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+from sanav_replay.calibration import Calibration
+from sanav_replay.config import PipelineConfig
+from sanav_replay.errors import ImageSizeError, UsageError
+from sanav_replay.kinematics import wheels_from_body
+from sanav_replay.log import messages as m
+from sanav_replay.log import topics as t
+from sanav_replay.log.writer import LogWriter
+from sanav_replay.pipeline import Task
+
+METADATA_TASK = "sanav.task"
+
+
+@dataclass(frozen=True)
+class ImportResult:
+    """What an import wrote."""
+
+    path: Path
+    frames: int
+    commands: int
+    messages_read: int
+    first_stamp_ns: int | None
+    last_stamp_ns: int | None
+    interrupted: bool
+    """True when Ctrl-C ended the import early (the log is complete up to there)."""
+
+    @property
+    def duration_s(self) -> float:
+        if self.first_stamp_ns is None or self.last_stamp_ns is None:
+            return 0.0
+        return (self.last_stamp_ns - self.first_stamp_ns) / 1e9
+
+
+def check_output(out: str | Path, *, force: bool) -> Path:
+    """The output path, refused when it exists and ``force`` is not given."""
+    path = Path(out)
+    if path.exists() and not force:
+        raise UsageError(f"{path} already exists", hint="give another --out or add --force to replace it")
+    if path.is_dir():
+        raise UsageError(f"{path} is a directory", hint="give a file name ending in .mcap")
+    return path
+
+
+class StopFlag:
+    """Set by SIGINT while :meth:`catch_sigint` is active (main thread only)."""
+
+    def __init__(self) -> None:
+        self.set = False
+
+    @contextlib.contextmanager
+    def catch_sigint(self) -> Iterator[None]:
+        if threading.current_thread() is not threading.main_thread():
+            yield
+            return
+        previous = signal.getsignal(signal.SIGINT)
+
+        def handler(_signum: int, _frame: Any) -> None:
+            self.set = True
+
+        signal.signal(signal.SIGINT, handler)
+        try:
+            yield
+        finally:
+            signal.signal(signal.SIGINT, previous)
+
+
+class ImportLog:
+    """A sanav log being imported: header on the first frame, frames, wheel commands.
+
+    Use as a context manager: a normal exit closes and renames the log into place; an
+    exception removes the partial file. ``frame_size_px`` checks every frame against the
+    calibration's image size.
+    """
+
+    def __init__(self, out: str | Path, *, calibration: Calibration, task: Task, scenario: str,
+                 source: str, config: PipelineConfig | None = None, run_extra: dict[str, str] | None = None) -> None:
+        self.out = Path(out)
+        self.partial = self.out.with_name(f".{self.out.name}.{os.getpid()}.partial")
+        self.calibration = calibration
+        self.task = task
+        self.config = config or PipelineConfig()
+        self.scenario = scenario
+        self.source = source
+        self.run_extra = dict(run_extra or {})
+        self.frames = 0
+        self.commands = 0
+        self.first_stamp_ns: int | None = None
+        self.last_stamp_ns: int | None = None
+        self._writer: LogWriter | None = None
+
+    def __enter__(self) -> ImportLog:
+        self._writer = LogWriter(self.partial, flush_clock="log_time", flush_interval_s=1.0)
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        writer = self._writer
+        assert writer is not None
+        if exc_type is None and self.frames:
+            writer.close()
+            os.replace(self.partial, self.out)
+            return
+        writer.abandon()
+        with contextlib.suppress(OSError):
+            self.partial.unlink()
+
+    def _header(self, stamp_ns: int) -> None:
+        w = self._writer
+        assert w is not None
+        w.write_run_info(scenario=self.scenario, trial=1, seed=0, start_time_ns=stamp_ns, clock=t.CLOCK_WALL,
+                         source=self.source, **self.run_extra)
+        w.write_config(self.config)
+        w.add_metadata(METADATA_TASK, self.task.to_metadata())
+        w.write_calibration(self.calibration.to_json(), stamp_ns)
+        w.write(t.CAMERA_INFO, m.CameraInfoMsg.from_calibration(stamp_ns, self.calibration), stamp_ns)
+
+    def frame(self, stamp_ns: int, data: bytes, fmt: str, size_px: tuple[int, int], log_time_ns: int) -> None:
+        """One frame: capture stamp (ns), encoded bytes, "jpeg"/"png", (w, h), receive time (ns)."""
+        want = tuple(self.calibration.image_size_px)
+        if tuple(size_px) != want:
+            raise ImageSizeError(f"frame {self.frames} is {size_px[0]}x{size_px[1]} px but the calibration is "
+                                 f"for {want[0]}x{want[1]} px",
+                                 hint="give the calibration of the camera that recorded the bag")
+        if self.first_stamp_ns is None:
+            self.first_stamp_ns = stamp_ns
+            self._header(stamp_ns)
+        assert self._writer is not None
+        self._writer.write_frame(m.CompressedFrame(stamp_ns, data, fmt), log_time_ns)
+        self.frames += 1
+        self.last_stamp_ns = stamp_ns
+
+    def command(self, frame_stamp_ns: int, v_m_s: float, omega_rad_s: float, log_time_ns: int) -> None:
+        """The body velocity in effect after the frame stamped ``frame_stamp_ns`` (base_link,
+        m/s and rad/s), stored as /cmd_vel and as wheel rates (SPEC eqs. 5.7-5.8 inverted)."""
+        assert self._writer is not None
+        left, right = wheels_from_body(v_m_s, omega_rad_s, self.config.robot)
+        self._writer.write_cmd_vel(m.TwistMsg(frame_stamp_ns, float(v_m_s), float(omega_rad_s)), log_time_ns)
+        self._writer.write_wheels(m.WheelStateMsg(frame_stamp_ns, left, right), log_time_ns)
+        self.commands += 1
+
+    def reference_pose(self, stamp_ns: int, x_m: float, y_m: float, theta_rad: float, log_time_ns: int) -> None:
+        """A pose of the bag's odometry, kept as a reference track (its own frame, metres/rad)."""
+        if self.first_stamp_ns is None:
+            return
+        assert self._writer is not None
+        self._writer.write(t.REFERENCE_ODOM, m.PoseMsg(stamp_ns, x_m, y_m, theta_rad, frame_id="odom"), log_time_ns)
+
+    def result(self, *, messages_read: int, interrupted: bool) -> ImportResult:
+        return ImportResult(self.out, self.frames, self.commands, messages_read, self.first_stamp_ns,
+                            self.last_stamp_ns, interrupted)
