@@ -78,7 +78,8 @@ def load_log(path: str | Path, *, start_ns: int | None = None, end_ns: int | Non
         meta = reader.metadata()
         if t.METADATA_RUN not in meta or "sanav.task" not in meta:
             raise MissingTopicError(f"{path} has no sanav run metadata (sanav.run / sanav.task)",
-                                    hint="replay needs a log recorded by sanav record or sanav simulate")
+                                    hint="replay needs a log recorded by sanav record or sanav simulate; "
+                                         "for a ROS bag add --calib and --scenario, or sanav import it")
         config = reader.config()
         calib_bytes = reader.calibration_bytes()
         if calib_bytes is None:
@@ -268,6 +269,7 @@ def replay_log(
     realtime: bool = False,
     on_frame: Callable[[int, int], None] | None = None,
     replan: bool = False,
+    import_options: Any = None,
 ) -> ReplayReport:
     """Replay one log; ``from_s``/``to_s`` are seconds from the log's first frame.
 
@@ -277,9 +279,18 @@ def replay_log(
     pipeline is deterministic; with ``overrides`` they are the overridden run's state at T).
     ``replan=True`` starts a fresh pipeline at ``from_s`` instead: it senses and plans from the
     pose at T, so plans and wheel commands differ from the recording by design.
+    With ``import_options`` (:class:`sanav_replay.importers.ImportOptions`) ``path`` is a ROS
+    bag or video, imported on the fly into a temporary log that is removed afterwards.
     """
     t0 = time.perf_counter()
-    run = load_log(path)
+    if import_options is None:
+        run = load_log(path)
+    else:
+        from sanav_replay.importers import imported_log
+
+        with imported_log([path], import_options) as tmp:
+            run = load_log(tmp)
+        run.path = str(path)
     base_config = run.config
     config = base_config.with_overrides(overrides)
     first_stamp = run.frames[0].stamp_ns

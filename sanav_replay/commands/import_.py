@@ -4,11 +4,15 @@ from __future__ import annotations
 
 import argparse
 import sys
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from sanav_replay.importers import ImportOptions
 
 HELP = "import a ROS bag (rosbag2 .mcap/.db3 or directory, ROS 1 .bag) or a video file as a sanav log"
 
 
-def add_source_arguments(parser: argparse.ArgumentParser, *, cut: bool = True) -> None:
+def add_source_arguments(parser: Any, *, cut: bool = True) -> None:
     """The options an import needs; `sanav replay` takes the same for bags on the fly."""
     parser.add_argument("--calib", metavar="CALIB.json", default=None,
                         help="calibration of the camera that recorded the source (sanav calibrate)")
@@ -32,8 +36,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_source_arguments(parser)
 
 
-def options_from_args(args: argparse.Namespace, *, start_s: float | None = None,
-                      end_s: float | None = None) -> object:
+def options_from_args(args: argparse.Namespace) -> ImportOptions:
     from sanav_replay.errors import UsageError
     from sanav_replay.importers import ImportOptions
 
@@ -44,17 +47,16 @@ def options_from_args(args: argparse.Namespace, *, start_s: float | None = None,
     if not 1 <= args.quality <= 100:
         raise UsageError(f"--quality {args.quality} is not in 1..100")
     return ImportOptions(args.calib, args.scenario, image_topic=args.image_topic, cmd_topic=args.cmd_topic,
-                         start_s=getattr(args, "start_s", start_s), end_s=getattr(args, "end_s", end_s),
+                         start_s=getattr(args, "start_s", None), end_s=getattr(args, "end_s", None),
                          lossless=args.lossless, jpeg_quality=args.quality)
 
 
 def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from sanav_replay.importers import ImportOptions, StopFlag, check_output, import_recording
+    from sanav_replay.importers import StopFlag, check_output, import_recording
 
     options = options_from_args(args)
-    assert isinstance(options, ImportOptions)
     out = check_output(args.out, force=args.force)
     stop = StopFlag()
     with tqdm(desc=f"import {out.name}", unit="msg", file=sys.stderr, leave=False,

@@ -33,6 +33,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="run each log as a task on this dask.distributed scheduler (e.g. tcp://host:8786; "
                              "needs the [dask] extra); overrides --jobs")
     parser.add_argument("--json", action="store_true", help="print the results as JSON")
+    from sanav_replay.commands.import_ import add_source_arguments
+
+    add_source_arguments(parser.add_argument_group("ROS bags and videos, imported on the fly (nothing written)"),
+                         cut=False)
 
 
 def rrd_paths(logs: list[Any], rrd: str | None) -> list[str | None]:
@@ -116,9 +120,15 @@ def run(args: argparse.Namespace) -> int:
     from sanav_replay.log.output import file_size_text, refuse_existing
 
     PipelineConfig().with_overrides(args.overrides)  # validate names and types before any work
-    logs = find_logs(args.logs)
-    kwargs = {"overrides": tuple(args.overrides), "from_s": args.from_s, "to_s": args.to_s,
-              "realtime": args.realtime, "replan": args.replan}
+    kwargs: dict[str, Any] = {"overrides": tuple(args.overrides), "from_s": args.from_s, "to_s": args.to_s,
+                              "realtime": args.realtime, "replan": args.replan}
+    if args.calib is not None or args.scenario is not None:  # bags / videos, imported on the fly
+        from sanav_replay.commands.import_ import options_from_args
+
+        kwargs["import_options"] = options_from_args(args)
+        logs: list[Any] = [Path(p) for p in args.logs]
+    else:
+        logs = find_logs(args.logs)
     rrds = rrd_paths(logs, args.rrd)
     for rrd in rrds:  # before any replay runs
         if rrd is not None:

@@ -75,8 +75,8 @@ def _open(paths: Sequence[Path]) -> Any:
         reader = AnyReader(list(paths), default_typestore=get_typestore(Stores.ROS2_HUMBLE))
         reader.open()
     except Exception as err:  # rosbags raises many types for unreadable bags
-        raise CorruptLogError(f"{', '.join(map(str, paths))} cannot be read as a ROS bag ({_why(err)})",
-                              hint="give a rosbag2 directory, .mcap, .db3 or ROS 1 .bag") from None
+        raise CorruptLogError(f"{', '.join(map(str, paths))} is damaged or not a ROS bag ({_why(err)})",
+                              hint="nothing was written; give a rosbag2 directory, .mcap, .db3 or ROS 1 .bag") from None
     return reader
 
 
