@@ -28,6 +28,7 @@ COMMANDS: dict[str, str] = {
     "stats": "stats",
     "demo": "demo",
     "import": "import_",
+    "label": "label",
 }
 
 

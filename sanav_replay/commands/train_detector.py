@@ -8,7 +8,7 @@ from pathlib import Path
 
 from sanav_replay.errors import BadInputError, UsageError
 
-HELP = "train the robot's Haar cascade (Viola-Jones) from simulator renders and/or image folders"
+HELP = "train the robot's Haar cascade (Viola-Jones) from simulator renders and/or image folders (--only: folders only)"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -16,6 +16,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--force", action="store_true", help="replace --out (and its _recipe.json) if they exist")
     parser.add_argument("--positives", type=Path, help="folder of robot crops (centred, window framing) to add")
     parser.add_argument("--negatives", type=Path, help="folder of robot-free images to mine negatives from")
+    parser.add_argument("--negative-crops", type=Path,
+                        help="folder of fixed negative windows (robot-free crops, any size) to train on")
+    parser.add_argument("--only", action="store_true",
+                        help="train on the given folders only (no simulator renders), e.g. from sanav label")
+    parser.add_argument("--window-side", type=float, default=None, metavar="PX",
+                        help="the robot's window side in the user's frames, px (default: label.json next to "
+                             "--positives)")
     parser.add_argument("--recipe", type=Path,
                         help="training recipe JSON (default: the shipped cascade's recipe)")
     parser.add_argument("--seed", type=int, help="override the recipe's seed")
@@ -52,8 +59,16 @@ def run(args: argparse.Namespace) -> int:
         bar.update(1)
 
     start = time.perf_counter()
+    window_side = args.window_side
+    if window_side is None and args.only and args.positives is not None:
+        from sanav_replay.tracking.labeling import read_label_info
+
+        info = read_label_info(args.positives)
+        if info is not None and isinstance(info.get("window_side_px"), int | float):
+            window_side = float(info["window_side_px"])  # type: ignore[arg-type]
     cascade, reports = train_from_recipe(recipe, positives_dir=args.positives, negatives_dir=args.negatives,
-                                         progress=progress)
+                                         negative_crops_dir=args.negative_crops, only_given=args.only,
+                                         window_side_px=window_side, progress=progress)
     bar.close()
     write_cascade_xml(args.out, cascade, {"minHitRate": recipe.boost.min_hit_rate,
                                           "maxFalseAlarm": recipe.boost.max_false_alarm,

@@ -41,6 +41,15 @@ ROBOT_BODY_SIZE_M = 0.30
 MARKER_DISC_RADIUS_M = 0.12
 MARKER_RING_RADII_M = (0.06, 0.085)
 MARKER_DOT_RADIUS_M = 0.025
+MARKER_STYLES = ("disc", "bullseye")
+"""Top markers the simulator can draw. ``disc`` (the chapter's robot, what the shipped cascade
+knows): light disc r 0.12 m, dark ring 0.06-0.085 m, dark dot. ``bullseye`` (another team's
+robot, same outer size): light ring 0.09-0.12 m, dark ring, light dot r 0.045 m on the dark body."""
+_MARKER_LAYERS: dict[str, tuple[tuple[float, int], ...]] = {
+    "disc": ((MARKER_DISC_RADIUS_M, MARKER_DISC_GRAY), (MARKER_RING_RADII_M[1], MARKER_DARK_GRAY),
+             (MARKER_RING_RADII_M[0], MARKER_DISC_GRAY), (MARKER_DOT_RADIUS_M, MARKER_DARK_GRAY)),
+    "bullseye": ((MARKER_DISC_RADIUS_M, MARKER_DISC_GRAY), (0.09, MARKER_DARK_GRAY), (0.045, MARKER_DISC_GRAY)),
+}
 
 # Lighting dynamics (Scenario.lighting gives the amplitude and whether a shadow exists)
 GAIN_PERIOD_S = 23.0
@@ -99,9 +108,12 @@ def _rot_z(a: float) -> np.ndarray:
 class OverheadCamera:
     """Renders 640x480 BGR frames of a scenario; deterministic for a seed."""
 
-    def __init__(self, scenario: Scenario, *, seed: int) -> None:
+    def __init__(self, scenario: Scenario, *, seed: int, marker: str = "disc") -> None:
+        if marker not in _MARKER_LAYERS:
+            raise ValueError(f"marker {marker!r} is not one of {', '.join(MARKER_STYLES)}")
         self.scenario = scenario
         self.seed = int(seed)
+        self.marker = marker
         cam = scenario.camera
         self.width_px, self.height_px = cam.image_size_px
         w, h = self.width_px, self.height_px
@@ -203,12 +215,7 @@ class OverheadCamera:
         _fill(canvas, self._canvas_px(body), ROBOT_BODY_GRAY)
         centre = self._canvas_px(np.array([[pose.x_m, pose.y_m]]))[0]
         k = self._canvas_scale_px_per_m()
-        for radius_m, gray in (
-            (MARKER_DISC_RADIUS_M, MARKER_DISC_GRAY),
-            (MARKER_RING_RADII_M[1], MARKER_DARK_GRAY),
-            (MARKER_RING_RADII_M[0], MARKER_DISC_GRAY),
-            (MARKER_DOT_RADIUS_M, MARKER_DARK_GRAY),
-        ):
+        for radius_m, gray in _MARKER_LAYERS[self.marker]:
             _disc(canvas, centre, radius_m * k, gray)
 
     def illumination(self, t_s: float) -> np.ndarray:

@@ -158,8 +158,9 @@ class StageReport:
 class NegativeSource(Protocol):
     """Where hard negatives come from (scanned images, see training_data.WindowMiner)."""
 
-    def mine(self, cascade: Cascade | None, count: int, rng: np.random.Generator) -> tuple[np.ndarray, int]:
-        """Up to ``count`` (n, h, w) uint8 windows the cascade accepts, and the number scanned."""
+    def mine(self, cascade: Cascade | None, count: int, rng: np.random.Generator) -> tuple[np.ndarray, int, int]:
+        """Up to ``count`` (n, h, w) uint8 windows the cascade accepts, the number of windows
+        scanned and how many of those the cascade accepted (before any cap on what is kept)."""
         ...
 
 
@@ -269,8 +270,8 @@ def train_cascade(
     meta = dict(metadata or {})
     for s in range(params.num_stages):
         cascade = Cascade(full.subset(used_list), tuple(stages), meta) if stages else None
-        neg, scanned = negatives.mine(cascade, params.negatives_per_stage, rng)
-        mined_rate = len(neg) / max(scanned, 1)
+        neg, scanned, accepted = negatives.mine(cascade, params.negatives_per_stage, rng)
+        mined_rate = accepted / max(scanned, 1)
         if len(neg) < params.min_negatives:
             break
         sample = np.sort(rng.choice(len(full), size=min(params.features_per_stage, len(full)), replace=False))

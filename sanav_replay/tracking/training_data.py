@@ -252,9 +252,30 @@ def load_positive_folder(folder: str | Path, window_px: tuple[int, int]) -> np.n
     return np.array(out, dtype=np.uint8)
 
 
+ROBOTS_FILE = "robots.json"
+"""In a negatives folder: ``{image file name: [[x_px, y_px, window side px], ...]}`` — where a
+robot is in that image; windows centred near it are not mined (``exclusion_fraction``)."""
+
+
 def load_negative_folder(folder: str | Path) -> list[np.ndarray]:
-    """Robot-free gray images to mine negatives from."""
+    """Gray images to mine negatives from (robot-free, or with the robots in ``robots.json``)."""
     return [_read_gray(p) for p in _image_files(folder)]
+
+
+def negative_folder_exclusions(folder: str | Path) -> list[list[tuple[float, float, float]]]:
+    """Per image of :func:`load_negative_folder` (same order): the robots ``robots.json`` lists."""
+    path = Path(folder) / ROBOTS_FILE
+    robots: dict[str, Any] = {}
+    if path.is_file():
+        try:
+            robots = json.loads(path.read_text())
+        except json.JSONDecodeError as exc:
+            raise BadInputError(f"{path} is not JSON ({exc})") from None
+    try:
+        return [[(float(x), float(y), float(side)) for x, y, side in robots.get(p.name, [])]
+                for p in _image_files(folder)]
+    except (TypeError, ValueError):
+        raise BadInputError(f"{path} must map image names to [[x_px, y_px, side_px], ...]") from None
 
 
 # -- hard-negative mining ---------------------------------------------------------------------
@@ -305,10 +326,12 @@ class WindowMiner:
     def windows(self) -> int:
         return int(sum(len(level[1]) for level in self._levels))
 
-    def mine(self, cascade: Cascade | None, count: int, rng: np.random.Generator) -> tuple[np.ndarray, int]:
+    def mine(self, cascade: Cascade | None, count: int, rng: np.random.Generator) -> tuple[np.ndarray, int, int]:
+        """Windows the cascade accepts (at most ``max_per_image`` per image level), the windows
+        scanned and the accepted count among them (the false-alarm rate's numerator)."""
         win_w, win_h = self.window_px
         found: list[np.ndarray] = []
-        scanned = 0
+        scanned = accepted = 0
         order = rng.permutation(len(self._levels))
         per_level = max(1, self.max_per_image)
         for li in order:
@@ -324,14 +347,46 @@ class WindowMiner:
                 res = cascade.evaluate_integrals(ii, sq, offs)
                 hits = offs[res.passed]
                 scanned += int(res.valid.sum())
+            accepted += len(hits)
             if len(hits) > per_level:
                 hits = hits[np.sort(rng.choice(len(hits), per_level, replace=False))]
             found.extend(small[y:y + win_h, x:x + win_w] for x, y in hits)
             if len(found) >= count:
                 break
         if not found:
-            return np.zeros((0, win_h, win_w), dtype=np.uint8), scanned
-        return np.array(found[:count], dtype=np.uint8), scanned
+            return np.zeros((0, win_h, win_w), dtype=np.uint8), scanned, accepted
+        return np.array(found[:count], dtype=np.uint8), scanned, accepted
+
+
+class FixedAndMined:
+    """Negatives from fixed crops (every one the cascade still accepts, first) topped up by a
+    :class:`WindowMiner`; the false-alarm counts cover both."""
+
+    def __init__(self, crops: np.ndarray, miner: WindowMiner | None) -> None:
+        self.crops = crops
+        self.miner = miner
+
+    def mine(self, cascade: Cascade | None, count: int, rng: np.random.Generator) -> tuple[np.ndarray, int, int]:
+        from sanav_replay.tracking.haar import window_norm_factors
+
+        win_h, win_w = self.crops.shape[1:] if len(self.crops) else (0, 0)
+        if len(self.crops):
+            if cascade is None:
+                ii, sq = integral_images(self.crops)
+                _, passed = window_norm_factors(ii, sq, (win_w, win_h))
+                valid = passed
+            else:
+                res = cascade.evaluate_patches(self.crops)
+                passed, valid = res.passed, res.valid
+            fixed = self.crops[passed][:count]
+            scanned, accepted = int(valid.sum()), int(passed.sum())
+        else:
+            fixed, scanned, accepted = self.crops, 0, 0
+        if self.miner is None or len(fixed) >= count:
+            return fixed, scanned, accepted
+        mined, m_scanned, m_accepted = self.miner.mine(cascade, count - len(fixed), rng)
+        windows = np.concatenate([fixed, mined]) if len(fixed) else mined
+        return windows, scanned + m_scanned, accepted + m_accepted
 
 
 def train_from_recipe(
@@ -339,33 +394,51 @@ def train_from_recipe(
     *,
     positives_dir: str | Path | None = None,
     negatives_dir: str | Path | None = None,
+    negative_crops_dir: str | Path | None = None,
+    only_given: bool = False,
+    window_side_px: float | None = None,
     progress: Any = None,
 ) -> tuple[Cascade, list[Any]]:
     """Render (or load) the samples of a recipe and train the cascade. Deterministic.
 
     User folders add to the simulator samples: ``positives_dir`` crops (each one robot,
-    centred, the window's framing) and ``negatives_dir`` robot-free images.
+    centred, the window's framing), ``negatives_dir`` images to mine negatives from
+    (robot-free, or with the robots listed in its ``robots.json``), ``negative_crops_dir`` fixed negative windows (any size; resized to the window).
+    ``only_given``: no simulator renders, only the folders (``positives_dir`` and a negative
+    folder required); the user images are then scanned at windows around ``window_side_px``
+    (the typical window side of the robot in the user's frames, e.g. from ``sanav label``).
     ``progress`` is called with each :class:`~sanav_replay.tracking.boost.StageReport`.
     """
     from sanav_replay.tracking.boost import train_cascade
 
     rng = np.random.default_rng(recipe.seed)
     window = recipe.boost.window_px
-    samples = render_training_samples(recipe, rng)
+    if only_given:
+        if positives_dir is None or (negatives_dir is None and negative_crops_dir is None):
+            raise BadInputError("training on given data only needs positives and negatives",
+                                hint="give --positives and --negatives or --negative-crops (e.g. from sanav label)")
+        if negatives_dir is not None and not (window_side_px and window_side_px > 0):
+            raise BadInputError("training on given data only needs the robot's window side in pixels",
+                                hint="give --window-side PX (sanav label writes it to label.json)")
+        samples = RenderedSamples(np.zeros((0, window[1], window[0]), np.uint8), [], [], float(window_side_px or 0))
+    else:
+        samples = render_training_samples(recipe, rng)
     positives = samples.positives
     images, exclusions = list(samples.images), list(samples.exclusions)
     if positives_dir is not None:
         positives = np.concatenate([positives, load_positive_folder(positives_dir, window)])
     if negatives_dir is not None:
-        extra = load_negative_folder(negatives_dir)
-        images += extra
-        exclusions += [[] for _ in extra]
-    sides = window_sides_px(samples.expected_window_px, recipe.samples.size_range,
-                            recipe.samples.scale_factor, window)
+        images += load_negative_folder(negatives_dir)
+        exclusions += negative_folder_exclusions(negatives_dir)
+    expected = float(window_side_px) if window_side_px else samples.expected_window_px
+    sides = window_sides_px(expected, recipe.samples.size_range, recipe.samples.scale_factor, window)
     miner = WindowMiner(images, exclusions, sides, window, recipe.samples.exclusion_fraction,
-                        recipe.samples.max_negatives_per_image)
+                        recipe.samples.max_negatives_per_image) if images else None
+    source: Any = miner
+    if negative_crops_dir is not None:
+        source = FixedAndMined(load_positive_folder(negative_crops_dir, window), miner)
     metadata = {"marker_fraction": recipe.samples.marker_fraction, "seed": float(recipe.seed)}
-    return train_cascade(positives, miner, recipe.boost, seed=int(rng.integers(2**31)),
+    return train_cascade(positives, source, recipe.boost, seed=int(rng.integers(2**31)),
                          progress=progress, metadata=metadata)
 
 

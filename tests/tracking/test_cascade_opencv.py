@@ -60,11 +60,11 @@ class _ArraySource:
     def __init__(self, windows: np.ndarray) -> None:
         self.windows = windows
 
-    def mine(self, cascade: Cascade | None, count: int, rng: np.random.Generator) -> tuple[np.ndarray, int]:
+    def mine(self, cascade: Cascade | None, count: int, rng: np.random.Generator) -> tuple[np.ndarray, int, int]:
         if cascade is None:
-            return self.windows[:count], len(self.windows)
+            return self.windows[:count], len(self.windows), len(self.windows)
         res = cascade.evaluate_patches(self.windows)
-        return self.windows[res.passed][:count], len(self.windows)
+        return self.windows[res.passed][:count], len(self.windows), int(res.passed.sum())
 
 
 PARAMS = BoostParams(features_per_stage=1500, num_stages=5, max_weak_per_stage=8, negatives_per_stage=400,
