@@ -60,3 +60,32 @@ def test_shipped_cascade_is_reproduced_by_its_recipe(tmp_path) -> None:
     out = tmp_path / "robot_cascade.xml"
     assert _run(["--out", str(out), "--no-progress"]) == 0
     assert out.read_text() == shipped_cascade_text()
+
+
+def test_mined_false_alarm_rate_is_one_before_the_first_stage() -> None:
+    """Stage 0 has no cascade yet: every scanned window is a false alarm (was 3.7e-3: the
+    numerator was the windows kept after the per-image cap)."""
+    from sanav_replay.tracking.training_data import train_from_recipe
+
+    _, reports = train_from_recipe(TrainingRecipe.from_dict(TINY))
+    assert reports[0].mined_false_alarm_rate == 1.0
+    assert all(0.0 < r.mined_false_alarm_rate < 1.0 for r in reports[1:])
+    assert [r.mined_false_alarm_rate for r in reports[1:]] == sorted((r.mined_false_alarm_rate for r in reports[1:]),
+                                                                     reverse=True)
+
+
+def test_only_given_data_needs_both_folders(tmp_path) -> None:
+    import cv2
+    import numpy as np
+
+    recipe = tmp_path / "tiny.json"
+    recipe.write_text(json.dumps(TINY))
+    pos = tmp_path / "pos"
+    pos.mkdir()
+    cv2.imwrite(str(pos / "a.png"), np.full((24, 24), 90, np.uint8))
+    with pytest.raises(BadInputError, match="needs positives and negatives"):
+        _run(["--out", str(tmp_path / "c.xml"), "--recipe", str(recipe), "--only", "--positives", str(pos),
+              "--no-progress"])
+    with pytest.raises(BadInputError, match="window side"):
+        _run(["--out", str(tmp_path / "c.xml"), "--recipe", str(recipe), "--only", "--positives", str(pos),
+              "--negatives", str(pos), "--no-progress"])
