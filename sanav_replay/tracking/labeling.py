@@ -255,7 +255,7 @@ def label_frames(frames: Iterable[tuple[int, np.ndarray]], box_px: tuple[int, in
             robots[name] = [[item.center_px[0], item.center_px[1], side]]
             n_neg += 1
     if not sides:
-        raise BadInputError("the tracker could not start from --box", hint="give a box around the robot's marker")
+        raise BadInputError("the log has no frame to start from", hint="check --frame against the log (sanav info)")
     (neg_dir / ROBOTS_FILE).write_text(json.dumps(robots) + "\n")
     cv2.imwrite(str(out / "preview.png"), montage(plain[:200]))
     result = LabelResult(out, first, last, len(sides), stopped, n_pos, n_neg, n_crops, float(np.median(sides)),

@@ -231,3 +231,12 @@ def test_video_file_import(tmp_path: Path, native_run: Any) -> None:
     assert rep.returncode == 0, rep.stderr
     assert json.loads(rep.stdout)["logs"][0]["replayed_plans"]["shape_aware"]
     shutil.rmtree(tmp_path, ignore_errors=True)
+
+
+def test_label_bad_box_and_frame(tmp_path: Path, native_run: Any) -> None:
+    one_line_error(sanav("label", native_run.log, "--box", "630,10,40,40", "--out", tmp_path / "l"), 2,
+                   "--box 630,10,40,40 is not inside the 640x480 px frame")
+    one_line_error(sanav("label", native_run.log, "--box", "10,10,40,40", "--frame", "9999", "--out",
+                         tmp_path / "m"), 3, "no frame to start from")
+    bad = sanav("label", native_run.log, "--box", "10,10,40", "--out", tmp_path / "n")  # argparse: usage + 1 line
+    assert bad.returncode == 2 and "is not X,Y,W,H" in bad.stderr.strip().splitlines()[-1]
