@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -102,8 +103,7 @@ def image_fields(gray: np.ndarray, encoding: str) -> tuple[bytes | np.ndarray, i
 
 
 # --- bags -----------------------------------------------------------------------------------
-def write_bag(path: Path, storage: str, run: NativeRun, encoding: str, *, cmd_stamped: bool = False,
-              extra_topics: bool = False) -> Path:
+def write_bag(path: Path, storage: str, run: NativeRun, encoding: str, *, cmd_stamped: bool = False) -> Path:
     """A bag of the native run's frames (``encoding``; 'jpeg' = the native JPEG bytes as
     CompressedImage) and its commands as Twist, written with rosbags' own writer:
     ``storage`` is 'mcap' or 'sqlite3' (rosbag2 directory) or 'ros1' (a .bag file)."""
@@ -146,29 +146,23 @@ def write_bag(path: Path, storage: str, run: NativeRun, encoding: str, *, cmd_st
 
     types = {"/cmd_vel": cmd_type}
     types["/camera/image_raw" + ("/compressed" if compressed else "")] = img_type
-    if extra_topics:
-        types["/chatter"] = "std_msgs/msg/String"
+    writer: Any
     if ros1:
         from rosbags.rosbag1 import Writer as Writer1
 
         target = path.with_suffix(".bag")
-        writer1 = Writer1(target)
-        writer1.open()
-        conns = {name: writer1.add_connection(name, typ, typestore=ts) for name, typ in types.items()}
-        for topic, stamp, msg in messages():
-            writer1.write(conns[topic], stamp, ser(msg, types[topic]))
-        writer1.close()
-        return target
-    from rosbags.rosbag2 import StoragePlugin, Writer
+        writer = Writer1(target)
+    else:
+        from rosbags.rosbag2 import StoragePlugin, Writer
 
-    plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
-    writer = Writer(path, version=9, storage_plugin=plugin)
+        target = path
+        writer = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3)
     writer.open()
-    conns2 = {name: writer.add_connection(name, typ, typestore=ts) for name, typ in types.items()}
+    conns = {name: writer.add_connection(name, typ, typestore=ts) for name, typ in types.items()}
     for topic, stamp, msg in messages():
-        writer.write(conns2[topic], stamp, ser(msg, types[topic]))
+        writer.write(conns[topic], stamp, ser(msg, types[topic]))
     writer.close()
-    return path
+    return target
 
 
 @dataclass(frozen=True)
