@@ -65,8 +65,17 @@ def sanav(*args: Any) -> subprocess.CompletedProcess[str]:
     return proc
 
 
+@dataclass(frozen=True)
+class Outcome:
+    shipped: DetectionQuality
+    retrained: DetectionQuality
+    cascade: Path
+    log: Path
+    poses: list[Pose2D]
+
+
 def label_and_train(tmp: Path, native_run: Any, bag_writer: Any, *, frames: int, recipe: dict[str, Any],
-                    augment: int) -> tuple[DetectionQuality, DetectionQuality]:
+                    augment: int) -> Outcome:
     """Simulated run (one loop in ``frames`` frames) -> rosbag2 MCAP of bgr8 Images -> sanav
     import -> sanav label from one box on frame 0 -> sanav train-detector --only; then the
     shipped and the retrained cascade on the held-out frames."""
@@ -92,7 +101,24 @@ def label_and_train(tmp: Path, native_run: Any, bag_writer: Any, *, frames: int,
     mine = RobotDetector.from_params(TrackerParams(cascade=str(tmp / "cascade.xml")))
     retrained = evaluate_detector(mine, test.frames, test.centers, test.diameters)
     print(f"\nshipped: {shipped}\nretrained: {retrained}")
-    return shipped, retrained
+    return Outcome(shipped, retrained, tmp / "cascade.xml", tmp / "run.mcap", poses)
+
+
+def klt_errors_m(log: Path, poses: list[Pose2D], cascade: str) -> list[float]:
+    """Replay the imported log's frames through the pipeline with ``cascade`` ('' = shipped):
+    KLT floor position vs the simulated truth, per frame with a track (m)."""
+    from sanav_replay.pipeline import Pipeline, gray_from_jpeg
+    from sanav_replay.replay import load_log
+
+    run = load_log(log)
+    pipe = Pipeline(run.config.with_overrides([f"tracker.cascade={cascade}"] if cascade else []), run.calibration,
+                    run.task)
+    errors = []
+    for frame, pose in zip(run.frames, poses, strict=True):
+        xy = pipe.step(gray_from_jpeg(frame.data), frame.stamp_ns).track.klt_xy_m
+        if xy is not None:
+            errors.append(math.hypot(xy[0] - pose.x_m, xy[1] - pose.y_m))
+    return errors
 
 
 RECIPE = {"seed": 3, "samples": {"max_negatives_per_image": 40, "exclusion_fraction": 0.15},
@@ -103,16 +129,22 @@ RECIPE = {"seed": 3, "samples": {"max_negatives_per_image": 40, "exclusion_fract
 @pytest.mark.slow
 def test_retrained_cascade_finds_another_marker(tmp_path: Path, native_run: Any, bag_writer: Any) -> None:
     """~2.5 min: 210 labelled frames, 120 held-out frames (96 with the robot)."""
-    shipped, retrained = label_and_train(tmp_path, native_run, bag_writer, frames=210, recipe=RECIPE, augment=4)
-    assert retrained.detection_rate >= 0.95
-    assert retrained.false_positives_per_100_frames <= 1.0
-    assert shipped.detection_rate < 0.2  # the shipped cascade does not know this marker
+    out = label_and_train(tmp_path, native_run, bag_writer, frames=210, recipe=RECIPE, augment=4)
+    assert out.retrained.detection_rate >= 0.95
+    assert out.retrained.false_positives_per_100_frames <= 1.0
+    assert out.shipped.detection_rate < 0.2  # the shipped cascade does not know this marker
+    # and the pipeline now tracks that robot in the imported log (the shipped cascade latches on
+    # something else: ~7 cm off)
+    mine = klt_errors_m(out.log, out.poses, str(out.cascade))
+    assert len(mine) >= 0.95 * len(out.poses) and float(np.quantile(mine, 0.95)) < 0.02
+    shipped = klt_errors_m(out.log, out.poses, "")
+    assert not shipped or float(np.median(shipped)) > 0.03
 
 
 def test_retrained_cascade_finds_another_marker_small(tmp_path: Path, native_run: Any, bag_writer: Any) -> None:
     """The CI-sized variant: 80 labelled frames, a smaller cascade, 50 held-out frames."""
     recipe = {**RECIPE, "boost": {**RECIPE["boost"], "num_stages": 8, "features_per_stage": 1500}}
-    shipped, retrained = label_and_train(tmp_path, native_run, bag_writer, frames=80, recipe=recipe, augment=3)
-    assert retrained.detection_rate >= 0.9
-    assert retrained.false_positives_per_100_frames <= 5.0
-    assert shipped.detection_rate < 0.2
+    out = label_and_train(tmp_path, native_run, bag_writer, frames=80, recipe=recipe, augment=3)
+    assert out.retrained.detection_rate >= 0.9
+    assert out.retrained.false_positives_per_100_frames <= 5.0
+    assert out.shipped.detection_rate < 0.2
