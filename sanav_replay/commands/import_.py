@@ -52,12 +52,16 @@ def options_from_args(args: argparse.Namespace) -> ImportOptions:
 
 
 def run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
     from tqdm import tqdm
 
-    from sanav_replay.importers import StopFlag, check_output, import_recording
+    from sanav_replay.importers import StopFlag, import_recording
+    from sanav_replay.log.output import refuse_existing
 
     options = options_from_args(args)
-    out = check_output(args.out, force=args.force)
+    out = Path(args.out)
+    refuse_existing(out, force=args.force)  # before any work (import_recording claims it for the run)
     stop = StopFlag()
     with tqdm(desc=f"import {out.name}", unit="msg", file=sys.stderr, leave=False,
               disable=not sys.stderr.isatty()) as bar:
@@ -67,7 +71,7 @@ def run(args: argparse.Namespace) -> int:
                 bar.update(done - bar.n)
 
         with stop.catch_sigint():
-            result = import_recording(args.sources, out, options, progress=progress, stop=stop)
+            result = import_recording(args.sources, out, options, progress=progress, stop=stop, force=args.force)
     print(f"{result.path}: {result.frames} frames, {result.commands} commands, {result.duration_s:.2f} s"
           + (" (interrupted: the log is complete up to there)" if result.interrupted else ""))
     return 130 if result.interrupted else 0

@@ -17,7 +17,7 @@ from pathlib import Path
 from sanav_replay.calibration import read_calibration
 from sanav_replay.errors import UsageError
 from sanav_replay.importers.bag import FrameOptions, Progress, import_bag, is_bag
-from sanav_replay.importers.output import ImportLog, ImportResult, StopFlag, check_output
+from sanav_replay.importers.output import ImportLog, ImportResult, StopFlag
 from sanav_replay.importers.video import import_video, is_video
 from sanav_replay.pipeline import Task
 
@@ -57,8 +57,14 @@ def import_recording(
     *,
     progress: Progress | None = None,
     stop: StopFlag | None = None,
+    force: bool = False,
 ) -> ImportResult:
-    """Import ``sources`` (one bag, several ROS 1 bags, or one video) into the log ``out``."""
+    """Import ``sources`` (one bag, several ROS 1 bags, or one video) into the log ``out``.
+
+    ``out`` is claimed first (:func:`sanav_replay.log.output.claim_output`: an existing file is
+    refused unless ``force``, a file another run writes always) and replaced atomically at the end.
+    """
+    from sanav_replay.log.output import claim_output
     from sanav_replay.world import load_scenario
 
     kind = source_kind(sources)
@@ -68,8 +74,9 @@ def import_recording(
     frames = FrameOptions(options.lossless, options.jpeg_quality)
     label = ",".join(map(str, sources))
     extra = {"imported_calibration": str(options.calib), "frame_storage": "png" if options.lossless else "jpeg"}
-    with ImportLog(out, calibration=calibration, task=task, scenario=scenario.name,
-                   source=f"{kind}:{label}", run_extra=extra) as log:
+    with claim_output(out, force=force, truncate=False), \
+            ImportLog(out, calibration=calibration, task=task, scenario=scenario.name,
+                      source=f"{kind}:{label}", run_extra=extra) as log:
         if kind == "video":
             return import_video(sources[0], log, start_s=options.start_s, end_s=options.end_s, frames=frames,
                                 progress=progress, stop=stop)
@@ -86,5 +93,5 @@ def imported_log(sources: Sequence[str | Path], options: ImportOptions) -> Itera
         yield out
 
 
-__all__ = ["FrameOptions", "ImportLog", "ImportOptions", "ImportResult", "StopFlag", "check_output",
+__all__ = ["FrameOptions", "ImportLog", "ImportOptions", "ImportResult", "StopFlag",
            "import_recording", "imported_log", "source_kind"]

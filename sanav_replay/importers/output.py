@@ -21,7 +21,7 @@ from typing import Any
 
 from sanav_replay.calibration import Calibration
 from sanav_replay.config import PipelineConfig
-from sanav_replay.errors import ImageSizeError, UsageError
+from sanav_replay.errors import ImageSizeError
 from sanav_replay.kinematics import wheels_from_body
 from sanav_replay.log import messages as m
 from sanav_replay.log import topics as t
@@ -49,16 +49,6 @@ class ImportResult:
         if self.first_stamp_ns is None or self.last_stamp_ns is None:
             return 0.0
         return (self.last_stamp_ns - self.first_stamp_ns) / 1e9
-
-
-def check_output(out: str | Path, *, force: bool) -> Path:
-    """The output path, refused when it exists and ``force`` is not given."""
-    path = Path(out)
-    if path.exists() and not force:
-        raise UsageError(f"{path} already exists", hint="give another --out or add --force to replace it")
-    if path.is_dir():
-        raise UsageError(f"{path} is a directory", hint="give a file name ending in .mcap")
-    return path
 
 
 class StopFlag:
