@@ -147,6 +147,8 @@ def import_bag(
         connections = [c for c in reader.connections if c.topic in names]
         total = sum(topics[n].msgcount for n in names)
         t0 = reader.start_time
+        if topics[image].msgcount > 1 and reader.duration > 0:
+            log.set_frame_rate((topics[image].msgcount - 1) / (reader.duration / 1e9))
         lo = t0 + int(start_s * 1e9) if start_s is not None else None
         hi = t0 + int(end_s * 1e9) if end_s is not None else None
         log.run_extra.update({"imported_from": ",".join(map(str, bag_paths)), "image_topic": str(image),

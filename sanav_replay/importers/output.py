@@ -10,11 +10,12 @@ the writer is never interrupted in the middle of a record.
 from __future__ import annotations
 
 import contextlib
+import math
 import os
 import signal
 import threading
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from types import TracebackType
 from typing import Any
@@ -113,6 +114,13 @@ class ImportLog:
         writer.abandon()
         with contextlib.suppress(OSError):
             self.partial.unlink()
+
+    def set_frame_rate(self, fps: float) -> None:
+        """The source's frame rate (frames/s), stored as ``camera.fps_nominal`` (``sanav info``
+        counts dropped frames against it); only before the first frame."""
+        if self.first_stamp_ns is None and math.isfinite(fps) and fps > 0:
+            camera = replace(self.config.camera, fps_nominal=round(float(fps), 3))
+            self.config = replace(self.config, camera=camera)
 
     def _header(self, stamp_ns: int) -> None:
         w = self._writer

@@ -44,6 +44,7 @@ def import_video(
         start_ns = p.stat().st_mtime_ns
     probe = cv2.VideoCapture(str(p))
     total = max(int(probe.get(cv2.CAP_PROP_FRAME_COUNT)), 0)
+    log.set_frame_rate(float(probe.get(cv2.CAP_PROP_FPS)))
     probe.release()
     source = VideoFileSource(str(p), start_ns=start_ns)
     read = 0

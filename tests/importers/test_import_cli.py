@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -62,7 +63,10 @@ def test_import_then_replay_info_like_any_log(tmp_path: Path, native_run: Any, m
     wheels = next(s for s in report["series"] if s["name"] == "wheel_commands")
     assert wheels["frames_compared"] == len(native_run.stamps_ns)
     assert wheels["max_abs_diff"] < 1e-9
-    assert sanav("info", out).returncode == 0
+    info = sanav("info", out)
+    assert info.returncode == 0
+    fps = float(re.search(r"nominal ([0-9.]+) fps", info.stdout).group(1))  # type: ignore[union-attr]
+    assert 9.0 < fps < 11.0 and "~0 dropped" in info.stdout  # the bag's own (jittered 10 fps) frame rate
     # never overwritten without --force
     one_line_error(sanav("import", mcap_bag, "--calib", native_run.calib, "--scenario", "case1", "--out", out),
                    2, "already exists", "--force")
