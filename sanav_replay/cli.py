@@ -52,6 +52,8 @@ COMMANDS: dict[str, str] = {
     "demo": "demo",
     "wheels": "wheels",
     "params": "params",
+    "import": "import_",
+    "label": "label",
 }
 
 

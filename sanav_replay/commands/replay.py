@@ -41,6 +41,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "needs the [dask] extra); overrides --jobs")
     parser.add_argument("--json", action="store_true", help="print the results as JSON")
     view_args.add_arguments(parser)
+    from sanav_replay.commands.import_ import add_source_arguments
+
+    add_source_arguments(parser.add_argument_group("ROS bags and videos, imported on the fly (nothing written)"),
+                         cut=False)
 
 
 def rrd_paths(logs: list[Any], rrd: str | None) -> list[str | None]:
@@ -114,12 +118,18 @@ def run(args: argparse.Namespace) -> int:
     if args.from_s is not None and args.to_s is not None and args.to_s <= args.from_s:
         raise UsageError(f"--to {args.to_s:g} is not after --from {args.from_s:g}",
                          hint="give a time window with --from T1 --to T2, T1 < T2 seconds")
-    logs = find_logs(args.logs)
     watched = args.view is not None or args.foxglove is not None
     if watched and (args.jobs > 1 or args.scheduler is not None):
         raise UsageError("--view and --foxglove watch one replay at a time", hint="drop --jobs / --scheduler")
     kwargs: dict[str, Any] = {"overrides": tuple(args.overrides), "from_s": args.from_s, "to_s": args.to_s,
                               "realtime": args.realtime, "replan": args.replan}
+    if args.calib is not None or args.scenario is not None:  # bags / videos, imported on the fly
+        from sanav_replay.commands.import_ import options_from_args
+
+        kwargs["import_options"] = options_from_args(args)
+        logs: list[Any] = [Path(p) for p in args.logs]
+    else:
+        logs = find_logs(args.logs)
     rrds = rrd_paths(logs, args.rrd)
     for rrd in rrds:  # before any replay runs
         if rrd is not None:
