@@ -13,6 +13,16 @@ Per log and in total, best of ``--repeat`` runs each (the process is pinned to C
 Goal (issue #7): full replay >= 500 frames/s and <= 2x the decode-only time; the .rrd
 costs what it costs (``rrd/full``). One-off costs are printed apart: the process's first
 replay (imports, numba cache load) and each log's first frame (obstacle detection + planning).
+
+Issue #17 adds, in the same run:
+
+4. the per-frame floor: JPEG decode + the two pyramidal LK passes on the crop (the tracker's
+   own points and centres, from the replay) + one Kalman step (both filters' predict and
+   update), timed side by side over the same frames; the replay's per-frame loop (after the
+   first frame) against it (goal <= 1.3x, and >= 1,000 frames/s);
+5. start-up in fresh processes: ``sanav --help``, ``sanav info LOG``, and ``sanav replay LOG
+   --json`` (wall time to the first frame's result, from the parent's clock, and to exit),
+   against ``python -c pass`` and ``import numpy, cv2`` (goals 0.3 s, 0.3 s, 0.5 s).
 """
 
 from __future__ import annotations
@@ -113,6 +123,109 @@ def main() -> None:
     print(f"goal: >= 500 frames/s {'MET' if ok_fps else 'NOT MET'} ({n / full_s:.0f}); "
           f"<= 2x decode-only {'MET' if ok_ratio else 'NOT MET'} ({full_s / dec_s:.2f}x decode, "
           f"{full_s / (read_s + dec_s):.2f}x read+decode); .rrd costs {rrd_s / full_s:.2f}x full")
+
+    print("per-frame floor (after the first frame), ms/frame, side by side in this process:")
+    print(f"  {'log':16} {'decode':>7} {'LK':>7} {'KF':>7} {'floor':>7} {'replay':>7} {'ratio':>6} {'fps':>6}")
+    agg = np.zeros(5)
+    for path in logs:
+        nf, d, lk_ms, kf_ms, loop_ms = floor_ms(path)
+        fl = d + lk_ms + kf_ms
+        agg += (nf, d * nf, lk_ms * nf, kf_ms * nf, loop_ms * nf)
+        print(f"  {path.stem:16} {d:7.3f} {lk_ms:7.3f} {kf_ms:7.3f} {fl:7.3f} {loop_ms:7.3f} {loop_ms / fl:6.2f} "
+              f"{1e3 / loop_ms:6.0f}")
+    nf = agg[0]
+    d, lk_ms, kf_ms, loop_ms = (float(v) / nf for v in agg[1:])
+    fl = d + lk_ms + kf_ms
+    print(f"  {'TOTAL':16} {d:7.3f} {lk_ms:7.3f} {kf_ms:7.3f} {fl:7.3f} {loop_ms:7.3f} {loop_ms / fl:6.2f} "
+          f"{1e3 / loop_ms:6.0f}")
+    print(f"goal: replay <= 1.3x floor {'MET' if loop_ms / fl <= 1.3 else 'NOT MET'} ({loop_ms / fl:.2f}x); "
+          f">= 1,000 frames/s {'MET' if 1e3 / loop_ms >= 1000 else 'NOT MET'} ({1e3 / loop_ms:.0f})")
+    startup(logs[0], args.repeat)
+
+
+def floor_ms(path: Path) -> tuple[int, float, float, float, float]:
+    """(frames, decode, LK, KF, replay loop) ms per frame over the frames after the first,
+    timed side by side in this process (best of 3 each)."""
+    from sanav_replay.config import RobotParams
+    from sanav_replay.pipeline import StepResult
+    from sanav_replay.tracking.kalman import CvKalman, UnicycleEkf
+    from sanav_replay.tracking.klt import track_points
+    from sanav_replay.world import Pose2D
+
+    steps: list[StepResult] = []
+    report = replay_log(path, on_step=lambda i, s: steps.append(s))
+    jpegs = read_frames(path)
+    grays = [cv2.imdecode(np.frombuffer(j, np.uint8), cv2.IMREAD_GRAYSCALE) for j in jpegs]
+    with LogReader(path) as reader:
+        params = reader.config().tracker
+    pairs = [(k, steps[k - 1]) for k in range(1, len(steps))
+             if len(steps[k - 1].track.klt_points_px) and steps[k - 1].track.klt_xy_px is not None]
+
+    def lk() -> None:
+        for k, prev in pairs:
+            track_points(grays[k - 1], grays[k], prev.track.klt_points_px, prev.track.klt_xy_px, params)
+
+    def kf() -> None:
+        cv = CvKalman(params, np.zeros(2))
+        ekf = UnicycleEkf(params, RobotParams(), Pose2D(0.0, 0.0, 0.0), 0.3)
+        z = np.array([0.01, 0.02])
+        for _ in range(len(steps) - 1):
+            cv.predict(0.1)
+            ekf.predict(0.1, (1.0, 1.1))
+            cv.update_velocity(z, 0.01)
+            ekf.update(z)
+
+    n = len(steps) - 1
+    dec = best(lambda: decode_all(jpegs[1:]), 3)
+    lk_s = best(lk, 3)
+    kf_s = best(kf, 3)
+    loops = []
+    for _ in range(3):
+        r = replay_log(path)
+        loops.append(r.timing["decode_s"] + r.timing["pipeline_s"] - r.timing["first_frame_s"])
+    assert report.frames == len(steps)
+    return n, 1e3 * dec / n, 1e3 * lk_s / n, 1e3 * kf_s / n, 1e3 * min(loops) / n
+
+
+def _fresh(code: list[str]) -> tuple[float, float | None]:
+    """(wall s to exit, s to the first frame's result or None) of a fresh Python process."""
+    import subprocess
+    import sys
+
+    t0 = time.time()
+    out = subprocess.run([sys.executable, *code], capture_output=True, text=True, check=True).stdout
+    wall = time.time() - t0
+    first = next((float(line.split()[1]) - t0 for line in out.splitlines() if line.startswith("FIRST ")), None)
+    return wall, first
+
+
+def startup(log: Path, repeat: int) -> None:
+    """Fresh-process start-up times (best of ``repeat``) against the interpreter's own."""
+    replay_first = ("import sys, time; from sanav_replay.cli import main; import sanav_replay.replay as r; "
+                    "real = r.replay_log\n"
+                    "def first(*a, **k):\n"
+                    "    seen = []\n"
+                    "    def hook(i, s):\n"
+                    "        if not seen: seen.append(print('FIRST', time.time(), flush=True))\n"
+                    "    return real(*a, on_step=hook, **k)\n"
+                    "r.replay_log = first\n"
+                    f"main(['replay', {str(log)!r}, '--json'])")
+    rows = [
+        ("python -c pass (baseline)", ["-c", "pass"], None),
+        ("import numpy, cv2 (baseline)", ["-c", "import numpy, cv2"], None),
+        ("sanav --help", ["-m", "sanav_replay.cli", "--help"], 0.3),
+        ("sanav info LOG", ["-m", "sanav_replay.cli", "info", str(log)], 0.3),
+        ("sanav replay LOG --json", ["-c", replay_first], 0.5),
+    ]
+    print(f"start-up, fresh processes, best of {repeat} ({log.name}):")
+    for name, code, goal in rows:
+        runs = [_fresh(code) for _ in range(repeat)]
+        wall = min(w for w, _ in runs)
+        firsts = [f for _, f in runs if f is not None]
+        first = f", first frame's result at {min(firsts):.3f} s" if firsts else ""
+        target = min(firsts) if firsts else wall
+        verdict = "" if goal is None else f"  goal <= {goal} s {'MET' if target <= goal else 'NOT MET'}"
+        print(f"  {name:32s} {wall:6.3f} s to exit{first}{verdict}")
 
 
 if __name__ == "__main__":

@@ -12,7 +12,6 @@ from typing import Any
 
 import cv2
 import numpy as np
-from scipy.spatial.distance import directed_hausdorff
 
 from sanav_replay.world import Obstacle
 
@@ -83,6 +82,14 @@ def compare_obstacles(
     )
 
 
+def _directed_hausdorff_m(a: np.ndarray, b: np.ndarray) -> float:
+    """max over points of ``a`` of the distance to the nearest point of ``b`` (N, 2), (M, 2):
+    the value of ``scipy.spatial.distance.directed_hausdorff(a, b)[0]`` bit for bit (the same
+    squared sums, one square root), without importing scipy.spatial (~0.2 s) for two paths."""
+    d = np.asarray(a, dtype=np.float64)[:, None, :] - np.asarray(b, dtype=np.float64)[None, :, :]
+    return float(np.sqrt(np.max(np.min(d[..., 0] ** 2 + d[..., 1] ** 2, axis=1))))
+
+
 def compare_paths(kind: str, recorded: np.ndarray | None, replayed: np.ndarray | None) -> PathComparison:
     """Compare two polylines (N,2) metres; either may be missing (no path)."""
     n_rec = 0 if recorded is None else len(recorded)
@@ -90,7 +97,7 @@ def compare_paths(kind: str, recorded: np.ndarray | None, replayed: np.ndarray |
     if recorded is None or replayed is None or n_rec == 0 or n_rep == 0:
         return PathComparison(kind, n_rec, n_rep, n_rec == n_rep == 0, float("nan"))
     identical = recorded.shape == replayed.shape and bool(np.array_equal(recorded, replayed))
-    h = max(directed_hausdorff(recorded, replayed)[0], directed_hausdorff(replayed, recorded)[0])
+    h = max(_directed_hausdorff_m(recorded, replayed), _directed_hausdorff_m(replayed, recorded))
     return PathComparison(kind, n_rec, n_rep, identical, float(h))
 
 

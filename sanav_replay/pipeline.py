@@ -122,7 +122,10 @@ class Pipeline:
         *,
         detector: RobotDetector | None = None,
         truth_obstacles: tuple[Obstacle, ...] | None = None,
+        keep_filter_history: bool = True,
     ) -> None:
+        """``keep_filter_history=False``: the tracker keeps no per-frame filter states (for RTS
+        smoothing); replay sets it so that memory does not grow with the run's length."""
         self.config = config
         self.calibration = calibration
         self.task = task
@@ -132,6 +135,7 @@ class Pipeline:
             config.robot,
             detector if detector is not None else RobotDetector.from_params(config.tracker),
             initial_pose=None,
+            keep_history=keep_filter_history,
         )
         self._frame_index = 0
         self._obstacles: tuple[Obstacle, ...] | None = None

@@ -8,8 +8,10 @@ both side by side to a Rerun ``.rrd``. Replay never re-implements a stage.
 
 from __future__ import annotations
 
+import heapq
 import math
 import time
+from array import array
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -72,72 +74,159 @@ class RecordedRun:
         return self.run.get("scenario", Path(self.path).stem)
 
 
+class _StampSeries:
+    """A recorded per-frame stream kept compactly: (stamp, values) pairs in arrival order, aligned
+    to frame stamps at the end (the last message with a frame's stamp wins, as a dict would)."""
+
+    def __init__(self, width: int) -> None:
+        self.width = width
+        self._stamps = array("q")
+        self._values = array("d")
+
+    def __len__(self) -> int:
+        return len(self._stamps)
+
+    def add(self, stamp_ns: int, values: Sequence[float]) -> None:
+        self._stamps.append(stamp_ns)
+        self._values.extend(values)
+
+    def last_index_per_stamp(self, stamps_ns: np.ndarray) -> np.ndarray:
+        """Index (into the added pairs) of the last pair with each stamp, -1 where none."""
+        have = np.frombuffer(self._stamps, dtype=np.int64) if len(self._stamps) else np.zeros(0, np.int64)
+        out = np.full(len(stamps_ns), -1, dtype=np.int64)
+        if not len(have):
+            return out
+        order = np.argsort(have, kind="stable")
+        sorted_stamps = have[order]
+        pos = np.searchsorted(sorted_stamps, stamps_ns, side="right") - 1
+        ok = pos >= 0
+        ok[ok] = sorted_stamps[pos[ok]] == stamps_ns[ok]
+        out[ok] = order[pos[ok]]
+        return out
+
+    def aligned(self, stamps_ns: np.ndarray) -> np.ndarray:
+        """(T, width) values at the given frame stamps, NaN where no message has that stamp."""
+        out = np.full((len(stamps_ns), self.width), np.nan)
+        idx = self.last_index_per_stamp(stamps_ns)
+        if len(self._values):
+            values = np.frombuffer(self._values, dtype=np.float64).reshape(-1, self.width)
+            out[idx >= 0] = values[idx[idx >= 0]]
+        return out
+
+
+class _Recorded:
+    """What a log recorded besides its frames, gathered message by message in one pass."""
+
+    _PER_FRAME = (t.WHEELS_COMMAND, t.TRACKING_KLT, t.TRACKING_KF, t.GROUND_TRUTH_POSE)
+
+    def __init__(self) -> None:
+        self.wheels = _StampSeries(2)
+        self.klt = _StampSeries(2)
+        self.klt_status: list[str] = []
+        self.kf = _StampSeries(2)
+        self.truth = _StampSeries(3)
+        self.first: dict[str, Any] = {}
+        self.events: list[m.EventMsg] = []
+
+    @classmethod
+    def topics(cls) -> list[str]:
+        return [t.CAMERA_IMAGE, t.OBSTACLES, t.OBSTACLES_TRUTH, *_PLAN_TOPICS.values(), *cls._PER_FRAME, t.EVENTS]
+
+    def add(self, topic: str, msg: Any) -> None:
+        if topic == t.WHEELS_COMMAND:
+            self.wheels.add(msg.stamp_ns, (msg.left_rad_s, msg.right_rad_s))
+        elif topic == t.TRACKING_KLT:
+            self.klt.add(msg.stamp_ns, msg.position_floor_m if msg.valid else (np.nan, np.nan))
+            self.klt_status.append(msg.status)
+        elif topic == t.TRACKING_KF:
+            self.kf.add(msg.stamp_ns, (msg.x_m, msg.y_m))
+        elif topic == t.GROUND_TRUTH_POSE:
+            self.truth.add(msg.stamp_ns, (msg.x_m, msg.y_m, msg.theta_rad))
+        elif topic == t.EVENTS:
+            self.events.append(msg)
+        else:
+            self.first.setdefault(topic, msg)
+
+    def status_at(self, stamps_ns: np.ndarray) -> list[str]:
+        idx = self.klt.last_index_per_stamp(stamps_ns)
+        return [self.klt_status[i] if i >= 0 else "" for i in idx]
+
+    def plans(self) -> dict[str, np.ndarray]:
+        return {kind: np.asarray(self.first[topic].xy_m) for kind, topic in _PLAN_TOPICS.items() if topic in self.first}
+
+    def obstacles(self, topic: str) -> tuple[Obstacle, ...] | None:
+        return self.first[topic].to_obstacles() if topic in self.first else None
+
+
+@dataclass(frozen=True)
+class _LogHead:
+    """The run's metadata, parameters, calibration and task (read before any message)."""
+
+    run: dict[str, str]
+    config: PipelineConfig
+    calibration: Calibration
+    task: Task
+
+
+def _read_head(reader: LogReader, path: str | Path) -> _LogHead:
+    meta = reader.metadata()
+    if t.METADATA_RUN not in meta or "sanav.task" not in meta:
+        raise MissingTopicError(f"{path} has no sanav run metadata (sanav.run / sanav.task)",
+                                hint="replay needs a log recorded by sanav record or sanav simulate")
+    config = reader.config()
+    calib_bytes = reader.calibration_bytes()
+    if calib_bytes is None:
+        raise MissingTopicError(f"{path} has no calibration attachment",
+                                hint="record with --calib or re-record the run")
+    return _LogHead(dict(meta[t.METADATA_RUN]), config, Calibration.from_json(calib_bytes.decode()),
+                    Task.from_metadata(meta["sanav.task"]))
+
+
+def _no_frames_error(path: str | Path, damage: str) -> MissingTopicError:
+    return MissingTopicError(f"{path} has no camera frames ({t.CAMERA_IMAGE})" + (f"; {damage}" if damage else ""),
+                             hint="replay needs the recorded frames; check the log with sanav info")
+
+
 def load_log(path: str | Path, *, start_ns: int | None = None, end_ns: int | None = None) -> RecordedRun:
-    """Read everything replay needs from a log; missing essentials are clear errors."""
+    """Read everything replay needs from a log, every frame in memory (sorted by capture stamp);
+    missing essentials are clear errors. :func:`replay_log` streams instead."""
     with LogReader(path) as reader:
-        meta = reader.metadata()
-        if t.METADATA_RUN not in meta or "sanav.task" not in meta:
-            raise MissingTopicError(f"{path} has no sanav run metadata (sanav.run / sanav.task)",
-                                    hint="replay needs a log recorded by sanav record or sanav simulate")
-        config = reader.config()
-        calib_bytes = reader.calibration_bytes()
-        if calib_bytes is None:
-            raise MissingTopicError(f"{path} has no calibration attachment",
-                                    hint="record with --calib or re-record the run")
-        calibration = Calibration.from_json(calib_bytes.decode())
-        task = Task.from_metadata(meta["sanav.task"])
-        frames: list[m.CompressedFrame] = []
-        frame_times: list[int] = []
-        per_frame: dict[str, dict[int, Any]] = {k: {} for k in (t.WHEELS_COMMAND, t.TRACKING_KLT, t.TRACKING_KF,
-                                                                 t.GROUND_TRUTH_POSE)}
-        first: dict[str, Any] = {}
-        events: list[m.EventMsg] = []
-        wanted = [t.CAMERA_IMAGE, t.OBSTACLES, t.OBSTACLES_TRUTH, *(_PLAN_TOPICS.values()), *per_frame, t.EVENTS]
-        for item in reader.messages(topics=wanted, start_ns=start_ns, end_ns=end_ns):
-            msg = item.msg
-            if item.topic == t.CAMERA_IMAGE:
-                frames.append(msg)
-                frame_times.append(item.log_time_ns)
-            elif item.topic in per_frame:
-                per_frame[item.topic][msg.stamp_ns] = msg
-            elif item.topic == t.EVENTS:
-                events.append(msg)
-            else:
-                first.setdefault(item.topic, msg)
+        head = _read_head(reader, path)
+        frames, frame_times, rec = _read_all(reader, start_ns=start_ns, end_ns=end_ns)
         status = reader.status
         complete = status.intact
         damage = "" if complete else _damage_text(status)
     if not frames:
-        raise MissingTopicError(f"{path} has no camera frames ({t.CAMERA_IMAGE})"
-                                + (f"; {damage}" if damage else ""),
-                                hint="replay needs the recorded frames; check the log with sanav info")
+        raise _no_frames_error(path, damage)
+    stamps = np.array([f.stamp_ns for f in frames], dtype=np.int64)
+    return _recorded_run(str(path), head, rec, frames, frame_times, stamps, complete, damage)
+
+
+def _read_all(reader: LogReader, *, start_ns: int | None = None, end_ns: int | None = None
+              ) -> tuple[list[m.CompressedFrame], list[int], _Recorded]:
+    """Every frame (sorted by capture stamp, stable) with its log time, and the other streams."""
+    frames: list[m.CompressedFrame] = []
+    frame_times: list[int] = []
+    rec = _Recorded()
+    for item in reader.messages(topics=_Recorded.topics(), start_ns=start_ns, end_ns=end_ns):
+        if item.topic == t.CAMERA_IMAGE:
+            frames.append(item.msg)
+            frame_times.append(item.log_time_ns)
+        else:
+            rec.add(item.topic, item.msg)
     order = np.argsort([f.stamp_ns for f in frames], kind="stable")
-    frames = [frames[i] for i in order]
-    frame_times = [frame_times[i] for i in order]
-    stamps = [f.stamp_ns for f in frames]
+    return [frames[i] for i in order], [frame_times[i] for i in order], rec
 
-    def series(topic: str, fn: Callable[[Any], Sequence[float]], width: int) -> np.ndarray:
-        out = np.full((len(stamps), width), np.nan)
-        for i, s in enumerate(stamps):
-            msg = per_frame[topic].get(s)
-            if msg is not None:
-                out[i] = fn(msg)
-        return out
 
-    wheels = series(t.WHEELS_COMMAND, lambda w: (w.left_rad_s, w.right_rad_s), 2)
-    klt = series(t.TRACKING_KLT, lambda k: k.position_floor_m if k.valid else (np.nan, np.nan), 2)
-    kf = series(t.TRACKING_KF, lambda k: (k.x_m, k.y_m), 2)
-    truth = series(t.GROUND_TRUTH_POSE, lambda p: (p.x_m, p.y_m, p.theta_rad), 3) if per_frame[t.GROUND_TRUTH_POSE] else None
-    klt_msgs = per_frame[t.TRACKING_KLT]
-    klt_status = [klt_msgs[s].status if s in klt_msgs else "" for s in stamps]
-    plans = {kind: np.asarray(first[topic].xy_m) for kind, topic in _PLAN_TOPICS.items() if topic in first}
+def _recorded_run(path: str, head: _LogHead, rec: _Recorded, frames: list[m.CompressedFrame],
+                  frame_times: list[int], stamps: np.ndarray, complete: bool, damage: str) -> RecordedRun:
     return RecordedRun(
-        path=str(path), run=dict(meta[t.METADATA_RUN]), task=task, config=config, calibration=calibration,
+        path=path, run=head.run, task=head.task, config=head.config, calibration=head.calibration,
         frames=frames, frame_log_times_ns=frame_times,
-        obstacles=first[t.OBSTACLES].to_obstacles() if t.OBSTACLES in first else None,
-        obstacles_truth=first[t.OBSTACLES_TRUTH].to_obstacles() if t.OBSTACLES_TRUTH in first else None,
-        plans=plans, wheels_rad_s=wheels, klt_xy_m=klt, kf_xy_m=kf, truth=truth, klt_status=klt_status, events=events,
-        complete=complete, damage=damage,
+        obstacles=rec.obstacles(t.OBSTACLES), obstacles_truth=rec.obstacles(t.OBSTACLES_TRUTH),
+        plans=rec.plans(), wheels_rad_s=rec.wheels.aligned(stamps), klt_xy_m=rec.klt.aligned(stamps),
+        kf_xy_m=rec.kf.aligned(stamps), truth=rec.truth.aligned(stamps) if len(rec.truth) else None,
+        klt_status=rec.status_at(stamps), events=rec.events, complete=complete, damage=damage,
     )
 
 
@@ -218,26 +307,45 @@ def _finite(obj: Any) -> Any:
 
 
 class _Collector:
-    """Per-frame arrays of the replayed run."""
+    """Per-frame values of the replayed run, grown frame by frame (8 bytes per value)."""
 
-    def __init__(self, n: int) -> None:
-        self.wheels = np.full((n, 2), np.nan)
-        self.klt = np.full((n, 2), np.nan)
-        self.kf = np.full((n, 2), np.nan)
-        self.stamps = np.zeros(n, dtype=np.int64)
+    def __init__(self) -> None:
+        self._wheels = array("d")
+        self._klt = array("d")
+        self._kf = array("d")
+        self.frame_index = array("q")
+        """Index of each replayed frame among all the log's frames (the Rerun ``frame`` time)."""
         self.obstacles: tuple[Obstacle, ...] | None = None
         self.plans: dict[str, np.ndarray] = {}
         self.no_path_reason = ""
         self.events: list[str] = []
         self.reached_goal = False
 
-    def add(self, i: int, step: StepResult) -> None:
-        self.stamps[i] = step.stamp_ns
+    def __len__(self) -> int:
+        return len(self.frame_index)
+
+    @staticmethod
+    def _xy(values: array) -> np.ndarray:
+        return np.frombuffer(values, dtype=np.float64).reshape(-1, 2).copy() if len(values) else np.zeros((0, 2))
+
+    @property
+    def wheels(self) -> np.ndarray:
+        return self._xy(self._wheels)
+
+    @property
+    def klt(self) -> np.ndarray:
+        return self._xy(self._klt)
+
+    @property
+    def kf(self) -> np.ndarray:
+        return self._xy(self._kf)
+
+    def add(self, frame_index: int, step: StepResult) -> None:
+        self.frame_index.append(frame_index)
         cmd = step.command
-        self.wheels[i] = (cmd.left_rad_s, cmd.right_rad_s) if cmd is not None else (0.0, 0.0)
-        if step.track.klt_xy_m is not None:
-            self.klt[i] = step.track.klt_xy_m
-        self.kf[i] = step.track.kf_xy_m
+        self._wheels.extend((cmd.left_rad_s, cmd.right_rad_s) if cmd is not None else (0.0, 0.0))
+        self._klt.extend(step.track.klt_xy_m if step.track.klt_xy_m is not None else (np.nan, np.nan))
+        self._kf.extend(step.track.kf_xy_m)
         self.seed(step)
 
     def seed(self, step: StepResult) -> None:
@@ -258,6 +366,115 @@ class _Collector:
         self.reached_goal |= any(e.kind == t.EVENT_GOAL_REACHED for e in step.events)
 
 
+class _OutOfOrder(Exception):
+    """Frames arrived further out of capture-stamp order than the streaming window holds."""
+
+
+REORDER_FRAMES = 64
+"""Frames held back while streaming so that frames logged slightly out of capture-stamp order
+are replayed in stamp order (stable for equal stamps, like sorting the whole log)."""
+
+StepHook = Callable[[int, StepResult], None]
+"""Called with (frame index in the log, the pipeline's output) for every replayed frame."""
+
+
+class _Replayer:
+    """Drives the pipeline over frames in capture-stamp order as they are read; holds only
+    the current frame, the reorder window and compact per-frame numbers."""
+
+    def __init__(self, head: _LogHead, *, overrides: Sequence[str], from_s: float | None, to_s: float | None,
+                 sink: Any, realtime: bool, on_frame: Callable[[int, int], None] | None,
+                 on_step: StepHook | None, replan: bool, expected_frames: int | None,
+                 truth_obstacles: tuple[Obstacle, ...] | None) -> None:
+        self.head = head
+        self.pipeline = Pipeline(head.config.with_overrides(overrides), head.calibration, head.task,
+                                 truth_obstacles=truth_obstacles, keep_filter_history=False)
+        self.from_s, self.to_s = from_s, to_s
+        self.sink = sink
+        self.realtime = realtime
+        self.on_frame = on_frame
+        self.on_step = on_step
+        self.expected = expected_frames if from_s is None and to_s is None else None
+        self.collector = _Collector()
+        self.stamps = array("q")
+        """Capture stamp of every frame of the log (replayed or not), in replay order."""
+        self.log_times = array("q")
+        self._window: list[tuple[int, int, m.CompressedFrame, int]] = []
+        self._serial = 0
+        self._last_stamp: int | None = None
+        self._lo: int | None = None
+        self._hi: int | None = None
+        self._wall0 = 0.0
+        self._first_replayed: int | None = None
+        self.replan = replan
+        self.seeded = 0
+        """Frames before the window run through the pipeline (not compared, not logged)."""
+        self.decode_s = self.step_s = self.rerun_s = self.first_frame_s = self.seed_s = 0.0
+
+    def add(self, frame: m.CompressedFrame, log_time_ns: int) -> None:
+        """A frame as read from the log (log-time order)."""
+        self._serial += 1
+        heapq.heappush(self._window, (frame.stamp_ns, self._serial, frame, log_time_ns))
+        if len(self._window) > REORDER_FRAMES:
+            self._release()
+
+    def finish(self) -> None:
+        while self._window:
+            self._release()
+
+    def _release(self) -> None:
+        stamp, _, frame, log_time_ns = heapq.heappop(self._window)
+        if self._last_stamp is not None and stamp < self._last_stamp:
+            raise _OutOfOrder
+        self._last_stamp = stamp
+        self.replay(frame, log_time_ns)
+
+    def replay(self, frame: m.CompressedFrame, log_time_ns: int) -> None:
+        """One frame, in stamp order."""
+        i = len(self.stamps)
+        self.stamps.append(frame.stamp_ns)
+        self.log_times.append(log_time_ns)
+        if i == 0:
+            first = frame.stamp_ns
+            self._lo = first + int(self.from_s * 1e9) if self.from_s is not None else None
+            self._hi = first + int(self.to_s * 1e9) if self.to_s is not None else None
+        if self._lo is not None and frame.stamp_ns < self._lo:
+            if not self.replan:  # seed the state at T: the frames before the window, not compared
+                a = time.perf_counter()
+                self.collector.seed(self.pipeline.step(gray_from_jpeg(frame.data), frame.stamp_ns))
+                self.seeded += 1
+                self.seed_s += time.perf_counter() - a
+            return
+        if self._hi is not None and frame.stamp_ns > self._hi:
+            return
+        j = len(self.collector)
+        if self._first_replayed is None:
+            self._first_replayed = frame.stamp_ns
+            self._wall0 = time.monotonic()
+        if self.realtime:
+            delay = self._wall0 + (frame.stamp_ns - self._first_replayed) / 1e9 - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+        a = time.perf_counter()
+        gray = gray_from_jpeg(frame.data)
+        b = time.perf_counter()
+        step = self.pipeline.step(gray, frame.stamp_ns)
+        c = time.perf_counter()
+        self.collector.add(i, step)
+        if self.on_step is not None:
+            self.on_step(i, step)
+        if self.sink is not None:
+            _log_step(self.sink, i, log_time_ns, step, frame.data)
+        d = time.perf_counter()
+        self.decode_s += b - a
+        self.step_s += c - b
+        self.rerun_s += d - c
+        if j == 0:
+            self.first_frame_s = c - a
+        if self.on_frame is not None:
+            self.on_frame(j + 1, max(self.expected or 0, j + 1))
+
+
 def replay_log(
     path: str | Path,
     *,
@@ -268,6 +485,7 @@ def replay_log(
     realtime: bool = False,
     on_frame: Callable[[int, int], None] | None = None,
     replan: bool = False,
+    on_step: StepHook | None = None,
 ) -> ReplayReport:
     """Replay one log; ``from_s``/``to_s`` are seconds from the log's first frame.
 
@@ -277,105 +495,134 @@ def replay_log(
     pipeline is deterministic; with ``overrides`` they are the overridden run's state at T).
     ``replan=True`` starts a fresh pipeline at ``from_s`` instead: it senses and plans from the
     pose at T, so plans and wheel commands differ from the recording by design.
+
+    Frames stream: each is read, decoded, replayed and dropped, so memory does not grow with
+    the log's length. Frames are replayed in capture-stamp order; a log whose frames were
+    written out of that order by more than :data:`REORDER_FRAMES` is replayed again from the
+    start with every frame in memory (same results; ``on_frame`` and ``on_step`` then see
+    frame 0 again). ``on_step(i, step)`` gets every replayed frame's pipeline output.
     """
     t0 = time.perf_counter()
-    run = load_log(path)
-    base_config = run.config
-    config = base_config.with_overrides(overrides)
-    first_stamp = run.frames[0].stamp_ns
-    lo = first_stamp + int(from_s * 1e9) if from_s is not None else None
-    hi = first_stamp + int(to_s * 1e9) if to_s is not None else None
-    selected = [i for i, f in enumerate(run.frames) if (lo is None or f.stamp_ns >= lo) and (hi is None or f.stamp_ns <= hi)]
-    if not selected:
-        raise BadInputError(f"no frames of {path} fall in the range --from {from_s} --to {to_s}",
-                            hint=f"the log spans {(run.frames[-1].stamp_ns - first_stamp) / 1e9:.2f} s")
-    t_load = time.perf_counter()
-    pipeline = Pipeline(config, run.calibration, run.task, truth_obstacles=run.obstacles_truth)
-    sink = None
-    if rrd_path is not None:
-        from sanav_replay.rerun_adapter import REPLAYED, RerunSink
+    try:
+        return _replay(path, t0, overrides=overrides, from_s=from_s, to_s=to_s, rrd_path=rrd_path,
+                       realtime=realtime, on_frame=on_frame, on_step=on_step, replan=replan, in_memory=False)
+    except _OutOfOrder:
+        return _replay(path, t0, overrides=overrides, from_s=from_s, to_s=to_s, rrd_path=rrd_path,
+                       realtime=realtime, on_frame=on_frame, on_step=on_step, replan=replan, in_memory=True)
 
-        sink = RerunSink(rrd_path, recording_name=f"{run.scenario}-{run.run.get('trial', '')}")
-        sink.log_map(run.task.map_size_m, run.task.goal_xy_m)
-        if run.obstacles_truth:
-            sink.log_truth_obstacles(run.obstacles_truth)
-        _log_recorded_static(sink, run)
-    collector = _Collector(len(selected))
-    seed_frames = [] if replan or lo is None else list(range(selected[0]))  # the frames before T
-    for i in seed_frames:
-        collector.seed(pipeline.step(gray_from_jpeg(run.frames[i].data), run.frames[i].stamp_ns))
-    t_seeded = time.perf_counter()
-    decode_s = 0.0
-    step_s = 0.0
-    rerun_s = 0.0
-    first_frame_s = 0.0
-    wall0 = time.monotonic()
-    for j, i in enumerate(selected):
-        frame = run.frames[i]
-        if realtime:
-            delay = wall0 + (frame.stamp_ns - run.frames[selected[0]].stamp_ns) / 1e9 - time.monotonic()
-            if delay > 0:
-                time.sleep(delay)
-        a = time.perf_counter()
-        gray = gray_from_jpeg(frame.data)
-        b = time.perf_counter()
-        step = pipeline.step(gray, frame.stamp_ns)
-        c = time.perf_counter()
-        collector.add(j, step)
+
+def _open_sink(rrd_path: str | Path, head: _LogHead) -> Any:
+    from sanav_replay.rerun_adapter import RerunSink
+
+    sink = RerunSink(rrd_path, recording_name=f"{head.run.get('scenario', Path(rrd_path).stem)}-"
+                                              f"{head.run.get('trial', '')}")
+    sink.log_map(head.task.map_size_m, head.task.goal_xy_m)
+    return sink
+
+
+def _first_truth_obstacles(reader: LogReader) -> tuple[Obstacle, ...] | None:
+    """The scenario's true obstacles (simulator logs), needed before the first frame: the
+    detected obstacles take their ids. One look-up (only the chunks holding that topic)."""
+    for item in reader.messages(topics=[t.OBSTACLES_TRUTH]):
+        return item.msg.to_obstacles()  # type: ignore[no-any-return]
+    return None
+
+
+def _replay(path: str | Path, t0: float, *, overrides: Sequence[str], from_s: float | None, to_s: float | None,
+            rrd_path: str | Path | None, realtime: bool, on_frame: Callable[[int, int], None] | None,
+            on_step: StepHook | None, replan: bool, in_memory: bool) -> ReplayReport:
+    rec = _Recorded()
+    with LogReader(path) as reader:
+        head = _read_head(reader, path)
+        sink = _open_sink(rrd_path, head) if rrd_path is not None else None
+        replayer = _Replayer(head, overrides=overrides, from_s=from_s, to_s=to_s, sink=sink, realtime=realtime,
+                             on_frame=on_frame, on_step=on_step, replan=replan,
+                             expected_frames=reader.counts().get(t.CAMERA_IMAGE),
+                             truth_obstacles=_first_truth_obstacles(reader))
+        try:
+            if in_memory:
+                frames, frame_times, rec = _read_all(reader)
+                for frame, log_time in zip(frames, frame_times, strict=True):
+                    replayer.replay(frame, log_time)
+                del frames
+            else:
+                for item in reader.messages(topics=_Recorded.topics()):
+                    if item.topic == t.CAMERA_IMAGE:
+                        replayer.add(item.msg, item.log_time_ns)
+                    else:
+                        rec.add(item.topic, item.msg)
+                replayer.finish()
+        except _OutOfOrder:
+            if sink is not None:
+                sink.close()
+            raise
+        status = reader.status
+    complete = status.intact
+    damage = "" if complete else _damage_text(status)
+    recorded = _recorded_run(str(path), head, rec, [], list(replayer.log_times),
+                             np.frombuffer(replayer.stamps, dtype=np.int64), complete, damage)
+    n_all = len(replayer.stamps)
+    if n_all == 0:
         if sink is not None:
-            _log_step(sink, run, i, step, REPLAYED, frame.data)
-        d = time.perf_counter()
-        decode_s += b - a
-        step_s += c - b
-        rerun_s += d - c
-        if j == 0:
-            first_frame_s = c - a
-        if on_frame is not None:
-            on_frame(j + 1, len(selected))
+            sink.close()
+        raise _no_frames_error(path, damage)
+    collector = replayer.collector
+    first_stamp = replayer.stamps[0]
+    if not len(collector):
+        if sink is not None:
+            sink.close()
+        raise BadInputError(f"no frames of {path} fall in the range --from {from_s} --to {to_s}",
+                            hint=f"the log spans {(max(replayer.stamps) - first_stamp) / 1e9:.2f} s")
+    t_loop = time.perf_counter()
+    idx = np.frombuffer(collector.frame_index, dtype=np.int64)
+    replayed_kf = collector.kf
+    rerun_s = replayer.rerun_s
     if sink is not None:
         a = time.perf_counter()
-        idx_frames = list(selected)
-        _log_series(sink, run, REPLAYED, idx_frames, collector.kf, collector.plans.get("smoothed"))
-        _log_series(sink, run, "recorded", idx_frames, run.kf_xy_m[idx_frames], run.plans.get("smoothed"))
+        _log_recorded(sink, recorded, np.frombuffer(replayer.stamps, dtype=np.int64), idx)
+        _log_series(sink, recorded, sink.REPLAYED, idx, replayed_kf, collector.plans.get("smoothed"))
+        _log_series(sink, recorded, sink.RECORDED, idx, recorded.kf_xy_m[idx], recorded.plans.get("smoothed"))
         sink.close()
         rerun_s += time.perf_counter() - a
     t_end = time.perf_counter()
 
-    idx = np.array(selected)
-    obstacles_cmp = (compare_obstacles(run.obstacles, collector.obstacles)
-                     if run.obstacles is not None and collector.obstacles is not None else None)
-    plans = tuple(compare_paths(kind, run.plans.get(kind), collector.plans.get(kind)) for kind in PLAN_KINDS)
+    replayed_klt = collector.klt
+    obstacles_cmp = (compare_obstacles(recorded.obstacles, collector.obstacles)
+                     if recorded.obstacles is not None and collector.obstacles is not None else None)
+    plans = tuple(compare_paths(kind, recorded.plans.get(kind), collector.plans.get(kind)) for kind in PLAN_KINDS)
     series = (
-        compare_series("wheel_commands", run.wheels_rad_s[idx], collector.wheels, unit="rad/s"),
-        compare_series("klt_track", run.klt_xy_m[idx], collector.klt, unit="m"),
-        compare_series("kf_track", run.kf_xy_m[idx], collector.kf, unit="m"),
+        compare_series("wheel_commands", recorded.wheels_rad_s[idx], collector.wheels, unit="rad/s"),
+        compare_series("klt_track", recorded.klt_xy_m[idx], replayed_klt, unit="m"),
+        compare_series("kf_track", recorded.kf_xy_m[idx], replayed_kf, unit="m"),
     )
     node_errors = None
     nodes = collector.plans.get("shape_aware")
     if nodes is not None and len(nodes):
-        truth = run.truth[idx, :2] if run.truth is not None else None
+        truth = recorded.truth[idx, :2] if recorded.truth is not None else None
         # a window scores the nodes it passes: those reached by its end but not before it
-        before = run.truth[:selected[0], :2] if run.truth is not None else run.kf_xy_m[:selected[0]]
-        first = metrics.nodes_reached(nodes, before, reached_goal=False) if selected[0] > 0 else 0
-        node_errors = _node_errors(nodes, collector.klt, collector.kf, truth, run.task.map_size_m,
+        k0 = int(idx[0])
+        before = recorded.truth[:k0, :2] if recorded.truth is not None else recorded.kf_xy_m[:k0]
+        first = metrics.nodes_reached(nodes, before, reached_goal=False) if k0 > 0 else 0
+        node_errors = _node_errors(nodes, replayed_klt, replayed_kf, truth, head.task.map_size_m,
                                    reached_goal=collector.reached_goal, first_node=first)
-    n = len(selected)
+    n = len(collector)
+    decode_s, step_s = replayer.decode_s, replayer.step_s
     timing = {
-        "load_s": t_load - t0,
-        "seed_s": t_seeded - t_load,
+        "load_s": max(0.0, (t_loop - t0) - decode_s - step_s - replayer.seed_s - replayer.rerun_s),
+        "seed_s": replayer.seed_s,
         "decode_s": decode_s,
         "pipeline_s": step_s,
         "rerun_s": rerun_s,
-        "first_frame_s": first_frame_s,
+        "first_frame_s": replayer.first_frame_s,
         "total_s": t_end - t0,
         "frames_per_s": n / (decode_s + step_s) if decode_s + step_s > 0 else float("nan"),
     }
     return ReplayReport(
-        log=str(path), scenario=run.scenario, trial=run.run.get("trial", ""), frames=n, state=pipeline.state,
-        no_path_reason=collector.no_path_reason, events=tuple(collector.events), overrides=tuple(overrides),
-        obstacles=obstacles_cmp, plans=plans, series=series, node_errors=node_errors,
+        log=str(path), scenario=recorded.scenario, trial=head.run.get("trial", ""), frames=n,
+        state=replayer.pipeline.state, no_path_reason=collector.no_path_reason, events=tuple(collector.events),
+        overrides=tuple(overrides), obstacles=obstacles_cmp, plans=plans, series=series, node_errors=node_errors,
         replayed_plans={k: v.round(9).tolist() for k, v in collector.plans.items() if k != "smoothed"},
-        complete_log=run.complete, damage=run.damage, timing=timing, seeded_frames=len(seed_frames),
+        complete_log=complete, damage=damage, timing=timing, seeded_frames=replayer.seeded,
     )
 
 
@@ -395,25 +642,38 @@ def _node_errors(nodes: np.ndarray, klt: np.ndarray, kf: np.ndarray, truth: np.n
                       nodes_total=len(nodes), first_node=first_node)
 
 
-def _log_recorded_static(sink: Any, run: RecordedRun) -> None:
-    from sanav_replay.rerun_adapter import RECORDED
-
-    sink.set_frame(0, run.frame_log_times_ns[0])
+def _log_recorded(sink: Any, run: RecordedRun, stamps_ns: np.ndarray, replayed: np.ndarray) -> None:
+    """The recording's side, after the frames: truth obstacles, recorded obstacles and plans, the
+    recorded per-frame streams of every frame and the recorded events of the replayed frames."""
+    side = sink.RECORDED
+    if run.obstacles_truth:
+        sink.log_truth_obstacles(run.obstacles_truth)
+    times = run.frame_log_times_ns
+    sink.set_frame(0, times[0])
     if run.obstacles is not None:
-        sink.log_obstacles(RECORDED, run.obstacles)
+        sink.log_obstacles(side, run.obstacles)
     for kind, xy in run.plans.items():
-        sink.log_path(RECORDED, kind, xy)
-    for i in range(len(run.frames)):
-        sink.set_frame(i, run.frame_log_times_ns[i])
-        if np.all(np.isfinite(run.wheels_rad_s[i])):
-            sink.log_wheels(RECORDED, *run.wheels_rad_s[i])
-        if np.all(np.isfinite(run.kf_xy_m[i])):
-            sink.log_kf_point(RECORDED, run.kf_xy_m[i])
-        if run.truth is not None and np.all(np.isfinite(run.truth[i])):
+        sink.log_path(side, kind, xy)
+    wheels_ok = np.all(np.isfinite(run.wheels_rad_s), axis=1)
+    kf_ok = np.all(np.isfinite(run.kf_xy_m), axis=1)
+    truth_ok = np.all(np.isfinite(run.truth), axis=1) if run.truth is not None else np.zeros(len(times), bool)
+    for i in np.flatnonzero(wheels_ok | kf_ok | truth_ok):
+        sink.set_frame(i, times[i])
+        if wheels_ok[i]:
+            sink.log_wheels(side, *run.wheels_rad_s[i])
+        if kf_ok[i]:
+            sink.log_kf_point(side, run.kf_xy_m[i])
+        if truth_ok[i]:
+            assert run.truth is not None
             sink.log_truth(Pose2D(*run.truth[i]))
+    replayed_stamps = stamps_ns[replayed]
+    for event in run.events:
+        for i in replayed[replayed_stamps == event.stamp_ns]:
+            sink.set_frame(int(i), times[i])
+            sink.log_event(side, event.kind, event.text, "INFO")
 
 
-def _log_series(sink: Any, run: RecordedRun, side: str, frames: list[int], kf_xy_m: np.ndarray,
+def _log_series(sink: Any, run: RecordedRun, side: str, frames: np.ndarray, kf_xy_m: np.ndarray,
                 smoothed_xy_m: np.ndarray | None) -> None:
     """Velocity vs frames (m/frame, KF track) and cross-track error of the KF track against
     the smoothed plan, as % of sqrt(U V) (the scale of eq. 5.14)."""
@@ -425,13 +685,14 @@ def _log_series(sink: Any, run: RecordedRun, side: str, frames: list[int], kf_xy
         ok = np.all(np.isfinite(kf_xy_m), axis=1)
         err[ok] = 100.0 * distance_to_polyline_m(kf_xy_m[ok], smoothed_xy_m) / metrics.map_scale_m(run.task.map_size_m)
     for j, i in enumerate(frames):
-        sink.set_frame(i, run.frame_log_times_ns[i])
+        sink.set_frame(int(i), run.frame_log_times_ns[i])
         sink.log_scalar(side, "velocity_m_per_frame", step[j])
         sink.log_scalar(side, "error_pct/kf", err[j])
 
 
-def _log_step(sink: Any, run: RecordedRun, i: int, step: StepResult, side: str, jpeg: bytes) -> None:
-    sink.set_frame(i, run.frame_log_times_ns[i])
+def _log_step(sink: Any, i: int, log_time_ns: int, step: StepResult, jpeg: bytes) -> None:
+    side = sink.REPLAYED
+    sink.set_frame(i, log_time_ns)
     sink.log_image(jpeg)
     if step.obstacles is not None:
         det = step.obstacles
@@ -453,6 +714,3 @@ def _log_step(sink: Any, run: RecordedRun, i: int, step: StepResult, side: str, 
     sink.log_wheels(side, cmd.left_rad_s if cmd else 0.0, cmd.right_rad_s if cmd else 0.0)
     for e in step.events:
         sink.log_event(side, e.kind, e.text, e.level)
-    for recorded in run.events:
-        if recorded.stamp_ns == step.stamp_ns:
-            sink.log_event("recorded", recorded.kind, recorded.text, "INFO")

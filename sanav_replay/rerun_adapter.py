@@ -95,14 +95,26 @@ def blueprint() -> rrb.Blueprint:
 class RerunSink:
     """Writes one recording to an ``.rrd`` file, headless (no viewer needed)."""
 
+    RECORDED = RECORDED
+    REPLAYED = REPLAYED
+
     def __init__(self, path: str | Path, *, application_id: str = "sanav-replay", recording_name: str = "") -> None:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.rec = rr.RecordingStream(application_id, recording_id=recording_name or None)
         self.rec.save(str(self.path), default_blueprint=blueprint())
+        self._frames_since_flush = 0
 
     # -- time ------------------------------------------------------------------------------
+    FLUSH_EVERY_FRAMES = 256
+    """Frames between blocking flushes to the file: the SDK otherwise queues data faster than
+    its writer thread drains it (images), and memory grows with the replay's length."""
+
     def set_frame(self, frame_index: int, log_time_ns: int) -> None:
+        self._frames_since_flush += 1
+        if self._frames_since_flush >= self.FLUSH_EVERY_FRAMES:
+            self._frames_since_flush = 0
+            self.rec.flush()
         self.rec.set_time("frame", sequence=int(frame_index))
         self.rec.set_time("log_time", timestamp=np.datetime64(int(log_time_ns), "ns"))
 

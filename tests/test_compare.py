@@ -6,6 +6,9 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
 
 from sanav_replay.compare import compare_obstacles, compare_paths, compare_series, rectangle_iou
 from sanav_replay.world import Obstacle
@@ -47,3 +50,16 @@ def test_series_skip_nan_and_use_common_prefix() -> None:
     assert cmp.frames_compared == 2
     assert cmp.max_abs_diff == pytest.approx(0.3)
     assert cmp.rms_diff == pytest.approx(math.sqrt(0.09 / 2))
+
+
+
+
+@settings(max_examples=200, deadline=None)
+@given(arrays(np.float64, st.tuples(st.integers(1, 30), st.just(2)), elements=st.floats(-50, 50)),
+       arrays(np.float64, st.tuples(st.integers(1, 30), st.just(2)), elements=st.floats(-50, 50)))
+def test_directed_hausdorff_is_scipys_bit_for_bit(a: np.ndarray, b: np.ndarray) -> None:
+    from scipy.spatial.distance import directed_hausdorff
+
+    from sanav_replay.compare import _directed_hausdorff_m
+
+    assert _directed_hausdorff_m(a, b) == directed_hausdorff(a, b)[0]

@@ -6,19 +6,12 @@ import argparse
 import json
 import math
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import cv2
-import numpy as np
-
-from sanav_replay.calibration import (
-    Calibration,
-    board_floor_points,
-    calibrate_intrinsics,
-    find_board_corners,
-    floor_homography,
-)
 from sanav_replay.errors import BadInputError, CalibrationError, UsageError
-from sanav_replay.log.output import refuse_existing
+
+if TYPE_CHECKING:  # cv2, numpy and the calibration are imported when the command runs (fast --help)
+    import numpy as np
 
 HELP = "calibrate the overhead camera from checkerboard images and floor reference points"
 
@@ -63,6 +56,8 @@ def _parse_board(text: str) -> tuple[int, int]:
 
 
 def _read_image(path: Path) -> np.ndarray | None:
+    import cv2
+
     if not path.is_file():
         return None
     return cv2.imread(str(path), cv2.IMREAD_COLOR)
@@ -70,6 +65,8 @@ def _read_image(path: Path) -> np.ndarray | None:
 
 def load_floor_points(path: Path) -> tuple[np.ndarray, np.ndarray]:
     """(pixels (N, 2), floor metres (N, 2)) from a floor-points JSON file."""
+    import numpy as np
+
     try:
         data = json.loads(path.read_text())
         rows = data["points"] if isinstance(data, dict) else data
@@ -95,6 +92,17 @@ def load_floor_points(path: Path) -> tuple[np.ndarray, np.ndarray]:
 
 
 def run(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from sanav_replay.calibration import (
+        Calibration,
+        board_floor_points,
+        calibrate_intrinsics,
+        find_board_corners,
+        floor_homography,
+    )
+    from sanav_replay.log.output import refuse_existing
+
     refuse_existing(args.out, force=args.force)  # before the work, not after it
     board = _parse_board(args.board)
     if args.square <= 0:

@@ -6,8 +6,6 @@ import argparse
 import json
 
 from sanav_replay.errors import CorruptLogError, TruncatedLogError
-from sanav_replay.log.inspect import format_summary, status_line, summarize_log
-from sanav_replay.log.reader import RECOVER_HINT
 
 HELP = "summarise an MCAP log: topics, counts, rates, frame intervals, metadata, completeness"
 
@@ -19,6 +17,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Print the summary; a truncated or damaged log also exits 3 with one line on stderr."""
+    from sanav_replay.log.inspect import format_summary, status_line, summarize_log
+    from sanav_replay.log.reader import RECOVER_HINT
+
     summary = summarize_log(args.log)
     if args.json:
         print(json.dumps(summary.to_dict(), indent=2, sort_keys=False))

@@ -7,16 +7,17 @@ import json
 import math
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
-
-import numpy as np
+from typing import TYPE_CHECKING, Any
 
 from sanav_replay.config import PipelineConfig
 from sanav_replay.errors import BadInputError
-from sanav_replay.planning.grid import format_heading_change, node_heading_changes_deg
-from sanav_replay.planning.shape_aware import PlanResult, plan_paths
-from sanav_replay.planning.smoothing import SmoothedPath, smooth_path
-from sanav_replay.world import Obstacle, ids_from_truth, load_scenario
+
+if TYPE_CHECKING:  # numpy and the planner (numba) are imported when the command runs (fast --help)
+    import numpy as np
+
+    from sanav_replay.planning.shape_aware import PlanResult
+    from sanav_replay.planning.smoothing import SmoothedPath
+    from sanav_replay.world import Obstacle
 
 HELP = "plan a scenario: plain A*, shape-aware re-plan, smoothing (exit 1 when there is no path)"
 
@@ -48,6 +49,10 @@ def _detected_obstacles(image_path: Path, calib_path: Path | None, config: Pipel
 
 
 def _path_summary(nodes: np.ndarray | None, start_heading_rad: float) -> dict[str, Any] | None:
+    import numpy as np
+
+    from sanav_replay.planning.grid import format_heading_change, node_heading_changes_deg
+
     if nodes is None:
         return None
     changes = node_heading_changes_deg(nodes, start_heading_rad)
@@ -60,6 +65,8 @@ def _path_summary(nodes: np.ndarray | None, start_heading_rad: float) -> dict[st
 
 def result_dict(plan: PlanResult, smoothed: SmoothedPath, scenario: str, cell: float) -> dict[str, Any]:
     """The plan as JSON-ready data."""
+    import numpy as np
+
     return {
         "scenario": scenario,
         "cell_size_m": cell,
@@ -105,6 +112,10 @@ def _print_text(data: dict[str, Any]) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from sanav_replay.planning.shape_aware import plan_paths
+    from sanav_replay.planning.smoothing import smooth_path
+    from sanav_replay.world import ids_from_truth, load_scenario
+
     scenario = load_scenario(args.scenario)
     config = PipelineConfig().with_overrides(args.set)
     if args.cell is not None:

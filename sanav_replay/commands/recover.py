@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import argparse
 
-from sanav_replay.log.recover import format_report, recover
-
 HELP = "rewrite every readable message of a killed or damaged MCAP log into a complete one"
 
 
@@ -16,5 +14,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from sanav_replay.log.recover import format_report, recover
+
     print(format_report(recover(args.broken, args.fixed, overwrite=args.force)))
     return 0

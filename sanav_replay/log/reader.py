@@ -323,6 +323,7 @@ class LogReader:
             raise TruncatedLogError(f"{self.path} is empty (0 bytes): nothing was recorded",
                                     hint="record again; the recorder died before writing anything")
         self._mm: Any = None
+        self._viewed: tuple[int, int] | None = None
         self._mm = (self._ranged.mm if self._ranged else
                     mmap.mmap(self._file.fileno(), 0, access=mmap.ACCESS_READ))
         self._need(0, 8)
@@ -704,6 +705,7 @@ class LogReader:
         try:
             if chunk.compression == "":
                 self._need(chunk.data_start, chunk.data_start + chunk.data_len)
+                self._release_view(chunk.data_start, chunk.data_start + chunk.data_len)
                 records = memoryview(self._mm)[chunk.data_start:chunk.data_start + chunk.data_len]
             elif chunk.compression == "lz4":
                 raw = self._read_bytes(chunk.data_start, chunk.data_len)
@@ -728,6 +730,20 @@ class LogReader:
             raise _Damaged(chunk.bad)
         return records
 
+    def _release_view(self, start: int, end: int) -> None:
+        """Drop the mapped pages of the previous uncompressed chunk from this process (a local
+        file only): reading a long log through the map would otherwise keep every page it
+        touched resident, so memory would grow with the log. The data stays valid (a later
+        access faults it in again from the page cache)."""
+        prev, self._viewed = self._viewed, (start, end)
+        if prev is None or self._ranged is not None or not hasattr(self._mm, "madvise"):
+            return
+        lo = prev[0] - prev[0] % mmap.PAGESIZE
+        hi = min(prev[1], start - start % mmap.PAGESIZE) if prev[0] < start else prev[1]
+        if hi > lo:
+            with contextlib.suppress(OSError, ValueError):
+                self._mm.madvise(mmap.MADV_DONTNEED, lo, hi - lo)
+
     def _read_bytes(self, start: int, n: int) -> bytes:
         """A copy of file bytes ``[start, start + n)`` (fewer at the end of the file): one
         ``pread`` for a local file, else a slice of the (ranged) mapping."""
@@ -750,11 +766,16 @@ class LogReader:
         """Why the chunk record at ``chunk.offset`` is not the one its index describes (None: it
         is, and its CRC is taken from it)."""
         self._need(chunk.offset, min(chunk.end, chunk.offset + 512))
+        # a local file's header is read with one small pread, not through the map: touching the
+        # map faults in (and keeps resident) a window of pages around every chunk's header
+        base = chunk.offset if self._ranged is None and _PREAD is not None else 0
+        buf = self._read_bytes(chunk.offset, min(chunk.end - chunk.offset, 512)) if base else self._mm
         try:
-            op, length = _REC.unpack_from(self._mm, chunk.offset)
+            op, length = _REC.unpack_from(buf, chunk.offset - base)
             if op != OP_CHUNK or chunk.offset + 9 + length != chunk.end:
                 return "not the chunk record its index points at"
-            got = _parse_chunk(self._mm, chunk.offset, chunk.offset + 9, chunk.end)
+            got = _parse_chunk(buf, chunk.offset, chunk.offset + 9 - base, chunk.end - base)
+            got.data_start += base
         except (struct.error, UnicodeDecodeError, _Damaged) as err:
             return f"header unreadable: {err}"
         # the layout must match; the log times are the index's (the summary is CRC-checked, the

@@ -28,8 +28,11 @@ the differential-drive odometry of the wheel commands applied during the interva
 Only positions are measured; the heading becomes observable from the motion (through the
 x/y-theta cross-covariance F builds up).
 
-filterpy 2.0.0 no longer reshapes a 1-D measurement in ``update`` (x silently becomes
-(4, 2)), so measurements are always passed as (2, 1) column vectors here.
+The filter equations are filterpy's (1.4.5), reproduced below (``KalmanFilter``,
+``ExtendedKalmanFilter``) with the same numpy operations in the same order, bit for bit
+(tests/tracking/test_kalman.py checks it against filterpy, now a test dependency only):
+importing filterpy costs ~0.4 s because it imports scipy.stats. Measurements are always
+(2, 1) column vectors (filterpy 2.0.0 would silently turn the state into (4, 2) otherwise).
 
 ``rts_smooth`` is the Rauch-Tung-Striebel backward pass over a recorded sequence of filter
 steps (for the EKF it is the extended smoother, with the recorded Jacobians).
@@ -38,11 +41,11 @@ steps (for the EKF it is the extended smoother, with the recorded Jacobians).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-from filterpy.common import Q_continuous_white_noise
-from filterpy.kalman import ExtendedKalmanFilter, KalmanFilter
+from numpy import dot
 
 from sanav_replay.config import RobotParams, TrackerParams
 from sanav_replay.kinematics import odometry_step
@@ -67,6 +70,85 @@ class FilterStep:
     P_prior: np.ndarray
     F: np.ndarray
     """(n, n) transition (Jacobian) from the previous step to this one."""
+
+
+class KalmanFilter:
+    """The linear Kalman filter equations of filterpy's ``KalmanFilter`` (1.4.5), the same numpy
+    operations in the same order, so results are bit for bit filterpy's (tested against it):
+    importing filterpy costs ~0.4 s (it imports scipy.stats), a third of a short replay.
+
+        predict:  x = F x,  P = F P F' + Q
+        update:   y = z - H x,  S = H P H' + R,  K = P H' S^-1,  x = x + K y,
+                  P = (I - K H) P (I - K H)' + K R K'   (Joseph form)
+    """
+
+    def __init__(self, dim_x: int, dim_z: int) -> None:
+        self.x = np.zeros((dim_x, 1))
+        self.P = np.eye(dim_x)
+        self.F = np.eye(dim_x)
+        self.Q = np.eye(dim_x)
+        self.H = np.zeros((dim_z, dim_x))
+        self.R = np.eye(dim_z)
+        self._I = np.eye(dim_x)
+
+    def predict(self) -> None:
+        self.x = dot(self.F, self.x)
+        self.P = 1.0 * dot(dot(self.F, self.P), self.F.T) + self.Q
+
+    def update(self, z: np.ndarray, R: np.ndarray | None = None, H: np.ndarray | None = None) -> None:
+        """``z`` a (dim_z, 1) column."""
+        R = self.R if R is None else R
+        H = self.H if H is None else H
+        y = z - dot(H, self.x)
+        PHT = dot(self.P, H.T)
+        S = dot(H, PHT) + R
+        K = dot(PHT, np.linalg.inv(S))
+        self.x = self.x + dot(K, y)
+        I_KH = self._I - dot(K, H)
+        self.P = dot(dot(I_KH, self.P), I_KH.T) + dot(dot(K, R), K.T)
+
+
+def white_noise_acceleration_q(dt_s: float, spectral_density: float) -> np.ndarray:
+    """Q of a constant-velocity model in 2-D, state (x, y, vx, vy): per axis
+    [[dt^3/3, dt^2/2], [dt^2/2, dt]] * q, as filterpy's ``Q_continuous_white_noise(dim=2,
+    block_size=2, order_by_dim=False)`` computes it (bit for bit)."""
+    q11, q12, q22 = (dt_s**3) / 3.0 * spectral_density, (dt_s**2) / 2.0 * spectral_density, dt_s * spectral_density
+    return np.array([[q11, 0.0, q12, 0.0], [0.0, q11, 0.0, q12], [q12, 0.0, q22, 0.0], [0.0, q12, 0.0, q22]])
+
+
+class ExtendedKalmanFilter:
+    """filterpy's ``ExtendedKalmanFilter`` update (1.4.5), bit for bit: the state prediction is
+    :meth:`predict_x` (override it), the covariance ``P = F P F' + Q``; the update inverts S
+    with ``scipy.linalg.inv`` as filterpy does."""
+
+    def __init__(self, dim_x: int, dim_z: int) -> None:
+        self.x = np.zeros((dim_x, 1))
+        self.P = np.eye(dim_x)
+        self.F = np.eye(dim_x)
+        self.Q = np.eye(dim_x)
+        self.R = np.eye(dim_z)
+        self._I = np.eye(dim_x)
+
+    def predict_x(self, u: np.ndarray | None = None) -> None:
+        raise NotImplementedError
+
+    def predict(self, u: np.ndarray | None = None) -> None:
+        self.predict_x(u)
+        self.P = dot(self.F, self.P).dot(self.F.T) + self.Q
+
+    def update(self, z: np.ndarray, HJacobian: Callable[[np.ndarray], np.ndarray],  # noqa: N803 - filterpy's names
+               Hx: Callable[[np.ndarray], np.ndarray], R: np.ndarray | None = None) -> None:  # noqa: N803
+        from scipy.linalg import inv  # ~0.07 s to import; needed from the first update on
+
+        R = self.R if R is None else R
+        H = HJacobian(self.x)
+        PHT = dot(self.P, H.T)
+        S = dot(H, PHT) + R
+        K = PHT.dot(inv(S))
+        y = np.subtract(z, Hx(self.x))
+        self.x = self.x + dot(K, y)
+        I_KH = self._I - dot(K, H)
+        self.P = dot(I_KH, self.P).dot(I_KH.T) + dot(K, R).dot(K.T)
 
 
 def _column(z_xy: np.ndarray) -> np.ndarray:
@@ -97,8 +179,7 @@ class CvKalman:
             F[0, 2] = F[1, 3] = dt_s
             self.kf.F = F
             # order_by_dim=False: state ordering (x, y, vx, vy)
-            self.kf.Q = Q_continuous_white_noise(dim=2, dt=dt_s, spectral_density=self.params.kalman_process_noise,
-                                                 block_size=2, order_by_dim=False)
+            self.kf.Q = white_noise_acceleration_q(dt_s, self.params.kalman_process_noise)
             self.kf.predict()
         self._F = F
         self._x_prior = self.kf.x[:, 0].copy()
@@ -141,8 +222,8 @@ class CvKalman:
         return FilterStep(self.kf.x[:, 0].copy(), self.kf.P.copy(), self._x_prior, self._P_prior, self._F)
 
 
-class _OdometryEkf(ExtendedKalmanFilter):  # type: ignore[misc]
-    """filterpy EKF whose state prediction is the odometry step (``u`` = wheel travels)."""
+class _OdometryEkf(ExtendedKalmanFilter):
+    """EKF whose state prediction is the odometry step (``u`` = wheel travels)."""
 
     axle_length_m: float = 0.175
     x: np.ndarray

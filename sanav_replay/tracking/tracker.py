@@ -69,7 +69,8 @@ class RobotTracker:
     """Stateful tracker; build one per run and call :meth:`step` for every frame in order."""
 
     def __init__(self, params: TrackerParams, calibration: Calibration, robot: RobotParams,
-                 detector: RobotDetector, initial_pose: Pose2D | None = None) -> None:
+                 detector: RobotDetector, initial_pose: Pose2D | None = None, *,
+                 keep_history: bool = True) -> None:
         self.params = params
         self.calibration = calibration
         self.robot = robot
@@ -87,6 +88,8 @@ class RobotTracker:
         self._last_detection_ns: int | None = None
         self._last_measured_ns: int | None = None
         self._prev_stamp_ns: int | None = None
+        self.keep_history = keep_history
+        """Append every frame's filter states to ``history_cv`` / ``history_ekf`` (for RTS smoothing)."""
         self.history_cv: list[FilterStep] = []
         self.history_ekf: list[FilterStep] = []
 
@@ -201,8 +204,9 @@ class RobotTracker:
             nan3 = np.full((3, 3), math.inf)
             return TrackStep(status, None, 0.0, points, meas_px, z_m, _NAN2.copy(), np.full((2, 2), math.inf),
                              _NAN2.copy(), Pose2D(math.nan, math.nan, math.nan), nan3)
-        self.history_cv.append(self._cv.record())
-        self.history_ekf.append(self._ekf.record())
+        if self.keep_history:
+            self.history_cv.append(self._cv.record())
+            self.history_ekf.append(self._ekf.record())
         if self.params.kalman_model == "unicycle":
             xy, cov, vel = self._ekf.xy_m, self._ekf.cov[:2, :2].copy(), self._ekf.velocity_m_s
         else:

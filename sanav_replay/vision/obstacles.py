@@ -25,10 +25,10 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import cv2
 import numpy as np
-from scipy.spatial import cKDTree
 
 from sanav_replay.calibration import Calibration
 from sanav_replay.config import DetectionParams
@@ -129,12 +129,14 @@ def cluster_components(mask: np.ndarray, distance_px: float) -> tuple[np.ndarray
     close = np.hypot(gap_x, gap_y) < distance_px
     ii, jj = np.nonzero(np.triu(close, k=1))
     uf = _UnionFind(n)
-    trees: dict[int, cKDTree] = {}
+    trees: dict[int, Any] = {}  # cKDTree, imported only when two components are close (~0.2 s import)
     for i, j in zip((ii + 1).tolist(), (jj + 1).tolist(), strict=True):
         if uf.find(i) == uf.find(j):
             continue
         small, large = (i, j) if len(border[i]) <= len(border[j]) else (j, i)
         if large not in trees:
+            from scipy.spatial import cKDTree
+
             trees[large] = cKDTree(border[large])
         dist, _ = trees[large].query(border[small], k=1, distance_upper_bound=distance_px)
         if np.any(dist < distance_px):

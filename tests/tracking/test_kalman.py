@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 from filterpy.kalman import KalmanFilter
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from sanav_replay.config import RobotParams, TrackerParams
 from sanav_replay.kinematics import wheels_from_body
@@ -96,3 +98,74 @@ def test_rts_equals_filterpy_smoother() -> None:
     ref, ref_P, _, _ = KalmanFilter(dim_x=4, dim_z=2).rts_smoother(np.array(xs), np.array(Ps), np.array(Fs), np.array(Qs))
     assert np.allclose(ours, ref.reshape(60, 4), atol=1e-9)
     assert np.allclose(ours_P, ref_P, atol=1e-12)
+
+
+# --- the in-house filters are filterpy's numerics, bit for bit ------------------------------
+
+_finite = st.floats(min_value=-5.0, max_value=5.0, allow_nan=False)
+_step = st.tuples(st.floats(min_value=1e-3, max_value=0.2), _finite, _finite, st.integers(0, 3),
+                  st.floats(min_value=1e-3, max_value=0.5))
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(_step, min_size=1, max_size=25))
+def test_cv_filter_is_filterpys_kalman_filter_bit_for_bit(steps: list[tuple[float, float, float, int, float]]) -> None:
+    from filterpy.common import Q_continuous_white_noise
+
+    params = TrackerParams()
+    ours = CvKalman(params, np.array([0.3, -0.2]))
+    ref = KalmanFilter(dim_x=4, dim_z=2)
+    ref.x, ref.P, ref.H, ref.R = ours.kf.x.copy(), ours.kf.P.copy(), ours.kf.H.copy(), ours.kf.R.copy()
+    for dt, zx, zy, kind, sigma in steps:
+        ours.predict(dt)
+        F = np.eye(4)
+        F[0, 2] = F[1, 3] = dt
+        ref.F = F
+        ref.Q = Q_continuous_white_noise(dim=2, dt=dt, spectral_density=params.kalman_process_noise,
+                                         block_size=2, order_by_dim=False)
+        ref.predict()
+        z = np.array([[zx], [zy]])
+        if kind == 1:
+            ours.update(z[:, 0])
+            ref.update(z)
+        elif kind == 2:
+            ours.update(z[:, 0], sigma)
+            ref.update(z, R=np.eye(2) * sigma**2)
+        elif kind == 3:
+            ours.update_velocity(z[:, 0], sigma)
+            ref.update(z, R=np.eye(2) * sigma**2, H=np.array([[0.0, 0, 1.0, 0], [0, 0, 0, 1.0]]))
+        assert np.array_equal(ours.kf.Q, ref.Q)
+        assert np.array_equal(ours.kf.x, ref.x) and np.array_equal(ours.kf.P, ref.P)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(_step, min_size=1, max_size=25))
+def test_unicycle_ekf_is_filterpys_ekf_bit_for_bit(steps: list[tuple[float, float, float, int, float]]) -> None:
+    from filterpy.kalman import ExtendedKalmanFilter
+
+    from sanav_replay.kinematics import odometry_step
+
+    params, robot = TrackerParams(), RobotParams()
+
+    class Reference(ExtendedKalmanFilter):  # type: ignore[misc]
+        def predict_x(self, u: np.ndarray) -> None:
+            pose = odometry_step(Pose2D(float(self.x[0, 0]), float(self.x[1, 0]), float(self.x[2, 0])),
+                                 float(u[0]), float(u[1]), robot.axle_length_m)
+            self.x = np.array([[pose.x_m], [pose.y_m], [pose.theta_rad]])
+
+    ours = UnicycleEkf(params, robot, Pose2D(0.5, 0.4, 0.2), 0.3)
+    ref = Reference(dim_x=3, dim_z=2)
+    ref.x, ref.P, ref.R = ours.ekf.x.copy(), ours.ekf.P.copy(), ours.ekf.R.copy()
+    for dt, wl, wr, kind, sigma in steps:
+        ours.predict(dt, (wl, wr))
+        ref.F, ref.Q = ours.ekf.F.copy(), ours.ekf.Q.copy()  # the model's Jacobian and noise (ours)
+        r = robot.wheel_radius_m
+        ref.predict(u=np.array([r * wl * dt, r * wr * dt]))
+        assert np.array_equal(ours.ekf.x, ref.x) and np.array_equal(ours.ekf.P, ref.P)
+        if kind:
+            z = np.array([[0.5 + 0.1 * wl], [0.4 + 0.1 * wr]])
+            R = None if kind == 1 else np.eye(2) * sigma**2
+            ours.update(z[:, 0], None if kind == 1 else sigma)
+            ref.update(z, UnicycleEkf._H, UnicycleEkf._hx, R=R)
+            ref.x[2, 0] = (float(ref.x[2, 0]) + math.pi) % (2.0 * math.pi) - math.pi
+            assert np.array_equal(ours.ekf.x, ref.x) and np.array_equal(ours.ekf.P, ref.P)
