@@ -72,7 +72,7 @@ class _Digest:
 def reference_digest(path: Path) -> _Digest:
     """The reference replay: all frames in memory, full-frame cv2 decode, a default Pipeline."""
     run = load_log(path)
-    pipeline = Pipeline(run.config, run.calibration, run.task)
+    pipeline = Pipeline(run.config, run.calibration, run.task, truth_obstacles=run.obstacles_truth)
     digest = _Digest()
     for i, frame in enumerate(run.frames):
         gray = cv2.imdecode(np.frombuffer(frame.data, np.uint8), cv2.IMREAD_GRAYSCALE)
