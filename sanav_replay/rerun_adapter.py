@@ -126,6 +126,7 @@ class RerunSink:
         if self.path is None and recording_name:
             self.rec.send_recording_name(recording_name)
         self._last_kf: dict[str, np.ndarray] = {}
+        self._frames_since_flush = 0
 
     def flush(self, timeout_s: float) -> bool:
         """Wait up to ``timeout_s`` for everything logged so far to reach the file or viewer;
@@ -137,7 +138,17 @@ class RerunSink:
         return True
 
     # -- time ------------------------------------------------------------------------------
+    FLUSH_EVERY_FRAMES = 256
+    """Frames between blocking flushes to the ``.rrd`` file: the SDK otherwise queues data faster
+    than its writer thread drains it (images), and memory grows with the replay's length. Not
+    for a stream to a viewer: a stalled viewer must not stall the run."""
+
     def set_frame(self, frame_index: int, log_time_ns: int) -> None:
+        self._frames_since_flush += 1
+        if self._frames_since_flush >= self.FLUSH_EVERY_FRAMES:
+            self._frames_since_flush = 0
+            if self.path is not None:  # a file only: on a stream it would wait for a stalled viewer
+                self.rec.flush()
         self.rec.set_time("frame", sequence=int(frame_index))
         self.rec.set_time("log_time", timestamp=np.datetime64(int(log_time_ns), "ns"))
 

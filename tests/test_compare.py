@@ -6,6 +6,9 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
 
 from sanav_replay.compare import compare_obstacles, compare_paths, compare_series, rectangle_iou
 from sanav_replay.world import Obstacle
@@ -55,3 +58,14 @@ def test_rectangle_iou_of_nearly_coincident_rectangles() -> None:
     b = Obstacle(2, (1.7999697265625, 0.6776760864257813), (0.40310191431083076, 0.7946416787151276), 5.15e-05)
     assert 0.98 < rectangle_iou(a, b) == pytest.approx(rectangle_iou(b, a))
     assert rectangle_iou(Obstacle(1, (1, 1), (1, 1), 0), Obstacle(1, (1.5, 1), (1, 1), 0)) == pytest.approx(1 / 3)
+
+
+@settings(max_examples=200, deadline=None)
+@given(arrays(np.float64, st.tuples(st.integers(1, 30), st.just(2)), elements=st.floats(-50, 50)),
+       arrays(np.float64, st.tuples(st.integers(1, 30), st.just(2)), elements=st.floats(-50, 50)))
+def test_directed_hausdorff_is_scipys_bit_for_bit(a: np.ndarray, b: np.ndarray) -> None:
+    from scipy.spatial.distance import directed_hausdorff
+
+    from sanav_replay.compare import _directed_hausdorff_m
+
+    assert _directed_hausdorff_m(a, b) == directed_hausdorff(a, b)[0]

@@ -5,8 +5,6 @@ from __future__ import annotations
 import argparse
 
 from sanav_replay.errors import CorruptLogError, SanavError, TruncatedLogError
-from sanav_replay.log.inspect import format_summary, status_line, summarize_log
-from sanav_replay.log.reader import RECOVER_HINT
 
 HELP = "summarise an MCAP log: topics, counts, rates, frame intervals, metadata, completeness"
 
@@ -25,6 +23,8 @@ def run(args: argparse.Namespace) -> int:
     """Print the summary; a truncated or damaged log also exits 3 with one line on stderr
     (with ``--json``: the summary object carries the error, hint and exit code)."""
     from sanav_replay.json_output import error_object, print_json
+    from sanav_replay.log.inspect import format_summary, status_line, summarize_log
+    from sanav_replay.log.reader import RECOVER_HINT
     from sanav_replay.text_table import fit_text
 
     summary = summarize_log(args.log)

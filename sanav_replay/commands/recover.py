@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import argparse
 
-from sanav_replay.log.recover import format_report, recover
-
 HELP = "rewrite every readable message of a killed or damaged MCAP log into a complete one"
 
 EXAMPLES = """\
@@ -23,6 +21,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from sanav_replay.json_output import print_json
+    from sanav_replay.log.recover import format_report, recover
     from sanav_replay.text_table import fit_text
 
     report = recover(args.broken, args.fixed, overwrite=args.force)
