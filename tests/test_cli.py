@@ -11,7 +11,7 @@ import os
 import shutil
 import subprocess
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -42,6 +42,14 @@ class Files:
     bad_scenario: Path
     boards: tuple[Path, ...]
     floor_points: Path
+    bag: Path
+    """A rosbag2 MCAP (rosbags' writer) of ``log``'s first frames as CompressedImage + Twist."""
+    calib: Path
+    """``log``'s calibration as a file (for import)."""
+    robot_box: str
+    """X,Y,W,H around the robot's marker on frame 0 of ``log`` (from its ground-truth pose)."""
+    wheels: str
+    """--wheels spec of the servo-bus emulator (protocol 1, ids 1 and 2) running for the module."""
 
     def out(self, name: str) -> str:
         return str(self.dir / "out" / name)
@@ -72,8 +80,60 @@ def _boards(dir: Path) -> tuple[tuple[Path, ...], Path]:
     return tuple(paths), points
 
 
+BAG_FRAMES = 12
+
+
+def _bag_and_box(log: Path, dir: Path) -> tuple[Path, Path, str]:
+    """A rosbag2 MCAP of the first BAG_FRAMES frames and commands of ``log`` written with rosbags'
+    own writer, ``log``'s calibration as a file, and the robot's marker box on frame 0."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    from sanav_replay.calibration import Calibration
+    from sanav_replay.log import topics as t
+    from sanav_replay.log.reader import LogReader
+    from sanav_replay.sim.camera import MARKER_DISC_RADIUS_M
+
+    ts = get_typestore(Stores.ROS2_HUMBLE)
+    image_t, twist_t = "sensor_msgs/msg/CompressedImage", "geometry_msgs/msg/Twist"
+    Time, Header, Vector3 = (ts.types[n] for n in ("builtin_interfaces/msg/Time", "std_msgs/msg/Header",
+                                                   "geometry_msgs/msg/Vector3"))
+    bag, calib = dir / "bag", dir / "calib.json"
+    with LogReader(log) as reader:
+        data = reader.calibration_bytes()
+        assert data is not None
+        calib.write_bytes(data)
+        pose = next(item.msg for item in reader.messages(topics=[t.GROUND_TRUTH_POSE]))
+        writer = Writer(bag, version=9, storage_plugin=StoragePlugin.MCAP)
+        writer.open()
+        images = writer.add_connection("/camera/image_raw/compressed", image_t, typestore=ts)
+        cmds = writer.add_connection("/cmd_vel", twist_t, typestore=ts)
+        frames = 0
+        for item in reader.messages(topics=[t.CAMERA_IMAGE, t.CMD_VEL]):
+            stamp = item.msg.stamp_ns
+            if item.topic == t.CAMERA_IMAGE:
+                if frames == BAG_FRAMES:
+                    break
+                frames += 1
+                header = Header(stamp=Time(sec=stamp // 10**9, nanosec=stamp % 10**9), frame_id="camera")
+                msg = ts.types[image_t](header=header, format="jpeg", data=np.frombuffer(item.msg.data, np.uint8))
+                writer.write(images, stamp, ts.serialize_cdr(msg, image_t))
+            else:
+                twist = ts.types[twist_t](linear=Vector3(x=item.msg.v_m_s, y=0.0, z=0.0),
+                                          angular=Vector3(x=0.0, y=0.0, z=item.msg.omega_rad_s))
+                writer.write(cmds, stamp + 1_000_000, ts.serialize_cdr(twist, twist_t))
+        writer.close()
+    a = np.linspace(0.0, 2.0 * np.pi, 72, endpoint=False)
+    ring = np.column_stack([pose.x_m + MARKER_DISC_RADIUS_M * np.cos(a), pose.y_m + MARKER_DISC_RADIUS_M * np.sin(a)])
+    px = Calibration.from_json(data.decode()).pixel_from_floor(ring)
+    (x0, y0), (x1, y1) = np.floor(px.min(axis=0)).astype(int), np.ceil(px.max(axis=0)).astype(int)
+    return bag, calib, f"{x0},{y0},{x1 - x0},{y1 - y0}"
+
+
 @pytest.fixture(scope="module")
-def files(tmp_path_factory: pytest.TempPathFactory) -> Files:
+def files(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Files]:
+    from recorder.dynamixel_emulator import EmulatorProcess
+
     d = tmp_path_factory.mktemp("cli")
     (d / "out").mkdir()
     log, log2, moved = (shutil.copy(SAMPLE / src, d / dst) for src, dst in
@@ -95,7 +155,10 @@ def files(tmp_path_factory: pytest.TempPathFactory) -> Files:
     (d / "junk").mkdir()
     shutil.copy(garbage, d / "junk" / "x.mcap")
     boards, floor_points = _boards(d)
-    return Files(d, Path(log), Path(log2), Path(moved), garbage, truncated, bad_scenario, boards, floor_points)
+    bag, calib, box = _bag_and_box(Path(log), d)
+    with EmulatorProcess(1) as bus:
+        yield Files(d, Path(log), Path(log2), Path(moved), garbage, truncated, bad_scenario, boards, floor_points,
+                    bag, calib, box, f"dynamixel:{bus.port}?ids=1,2&protocol=1")
 
 
 CASES: dict[str, dict[str, Case]] = {
@@ -166,9 +229,32 @@ CASES: dict[str, dict[str, Case]] = {
         "usage": Case(lambda f: ["--jobs", "0"], 2),
         "bad": Case(lambda f: ["--logs", str(f.dir / "junk"), "--out", f.out("demo2")], 3),
     },
-    "wheels": {  # the good run needs the servo-bus emulator: tests/test_wheels_command.py
-        "usage": Case(lambda f: ["wheels", "spin", "--wheels", "x"], 2),
-        "bad": Case(lambda f: ["wheels", "check", "--wheels", f"dynamixel:{f.dir / 'no_such_tty'}?ids=1,2"], 3),
+    "wheels": {  # against the servo-bus emulator (jog: tests/test_wheels_command.py)
+        "good": Case(lambda f: ["wheels", "check", "--wheels", f.wheels, "--json"], 0, "wheels_check"),
+        "usage": Case(lambda f: ["wheels", "spin", "--wheels", "x", "--json"], 2, "error"),
+        "bad": Case(lambda f: ["wheels", "check", "--wheels", f"dynamixel:{f.dir / 'no_such_tty'}?ids=1,2",
+                               "--json"], 3, "error"),
+        "bad-id": Case(lambda f: ["wheels", "check", "--wheels", f"{f.wheels.split('?')[0]}?ids=1,7", "--json"],
+                       3, "error"),
+    },
+    "import": {
+        "good": Case(lambda f: ["import", str(f.bag), "--calib", str(f.calib), "--scenario", "case1",
+                                "--out", f.out("imported.mcap"), "--json"], 0, "import"),
+        "usage": Case(lambda f: ["import", str(f.bag), "--scenario", "case1", "--out", f.out("imp2.mcap"),
+                                 "--json"], 2, "error"),
+        "usage-quality": Case(lambda f: ["import", str(f.bag), "--calib", str(f.calib), "--scenario", "case1",
+                                         "--quality", "0", "--out", f.out("imp3.mcap"), "--json"], 2, "error"),
+        "bad": Case(lambda f: ["import", str(f.bag), "--calib", str(f.bad_scenario), "--scenario", "case1",
+                               "--out", f.out("imp4.mcap"), "--json"], 3, "error"),
+        "bad-bag": Case(lambda f: ["import", str(f.garbage), "--calib", str(f.calib), "--scenario", "case1",
+                                   "--out", f.out("imp5.mcap"), "--json"], 3, "error"),
+    },
+    "label": {
+        "good": Case(lambda f: ["label", str(f.log), "--box", f.robot_box, "--max-frames", "4", "--augment", "1",
+                                "--out", f.out("label")], 0),
+        "usage": Case(lambda f: ["label", str(f.log), "--box", "10,10,40", "--out", f.out("label2")], 2),
+        "usage-box": Case(lambda f: ["label", str(f.log), "--box", "630,10,40,40", "--out", f.out("label3")], 2),
+        "bad": Case(lambda f: ["label", str(f.garbage), "--box", f.robot_box, "--out", f.out("label4")], 3),
     },
     "params": {
         "good": Case(lambda f: ["params", "planner", "--json"], 0, "params"),
@@ -178,7 +264,11 @@ CASES: dict[str, dict[str, Case]] = {
 }
 
 
-GOOD_RUN_ELSEWHERE = {"wheels": "tests/test_wheels_command.py (against the servo-bus emulator)"}
+GOOD_RUN_ELSEWHERE: dict[str, str] = {}
+"""Commands whose good run is tested in another file (command: where)."""
+
+JSON_SCHEMA_OF = {"wheels": "wheels_check"}
+"""Subcommands whose --json belongs to one action (schema file of the action)."""
 
 
 def _argv(command: str, case: Case, files: Files) -> list[str]:
@@ -216,12 +306,13 @@ def test_every_command_has_cases_and_every_json_command_a_schema() -> None:
     sub = next(a for a in parser._actions if a.dest == "command")
     with_json = {name for name, p in sub.choices.items()  # type: ignore[union-attr]
                  if any("--json" in a.option_strings for a in p._actions)}
-    assert {"info", "plan", "recover", "replay", "check", "stats", "params"} <= with_json
-    assert with_json <= set(schema_names())
+    assert {"info", "plan", "recover", "replay", "check", "stats", "params", "import", "wheels"} <= with_json
+    assert {JSON_SCHEMA_OF.get(c, c) for c in with_json} <= set(schema_names())
     for name in schema_names():
         jsonschema.Draft202012Validator.check_schema(schema(name))
     for command in with_json:
-        assert CASES[command]["good"].schema == command, f"{command}'s good case should check its --json schema"
+        assert CASES[command]["good"].schema == JSON_SCHEMA_OF.get(command, command), \
+            f"{command}'s good case should check its --json schema"
 
 
 def test_json_numbers_are_numbers(files: Files, capsys: pytest.CaptureFixture[str]) -> None:
@@ -279,3 +370,26 @@ def test_normal_use_prints_no_third_party_warnings(files: Files) -> None:
     proc = _run(["replay", str(files.log), "--to", "1"])
     assert proc.returncode == 0 and proc.stderr == ""
     assert proc.stdout.splitlines()[0].startswith("log") and files.log.name in proc.stdout
+
+
+def test_import_json_says_what_was_imported(files: Files, capsys: pytest.CaptureFixture[str]) -> None:
+    out = files.out("imported_values.mcap")
+    assert main(["import", str(files.bag), "--calib", str(files.calib), "--scenario", "case1", "--out", out,
+                 "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["path"] == out and data["size_bytes"] == Path(out).stat().st_size > 0
+    assert (data["source_kind"], data["source_format"], data["frame_storage"]) == ("bag", "rosbag2", "jpeg")
+    assert (data["image_topic"], data["cmd_topic"]) == ("/camera/image_raw/compressed", "/cmd_vel")
+    assert data["frames"] == BAG_FRAMES and data["commands"] == BAG_FRAMES and not data["interrupted"]
+    assert data["duration_s"] == pytest.approx((data["last_stamp_ns"] - data["first_stamp_ns"]) / 1e9)
+    assert 1.0 < data["duration_s"] < 1.5  # 12 frames at the sample logs' ~10 fps
+    assert main(["info", out, "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["frames"][0]["frames"] == BAG_FRAMES
+
+
+def test_label_follows_the_robot_from_its_box(files: Files, capsys: pytest.CaptureFixture[str]) -> None:
+    out = Path(files.out("label_values"))
+    assert main(["label", str(files.log), "--box", files.robot_box, "--max-frames", "6", "--augment", "1",
+                 "--out", str(out)]) == 0
+    assert "labelled frames 0..5 (6)" in capsys.readouterr().out
+    assert len(list((out / "positives").iterdir())) >= 6 and (out / "preview.png").exists()

@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+import json
+
+import jsonschema
 import pytest
 
 from recorder.dynamixel_emulator import EmulatorProcess
 from sanav_replay.cli import main
 from sanav_replay.errors import EXIT_BAD_INPUT, EXIT_USAGE
+from sanav_replay.json_output import schema
 
 
 @pytest.mark.parametrize(("protocol", "model"), [(1, "EX-106+"), (2, "XM430-W350")])
@@ -30,3 +34,26 @@ def test_missing_servo_and_bad_arguments(capsys: pytest.CaptureFixture[str]) -> 
         assert len(err) == 1 and "right wheel servo id 5 does not answer" in err[0]
         assert main(["wheels", "jog", "--wheels", f"dynamixel:{bus.port}", "--seconds", "60"]) == EXIT_USAGE
         assert "--seconds 60.0 must be in (0, 10]" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(("protocol", "model_number", "model"), [(1, 107, "EX-106+"), (2, 1020, "XM430-W350")])
+def test_check_json_is_typed_and_matches_its_schema(protocol: int, model_number: int, model: str,
+                                                    capsys: pytest.CaptureFixture[str]) -> None:
+    with EmulatorProcess(protocol, ids=(3, 4)) as bus:
+        assert main(["wheels", "check", "--wheels", f"dynamixel:{bus.port}?ids=3,4&protocol={protocol}", "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    jsonschema.validate(data, schema("wheels check"))
+    assert (data["port"], data["protocol"], data["ok"]) == (bus.port, protocol, True)
+    assert [(s["side"], s["id"]) for s in data["servos"]] == [("left", 3), ("right", 4)]
+    for s in data["servos"]:
+        assert (s["model_number"], s["model"], s["voltage_v"], s["torque_on"], s["ok"]) == (
+            model_number, model, 14.8, False, True)
+        assert isinstance(s["temperature_c"], int) and s["present_speed_units"] == 0 and s["present_speed_rpm"] == 0.0
+
+
+def test_check_json_error_object(capsys: pytest.CaptureFixture[str]) -> None:
+    with EmulatorProcess(1) as bus:
+        assert main(["wheels", "check", "--wheels", f"dynamixel:{bus.port}?ids=1,5", "--json"]) == EXIT_BAD_INPUT
+    data = json.loads(capsys.readouterr().out)
+    jsonschema.validate(data, schema("error"))
+    assert data["exit_code"] == EXIT_BAD_INPUT and "right wheel servo id 5 does not answer" in data["error"]

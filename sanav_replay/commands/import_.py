@@ -7,9 +7,15 @@ import sys
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
-    from sanav_replay.importers import ImportOptions
+    from sanav_replay.importers import ImportOptions, ImportResult
 
 HELP = "import a ROS bag (rosbag2 .mcap/.db3 or directory, ROS 1 .bag) or a video file as a sanav log"
+
+EXAMPLES = """\
+sanav import run_bag/ --calib calib.json --scenario case1 --out run.mcap
+sanav import run.bag --calib calib.json --scenario map.json --image-topic /cam/image_raw --out run.mcap --json
+sanav import overhead.mp4 --calib calib.json --scenario case1 --start 2 --end 30 --out run.mcap
+"""
 
 
 def add_source_arguments(parser: Any, *, cut: bool = True) -> None:
@@ -33,6 +39,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="rosbag2 directory, .mcap or .db3 file, ROS 1 .bag file(s), or a video file")
     parser.add_argument("--out", required=True, metavar="RUN.mcap", help="the sanav log to write")
     parser.add_argument("--force", action="store_true", help="replace --out if it exists")
+    parser.add_argument("--json", action="store_true", help="print what was imported as JSON")
     add_source_arguments(parser)
 
 
@@ -49,6 +56,29 @@ def options_from_args(args: argparse.Namespace) -> ImportOptions:
     return ImportOptions(args.calib, args.scenario, image_topic=args.image_topic, cmd_topic=args.cmd_topic,
                          start_s=getattr(args, "start_s", None), end_s=getattr(args, "end_s", None),
                          lossless=args.lossless, jpeg_quality=args.quality)
+
+
+def import_report(result: ImportResult) -> dict[str, Any]:
+    """The ``sanav import --json`` document (schema sanav_replay/schemas/import.json)."""
+    kind, _, _label = result.source.partition(":")
+    details = dict(result.details)
+    return {
+        "path": str(result.path),
+        "size_bytes": result.path.stat().st_size,
+        "source_kind": kind,
+        "source_format": details.get("bag_format", kind),
+        "sources": details.get("imported_from", _label).split(","),
+        "image_topic": details.get("image_topic") or None,
+        "cmd_topic": details.get("cmd_topic") or None,
+        "frame_storage": details.get("frame_storage", "jpeg"),
+        "frames": result.frames,
+        "commands": result.commands,
+        "messages_read": result.messages_read,
+        "duration_s": result.duration_s,
+        "first_stamp_ns": result.first_stamp_ns,
+        "last_stamp_ns": result.last_stamp_ns,
+        "interrupted": result.interrupted,
+    }
 
 
 def run(args: argparse.Namespace) -> int:
@@ -72,6 +102,11 @@ def run(args: argparse.Namespace) -> int:
 
         with stop.catch_sigint():
             result = import_recording(args.sources, out, options, progress=progress, stop=stop, force=args.force)
+    if args.json:
+        from sanav_replay.json_output import print_json
+
+        print_json(import_report(result))
+        return 130 if result.interrupted else 0
     print(f"{result.path}: {result.frames} frames, {result.commands} commands, {result.duration_s:.2f} s"
           + (" (interrupted: the log is complete up to there)" if result.interrupted else ""))
     return 130 if result.interrupted else 0

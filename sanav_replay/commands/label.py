@@ -10,6 +10,11 @@ import numpy as np
 
 HELP = "follow the robot from one box through a log and write positive/negative crops for train-detector"
 
+EXAMPLES = """\
+sanav label run.mcap --box 412,230,48,48 --out labels/
+sanav label run.mcap --frame 120 --box 400,215,52,50 --tracker kcf --max-frames 300 --out labels2/
+"""
+
 
 def _box(text: str) -> tuple[int, int, int, int]:
     try:

@@ -9,11 +9,16 @@ signs), then stops them (speed 0, torque off) however the jog ends.
 from __future__ import annotations
 
 import argparse
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from recorder.dynamixel import ServoStatus, WheelsConfig
 
 HELP = "check (ping, model, voltage, temperature, speed) or jog Dynamixel wheels"
 
 EXAMPLES = """\
 sanav wheels check --wheels "dynamixel:/dev/ttyUSB0?ids=1,2&protocol=1"
+sanav wheels check --wheels robot.json --json
 sanav wheels jog --wheels robot.json --left 50 --right 50 --seconds 1
 """
 
@@ -26,6 +31,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="jog: left wheel speed in the protocol's units (0.111 rpm P1, 0.229 rpm P2), + = forward")
     parser.add_argument("--right", type=float, default=0.0, help="jog: right wheel speed, same units")
     parser.add_argument("--seconds", type=float, default=1.0, help="jog: how long to drive (at most 10 s)")
+    parser.add_argument("--json", action="store_true", help="check: print the servos' status as JSON")
+
+
+def check_report(cfg: WheelsConfig, statuses: list[ServoStatus]) -> dict[str, Any]:
+    """The ``sanav wheels check --json`` document (schema sanav_replay/schemas/wheels_check.json).
+
+    A servo is ``ok`` when it answered, is a known wheel model for the protocol and every read
+    succeeded (a servo that does not answer or reports an error fails the whole check, exit 3).
+    Voltage in V, temperature in degrees C, present speed in register units and shaft rpm.
+    """
+    servos = [{"side": s.side, "id": s.dxl_id, "model_number": s.model_number, "model": s.model,
+               "voltage_v": s.voltage_v, "temperature_c": s.temperature_c, "present_speed_units": s.present_units,
+               "present_speed_rpm": s.present_rpm, "torque_on": s.torque_on, "ok": s.model != "unknown"}
+              for s in statuses]
+    return {"port": cfg.port, "protocol": cfg.protocol, "baud": cfg.baud, "servos": servos,
+            "ok": all(s["ok"] for s in servos)}
 
 
 def run(args: argparse.Namespace) -> int:
@@ -43,6 +64,11 @@ def run(args: argparse.Namespace) -> int:
             statuses = sink.status()
         finally:
             sink.close()
+        if args.json:
+            from sanav_replay.json_output import print_json
+
+            print_json(check_report(cfg, statuses))
+            return 0
         print(f"{cfg.port}  protocol {cfg.protocol}.0  {cfg.baud} baud")
         print(f"{'side':<6} {'id':>3} {'model':<14} {'volt V':>7} {'temp C':>7} {'speed':>7} {'rpm':>8} torque")
         for s in statuses:

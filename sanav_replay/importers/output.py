@@ -44,6 +44,10 @@ class ImportResult:
     last_stamp_ns: int | None
     interrupted: bool
     """True when Ctrl-C ended the import early (the log is complete up to there)."""
+    source: str = ""
+    """``bag:<paths>`` or ``video:<path>``, as stored in the log's run info."""
+    details: tuple[tuple[str, str], ...] = ()
+    """The run-info fields the import stored (image_topic, cmd_topic, bag_format, frame_storage, ...)."""
 
     @property
     def duration_s(self) -> float:
@@ -165,4 +169,5 @@ class ImportLog:
 
     def result(self, *, messages_read: int, interrupted: bool) -> ImportResult:
         return ImportResult(self.out, self.frames, self.commands, messages_read, self.first_stamp_ns,
-                            self.last_stamp_ns, interrupted)
+                            self.last_stamp_ns, interrupted, source=self.source,
+                            details=tuple(sorted(self.run_extra.items())))
