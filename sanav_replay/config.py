@@ -177,7 +177,7 @@ class TrackerParams:
     """Re-detect with Viola-Jones when fewer KLT points survive."""
     redetect_interval_s: float = param(0.5, unit="s", ge=0)
     """Re-detect with Viola-Jones this long after the last detection even when KLT is healthy, s
-    (chosen with the process and displacement noise below on the selection seeds of
+    (chosen with kalman_klt_input and the process and displacement noise below on the selection seeds of
     ``benchmarks/tracker_fps.py``: they hold at 10, 15 and 30 fps)."""
     kalman_model: Literal["cv", "unicycle"] = param("cv")
     """'cv' = constant velocity (KalmanFilter); 'unicycle' = prediction from wheel commands (EKF)."""
@@ -188,6 +188,11 @@ class TrackerParams:
     """Standard deviation of the KLT position measurement, metres."""
     kalman_detection_noise_m: float = param(0.006, unit="m", gt=0)
     """Standard deviation of a re-detected (Viola-Jones window centre) position, metres."""
+    kalman_klt_input: Literal["velocity", "displacement"] = param("displacement")
+    """How the 'cv' filter takes one frame's KLT displacement d: 'velocity' = a measurement of the
+    velocity d / dt after a constant-velocity prediction (lags by a frame when the robot stops or
+    turns in place); 'displacement' = the prediction itself, x_k = x_(k-1) + d, v_k = d / dt (no
+    constant-velocity assumption while KLT tracks; frames without KLT predict at constant velocity)."""
     kalman_klt_displacement_noise_px: float = param(0.1, unit="px", gt=0)
     """Std of one median KLT displacement measurement between two frames, px (an error of the
     feature positions, not a rate); the 'cv' filter takes displacement / dt as a velocity with

@@ -105,6 +105,7 @@ def test_describe_and_type_overrides() -> None:
     ("planner.margin_m=nan", r"not a valid float"),
     ("planner.shape_aware=maybe", r"not a valid bool"),
     ("tracker.kalman_model=ukf", r"choose one of cv, unicycle"),
+    ("tracker.kalman_klt_input=position", r"choose one of velocity, displacement"),
     ("detection.threshold", r"is not NAME=VALUE"),
 ])
 def test_wrong_values_are_usage_errors(assignment: str, pattern: str) -> None:

@@ -12,6 +12,11 @@ seconds come from the frame timestamps (the camera's rate is not constant).
     velocity measurements (one frame's KLT displacement / dt): H = [[0, 0, 1, 0], [0, 0, 0, 1]],
     R = (sigma_klt_px * metres_per_px / dt)^2 I
 
+    or, with ``tracker.kalman_klt_input = "displacement"``, the KLT displacement d drives the
+    prediction instead: x_k = x_(k-1) + d, v_k = d / dt, F = [[I, 0], [0, 0]],
+    Q = G sigma_d^2 G^T with G = [I; I / dt] (no constant-velocity lag when the robot stops or
+    turns in place; frames without KLT still predict at constant velocity)
+
 KLT is precise frame to frame but a re-detection's centre carries a ~1 px error that KLT
 then keeps until the next re-detection; feeding KLT as velocity and detections as positions
 lets the filter average the detections' errors instead of inheriting each one.
@@ -100,6 +105,25 @@ class CvKalman:
             self.kf.Q = Q_continuous_white_noise(dim=2, dt=dt_s, spectral_density=self.params.kalman_process_noise,
                                                  block_size=2, order_by_dim=False)
             self.kf.predict()
+        self._F = F
+        self._x_prior = self.kf.x[:, 0].copy()
+        self._P_prior = self.kf.P.copy()
+
+    def predict_displacement(self, dt_s: float, d_xy_m: np.ndarray, sigma_m: float) -> None:
+        """Prediction from a measured displacement ``d_xy_m`` (m) over ``dt_s`` with std ``sigma_m``
+        per axis: x_k = x_(k-1) + d, v_k = d / dt; F = [[I, 0], [0, 0]], Q = G sigma^2 G^T with
+        G = [I; I / dt] (the position and velocity share the displacement's error)."""
+        if dt_s <= 0.0:
+            self.predict(dt_s)
+            return
+        d = np.asarray(d_xy_m, dtype=np.float64).reshape(2)
+        F = np.zeros((4, 4))
+        F[0, 0] = F[1, 1] = 1.0
+        G = np.vstack([np.eye(2), np.eye(2) / dt_s])
+        u = np.concatenate([d, d / dt_s]).reshape(4, 1)
+        self.kf.x = F @ self.kf.x + u
+        self.kf.P = F @ self.kf.P @ F.T + G @ G.T * sigma_m**2
+        self.kf.x_prior, self.kf.P_prior = self.kf.x.copy(), self.kf.P.copy()
         self._F = F
         self._x_prior = self.kf.x[:, 0].copy()
         self._P_prior = self.kf.P.copy()

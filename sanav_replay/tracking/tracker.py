@@ -118,17 +118,6 @@ class RobotTracker:
         dt = 0.0 if self._last_stamp_ns is None else max(0.0, (int(stamp_ns) - self._last_stamp_ns) * 1e-9)
         self._prev_stamp_ns = self._last_stamp_ns
         self._last_stamp_ns = int(stamp_ns)
-        if self._cv is not None and self._ekf is not None:
-            self._cv.predict(dt)
-            self._ekf.predict(dt, wheel_rates_rad_s)
-        predicted_px: tuple[float, float] | None = None
-        pub = self._published()
-        if pub is not None:
-            uv = self.calibration.pixel_from_floor(pub.xy_m)[0]
-            h, w = gray.shape
-            if -w < uv[0] < 2 * w and -h < uv[1] < 2 * h:
-                predicted_px = (float(uv[0]), float(uv[1]))
-
         # KLT from the previous frame
         klt_px: tuple[float, float] | None = None
         klt_velocity_m_s: np.ndarray | None = None
@@ -140,6 +129,21 @@ class RobotTracker:
                 if dt > 0.0:
                     a, b = self.calibration.floor_from_pixel([self._center_px, klt_px])
                     klt_velocity_m_s = (b - a) / dt
+        displacement = p.kalman_klt_input == "displacement" and klt_velocity_m_s is not None
+        if self._cv is not None and self._ekf is not None:
+            if displacement and klt_px is not None and klt_velocity_m_s is not None:
+                sigma_m = p.kalman_klt_displacement_noise_px * self.calibration.metres_per_pixel_at(klt_px)
+                self._cv.predict_displacement(dt, klt_velocity_m_s * dt, sigma_m)
+            else:
+                self._cv.predict(dt)
+            self._ekf.predict(dt, wheel_rates_rad_s)
+        predicted_px: tuple[float, float] | None = None
+        pub = self._published()
+        if pub is not None:
+            uv = self.calibration.pixel_from_floor(pub.xy_m)[0]
+            h, w = gray.shape
+            if -w < uv[0] < 2 * w and -h < uv[1] < 2 * h:
+                predicted_px = (float(uv[0]), float(uv[1]))
         since_detection_s = (math.inf if self._last_detection_ns is None
                              else (int(stamp_ns) - self._last_detection_ns) * 1e-9)
         # lost for: from the last frame with a measurement to the previous frame (0: it had one)
@@ -178,7 +182,7 @@ class RobotTracker:
             else:
                 # KLT is precise frame to frame (-> velocity of the 'cv' filter), a detection is
                 # an absolute position with its own error (see kalman.py)
-                if klt_velocity_m_s is not None:
+                if klt_velocity_m_s is not None and not displacement:
                     mpp = self.calibration.metres_per_pixel_at(meas_px)
                     self._cv.update_velocity(klt_velocity_m_s, p.kalman_klt_displacement_noise_px * mpp / dt)
                 if detection is not None:

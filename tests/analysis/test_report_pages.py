@@ -31,6 +31,14 @@ def report_md(tmp_path_factory: pytest.TempPathFactory) -> str:
     return files.markdown.read_text()
 
 
+@pytest.fixture(scope="module")
+def case1_nodes() -> int:
+    """Nodes of the recorded shape-aware plan of case1_trial1 (the planner decides how many)."""
+    from sanav_replay.replay import load_log
+
+    return len(load_log(SAMPLE_LOGS / "case1_trial1.mcap").plans["shape_aware"])
+
+
 def _section(md: str, scenario: str) -> str:
     start = md.index(f"## Scenario {scenario}")
     nxt = md.find("\n## ", start + 1)
@@ -47,18 +55,19 @@ def test_no_path_section_shows_the_map_and_no_empty_tables(report_md: str) -> No
     assert "nopath KF vs KLT" not in report_md and "nopath: trials 1 have no node errors" not in report_md
 
 
-def test_table_5_1_has_one_row_per_node(report_md: str) -> None:
+def test_table_5_1_has_one_row_per_node(report_md: str, case1_nodes: int) -> None:
     start = report_md.index("### Heading change per node (Table 5.1)")
     block = report_md[start:report_md.index("\n## ", start)]
     header = block.splitlines()[2]
     assert header == "| node | case1 |"  # one column per scenario with a plan, however many nodes
-    assert len([line for line in block.splitlines() if line.startswith("| ")]) == 1 + 24  # 24 nodes
+    assert case1_nodes >= 2
+    assert len([line for line in block.splitlines() if line.startswith("| ")]) == 1 + case1_nodes
     assert "headings.png" not in report_md  # the wide image is left out of the page
 
 
-def test_comparison_tables_carry_completion(report_md: str) -> None:
+def test_comparison_tables_carry_completion(report_md: str, case1_nodes: int) -> None:
     sec = _section(report_md, "case1")
-    assert "| trial | completion |" in sec and "goal, 24/24 nodes" in sec
+    assert "| trial | completion |" in sec and f"goal, {case1_nodes}/{case1_nodes} nodes" in sec
     assert "| trial | completion | n |" in sec  # velocity per trial
     summary = report_md[report_md.index("## Summary"):report_md.index("## Scenario")]
     assert summary.splitlines()[2].startswith("| scenario | trials | completion |")

@@ -96,3 +96,30 @@ def test_rts_equals_filterpy_smoother() -> None:
     ref, ref_P, _, _ = KalmanFilter(dim_x=4, dim_z=2).rts_smoother(np.array(xs), np.array(Ps), np.array(Fs), np.array(Qs))
     assert np.allclose(ours, ref.reshape(60, 4), atol=1e-9)
     assert np.allclose(ours_P, ref_P, atol=1e-12)
+
+
+def test_displacement_prediction_follows_a_sudden_stop_the_velocity_update_lags() -> None:
+    """A robot at 0.2 m/s that stops dead (as before an in-place turn), seen at 10 fps with exact
+    per-frame displacements: the displacement-driven prediction ends where the robot stopped;
+    the constant-velocity prediction with the displacement as a velocity measurement overshoots
+    by a good part of one frame's travel."""
+    p = TrackerParams()
+    dt, sigma = 0.1, 0.0006
+    disp, vel = CvKalman(p, np.zeros(2)), CvKalman(p, np.zeros(2))
+    truth = np.zeros(2)
+    for k in range(40):
+        d = np.array([0.2 * dt, 0.0]) if k < 20 else np.zeros(2)
+        truth = truth + d
+        disp.predict_displacement(dt, d, sigma)
+        vel.predict(dt)
+        vel.update_velocity(d / dt, sigma / dt)
+        if k == 20:
+            assert np.linalg.norm(disp.xy_m - truth) < 1e-9
+            assert np.linalg.norm(vel.xy_m - truth) > 0.005
+    assert disp.kf.x.shape == (4, 1) and np.allclose(disp.velocity_m_s, 0.0)
+    # the covariance grows by the displacement's error per step, and shrinks with a fix
+    before = disp.cov_xy[0, 0]
+    disp.predict_displacement(dt, np.zeros(2), sigma)
+    assert math.isclose(disp.cov_xy[0, 0], before + sigma**2)
+    disp.update(truth, 0.006)
+    assert disp.cov_xy[0, 0] < before + sigma**2
