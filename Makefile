@@ -17,8 +17,11 @@ $(STAMP): $(BIN)/python pyproject.toml
 demo: $(STAMP)
 	$(BIN)/sanav demo --out out/demo
 
+# The timing-sensitive tests (paced 30 fps recording, signals, servo watchdogs, camera stalls)
+# run serially after the parallel suite, so the other worker's load cannot fail them.
 test: $(STAMP)
-	$(BIN)/python -m pytest -q -n 2 -m "not slow"
+	$(BIN)/python -m pytest -q -n 2 -m "not slow and not realtime"
+	$(BIN)/python -m pytest -q -p no:xdist -m "realtime and not slow"
 
 lint: $(STAMP)
 	$(BIN)/ruff check sanav_replay recorder analysis tests benchmarks

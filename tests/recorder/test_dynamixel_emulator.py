@@ -17,6 +17,8 @@ from hypothesis import strategies as st
 from recorder.dynamixel_emulator import BusEmulator, crc16, p1_packet, p2_packet, stuff, unstuff
 from recorder.dynamixel_tables import BUS_WATCHDOG_TRIPPED, P1_TABLE, P2_TABLE
 
+pytestmark = pytest.mark.realtime  # timing-sensitive: run serially, see Makefile
+
 
 def _exchange(bus: BusEmulator, packet: bytes, expect: int, timeout_s: float = 1.0) -> bytes:
     """Write raw bytes to the bus as a host would and read ``expect`` bytes back."""

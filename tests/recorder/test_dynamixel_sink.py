@@ -34,6 +34,8 @@ from sanav_replay.log.reader import LogReader
 from sanav_replay.log.writer import LogWriter
 from sanav_replay.world import load_scenario
 
+pytestmark = pytest.mark.realtime  # timing-sensitive: run serially, see Makefile
+
 MODEL = {1: 107, 2: 1020}
 SAFETY = SafetyParams(track_lost_s=0.5, bus_watchdog_ms=2000, reply_margin_ms=1500.0)
 """Long bus watchdog and reply timeouts: a loaded test machine may deschedule the host for 0.5 s."""

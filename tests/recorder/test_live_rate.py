@@ -6,6 +6,7 @@ import io
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from recorder.live import Progress
 from recorder.runs import simulate_trial
@@ -13,6 +14,8 @@ from sanav_replay.config import PipelineConfig
 from sanav_replay.log import topics as t
 from sanav_replay.log.reader import LogReader
 from sanav_replay.world import load_scenario
+
+pytestmark = pytest.mark.realtime  # timing-sensitive: run serially, see Makefile
 
 
 def test_five_seconds_at_30_fps_without_a_drop(tmp_path: Path) -> None:

@@ -40,6 +40,8 @@ from sanav_replay.log.reader import LogReader
 from sanav_replay.log.writer import LogWriter
 from sanav_replay.world import load_scenario
 
+pytestmark = pytest.mark.realtime  # timing-sensitive: run serially, see Makefile
+
 REPO = Path(__file__).resolve().parents[2]
 KILL_AFTER_S = (0.5, 2.0, 4.0)
 STOP_AFTER_S = 0.5

@@ -27,6 +27,8 @@ from sanav_replay.log.reader import LogReader
 from sanav_replay.sim.camera import OverheadCamera
 from sanav_replay.world import load_scenario
 
+pytestmark = pytest.mark.realtime  # timing-sensitive: run serially, see Makefile
+
 FPS = 30.0
 SCENARIO = "case1"
 
