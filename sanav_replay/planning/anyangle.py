@@ -237,19 +237,8 @@ def _segment_clear(ax: float, ay: float, bx: float, by: float, length: float, br
 @njit(cache=True)
 def _point_clear(px: float, py: float, radius: float, polys: np.ndarray, nverts: np.ndarray, offsets: np.ndarray,
                  items: np.ndarray, grid_f: np.ndarray, grid_i: np.ndarray) -> bool:
-    c0, c1, r0, r1 = _bucket_range(px - radius, py - radius, px + radius, py + radius, grid_f, grid_i)
-    nbx = grid_i[0]
-    for r in range(r0, r1 + 1):
-        for c in range(c0, c1 + 1):
-            b = r * nbx + c
-            for slot in range(offsets[b], offsets[b + 1]):
-                k = items[slot]
-                x0, y0, x1, y1 = _bounds(polys[k], nverts[k])
-                if px < x0 - radius or px > x1 + radius or py < y0 - radius or py > y1 + radius:
-                    continue
-                if _point_polygon_distance(px, py, polys[k], nverts[k]) < radius - 1e-9:
-                    return False
-    return True
+    """No polygon closer than ``radius`` to the point."""
+    return _distance_capped(px, py, radius, polys, nverts, offsets, items, grid_f, grid_i) >= radius - 1e-9
 
 
 @njit(cache=True)
