@@ -8,4 +8,8 @@ import pytest
 
 @pytest.fixture(autouse=True)
 def _no_terminal_width(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.delenv("COLUMNS", raising=False)
+    # set, then delete: GNU readline (loaded by the test tooling) puts COLUMNS/LINES into the
+    # C environment without os.environ knowing, and only a delete of a known key unsets it there
+    for name in ("COLUMNS", "LINES"):
+        monkeypatch.setenv(name, "0")
+        monkeypatch.delenv(name)

@@ -37,5 +37,5 @@ def run(args: argparse.Namespace) -> int:
         return 0
     rows = [[p.name, str(p.default) if p.default != "" else '""', p.unit or "-", p.range_text, p.meaning]
             for p in shown]
-    print(format_table(["name", "default", "unit", "range", "meaning"], rows, right_align_from=5, free=4))
+    print(format_table(["name", "default", "unit", "range", "meaning"], rows, right_align_from=5, drop_order=(3,), free=4))
     return 0
