@@ -28,6 +28,7 @@ lint: $(STAMP)
 	$(BIN)/mypy sanav_replay recorder analysis
 
 bench: $(STAMP)
+	$(BIN)/python -m pip install --quiet -e '.[dev,bench]'
 	$(BIN)/python -m benchmarks.run_all
 
 sample-logs: $(STAMP)
