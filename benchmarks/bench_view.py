@@ -31,6 +31,7 @@ from typing import Any
 import rerun_cli
 
 from benchmarks.bench_recorder import REAL_TIME_FPS, PreRenderedSource, _Recording
+from benchmarks.common import free_port, wait_for_port
 from recorder.live import RunInfo, record_run
 from recorder.runs import task_from_scenario
 from recorder.sources import SimulatorSource
@@ -38,26 +39,6 @@ from recorder.writer import BackgroundRecorder
 from sanav_replay.config import PipelineConfig
 from sanav_replay.live_view import FoxgloveServer, LiveViewers, RerunStream
 from sanav_replay.world import load_scenario
-
-
-def _free_port() -> int:
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def _wait_port(port: int) -> None:
-    import socket
-
-    for _ in range(600):
-        try:
-            socket.create_connection(("127.0.0.1", port), timeout=0.5).close()
-            return
-        except OSError:
-            time.sleep(0.1)
-    raise RuntimeError(f"nothing listens on {port}")
 
 
 def _subscribe_all(port: int, stop: threading.Event, counts: dict[str, int]) -> None:
@@ -127,14 +108,14 @@ def main() -> None:
         print(f"{len(stash.images)} pre-rendered 640x480 frames, {len(os.sched_getaffinity(0))} core(s); "
               f"goal: >= 5x real time ({REAL_TIME_FPS:.0f} fps) with a viewer\n")
 
-        rerun_port = _free_port()
+        rerun_port = free_port()
         server = subprocess.Popen([str(Path(rerun_cli.__file__).parent / "rerun"), "--port", str(rerun_port),
                                    "--save", str(tmpdir / "arrived.rrd")],
                                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         labels = ("no viewer", "--view (headless rerun server)", "--foxglove (1 client, all topics)")
         best: dict[str, tuple[float, float, float, str]] = {}
         try:
-            _wait_port(rerun_port)
+            wait_for_port(rerun_port)
             for _ in range(args.rounds):  # interleaved rounds, best of each: the machine is shared
                 for label in labels:
                     fps, cpu_fps, child_cpu, got = _one(label, run, rerun_port)

@@ -22,26 +22,11 @@ from typing import Any
 import pytest
 import rerun_cli
 
+from benchmarks.common import free_port, wait_for_port
+
 ROOT = Path(__file__).resolve().parents[2]
 RERUN = Path(rerun_cli.__file__).parent / "rerun"
 """The viewer binary itself (the `rerun` script would leave it running when killed)."""
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def wait_for_port(port: int, timeout_s: float = 60.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        try:
-            socket.create_connection(("127.0.0.1", port), timeout=0.5).close()
-            return
-        except OSError:
-            time.sleep(0.1)
-    raise AssertionError(f"nothing listens on port {port} after {timeout_s} s")
 
 
 def sanav(*args: str, timeout_s: float = 300.0) -> subprocess.CompletedProcess[str]:

@@ -10,12 +10,13 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from benchmarks.common import free_port
 from sanav_replay.log import messages as m
 from sanav_replay.log import topics as t
 from sanav_replay.log.codec import CdrCodec, from_ros
 from sanav_replay.log.reader import LogReader
 from sanav_replay.log.schemas import schema_text
-from tests.viewers.conftest import ROOT, foxglove_capture, free_port
+from tests.viewers.conftest import ROOT, foxglove_capture
 
 WANT = {t.CAMERA_IMAGE: 10, t.TRACKING_KF: 10, t.GROUND_TRUTH_POSE: 10, t.PLAN_SMOOTHED: 1, t.PLAN_SHAPE_AWARE: 1}
 TYPES = {t.CAMERA_IMAGE: m.CompressedFrame, t.TRACKING_KF: m.PoseCovMsg, t.GROUND_TRUTH_POSE: m.PoseMsg,

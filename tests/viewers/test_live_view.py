@@ -13,9 +13,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from benchmarks.common import free_port
 from sanav_replay.errors import UsageError
 from sanav_replay.live_view import BoundedFeed, foxglove_address, open_viewers, rerun_url
-from tests.viewers.conftest import ROOT, free_port
+from tests.viewers.conftest import ROOT
 
 
 def test_a_handler_that_blocks_forever_never_blocks_the_producer() -> None:
