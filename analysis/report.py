@@ -38,7 +38,7 @@ from analysis.stats import (
 from analysis.tables import AnalysisTables, RunsCol, Tracker
 from sanav_replay import __version__
 from sanav_replay.errors import BadInputError
-from sanav_replay.text_table import format_text_table
+from sanav_replay.text_table import format_table
 
 NA = "-"
 """How an unavailable number is printed."""
@@ -147,7 +147,7 @@ def summary_text(stats: AnalysisStats) -> str:
     """The terminal summary: one aligned row per scenario, then the notes."""
     if not stats.overview:
         return "no scenarios analysed"
-    text = format_text_table(SUMMARY_HEADERS, summary_rows(stats), drop_order=(4, 6, 11, 10, 2))  # CIs, x-track
+    text = format_table(SUMMARY_HEADERS, summary_rows(stats), drop_order=(4, 6, 11, 10, 2))  # CIs, x-track
     legend = ("err %: eq. 5.14 error, mean +- std over trials of each trial's mean over the nodes it "
               "reached (CI of the geometric mean, log scale); KLT-KF pp: mean over trials of the paired "
               "difference (positive = KF better), p: paired t-test with the trial as the unit; x-track: "

@@ -121,9 +121,3 @@ def format_table(
         out += textwrap.wrap(note, width or len(note))
     return "\n".join(out)
 
-
-def format_text_table(headers: Sequence[str], rows: Sequence[Sequence[str]], *,
-                      right_align_from: int = 1, drop_order: Sequence[int] = ()) -> str:
-    """Plain-text table, columns separated by two spaces; columns >= ``right_align_from``
-    right-aligned; fitted to the terminal as :func:`format_table` does."""
-    return format_table(headers, rows, right_align_from=right_align_from, drop_order=drop_order)

@@ -10,15 +10,15 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from sanav_replay.cli import main
-from sanav_replay.text_table import fit_text, format_table, format_text_table, terminal_width
+from sanav_replay.text_table import fit_text, format_table, terminal_width
 
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLE = ROOT / "sample_logs"
 
 
 def test_columns_padded_and_right_aligned() -> None:
-    assert format_text_table(["a", "b"], [["x", "1"], ["yy", "22"]]) == "a    b\n--  --\nx    1\nyy  22"
-    assert format_text_table(["a", "b"], [["x", "1"]], right_align_from=2) == "a  b\n-  -\nx  1"
+    assert format_table(["a", "b"], [["x", "1"], ["yy", "22"]]) == "a    b\n--  --\nx    1\nyy  22"
+    assert format_table(["a", "b"], [["x", "1"]], right_align_from=2) == "a  b\n-  -\nx  1"
 
 
 def test_a_table_that_fits_is_unchanged() -> None:
