@@ -239,7 +239,7 @@ def record_run(
             safe_call(source.close)
             stats = rec.stats
             final = {
-                "sanav.recorder": {
+                t.METADATA_RECORDER: {
                     "frames": str(frames),
                     "dropped_total": str(stats.dropped_total),
                     **{f"dropped.{k}": str(v) for k, v in sorted(stats.dropped.items())},
@@ -278,7 +278,7 @@ def _write_header(rec: BackgroundRecorder, config: PipelineConfig, calibration: 
         writer.write_run_info(scenario=run.scenario, trial=run.trial, seed=run.seed, start_time_ns=stamp_ns,
                               clock=run.clock, source=run.source)
         writer.write_config(config)
-        writer.add_metadata("sanav.task", task.to_metadata())
+        writer.add_metadata(t.METADATA_TASK, task.to_metadata())
         for name, record in (extra_metadata or {}).items():
             writer.add_metadata(name, record)
         writer.write_calibration(calibration.to_json(), stamp_ns)

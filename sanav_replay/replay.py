@@ -189,7 +189,7 @@ class _LogHead:
 
 def _read_head(reader: LogReader, path: str | Path) -> _LogHead:
     meta = reader.metadata()
-    if t.METADATA_RUN not in meta or "sanav.task" not in meta:
+    if t.METADATA_RUN not in meta or t.METADATA_TASK not in meta:
         raise MissingTopicError(f"{path} has no sanav run metadata (sanav.run / sanav.task)",
                                 hint="replay needs a log recorded by sanav record or sanav simulate; "
                                      "for a ROS bag add --calib and --scenario, or sanav import it")
@@ -199,7 +199,7 @@ def _read_head(reader: LogReader, path: str | Path) -> _LogHead:
         raise MissingTopicError(f"{path} has no calibration attachment",
                                 hint="record with --calib or re-record the run")
     return _LogHead(dict(meta[t.METADATA_RUN]), config, Calibration.from_json(calib_bytes.decode()),
-                    Task.from_metadata(meta["sanav.task"]))
+                    Task.from_metadata(meta[t.METADATA_TASK]))
 
 
 def _no_frames_error(path: str | Path, damage: str) -> MissingTopicError:

@@ -29,8 +29,6 @@ from sanav_replay.log import topics as t
 from sanav_replay.log.writer import LogWriter
 from sanav_replay.pipeline import Task
 
-METADATA_TASK = "sanav.task"
-
 
 @dataclass(frozen=True)
 class ImportResult:
@@ -132,7 +130,7 @@ class ImportLog:
         w.write_run_info(scenario=self.scenario, trial=1, seed=0, start_time_ns=stamp_ns, clock=t.CLOCK_WALL,
                          source=self.source, **self.run_extra)
         w.write_config(self.config)
-        w.add_metadata(METADATA_TASK, self.task.to_metadata())
+        w.add_metadata(t.METADATA_TASK, self.task.to_metadata())
         w.write_calibration(self.calibration.to_json(), stamp_ns)
         w.write(t.CAMERA_INFO, m.CameraInfoMsg.from_calibration(stamp_ns, self.calibration), stamp_ns)
 
