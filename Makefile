@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint bench sample-logs clean
+.PHONY: demo test lint bench sample-logs clean kernels
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -14,12 +14,23 @@ $(STAMP): $(BIN)/python pyproject.toml
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
-demo: $(STAMP)
+# The planner kernels compiled ahead of time (numba.pycc, needs a C compiler): a process then
+# starts without loading numba (~0.5 s). Without a compiler numba compiles them at run time.
+KERNEL_SRC := $(addprefix sanav_replay/planning/,kernels.py grid.py astar.py shape_aware.py anyangle.py)
+KERNELS := $(VENV)/.kernels
+
+$(KERNELS): $(STAMP) $(KERNEL_SRC)
+	$(BIN)/python -m sanav_replay.planning.kernels || echo "make: going on; numba compiles the planner kernels at run time"
+	touch $(KERNELS)
+
+kernels: $(KERNELS)
+
+demo: $(KERNELS)
 	$(BIN)/sanav demo --out out/demo
 
 # The timing-sensitive tests (paced 30 fps recording, signals, servo watchdogs, camera stalls)
 # run serially after the parallel suite, so the other worker's load cannot fail them.
-test: $(STAMP)
+test: $(KERNELS)
 	$(BIN)/python -m pytest -q -n 2 -m "not slow and not realtime"
 	$(BIN)/python -m pytest -q -p no:xdist -m "realtime and not slow"
 
@@ -27,11 +38,11 @@ lint: $(STAMP)
 	$(BIN)/ruff check sanav_replay recorder analysis tests benchmarks
 	$(BIN)/mypy sanav_replay recorder analysis
 
-bench: $(STAMP)
+bench: $(KERNELS)
 	$(BIN)/python -m pip install --quiet -e '.[dev,bench]'
 	$(BIN)/python -m benchmarks.run_all
 
-sample-logs: $(STAMP)
+sample-logs: $(KERNELS)
 	$(BIN)/python scripts/make_sample_logs.py
 
 clean:

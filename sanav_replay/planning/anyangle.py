@@ -56,7 +56,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
 from sanav_replay.planning.grid import (
     GEOM_EPS_M,
@@ -65,6 +64,7 @@ from sanav_replay.planning.grid import (
     _point_polygon_distance,
     pack_polygons,
 )
+from sanav_replay.planning.kernels import compiled, kernel
 
 ROAD_EPS_M = 2e-3
 """How far outside the turning circle's limit roadmap nodes are placed (metres)."""
@@ -116,7 +116,7 @@ class AnyAngleResult:
 # --------------------------------------------------------------------------- exact checks
 
 
-@njit(cache=True)
+@kernel()
 def _swept(ax: float, ay: float, bx: float, by: float, length: float, breadth: float) -> np.ndarray:
     dx = bx - ax
     dy = by - ay
@@ -156,7 +156,7 @@ class PolygonSet:
     grid_i: np.ndarray
 
 
-@njit(cache=True)
+@kernel()
 def _bucket_range(x0: float, y0: float, x1: float, y1: float, grid_f: np.ndarray,
                   grid_i: np.ndarray) -> tuple[int, int, int, int]:
     gx, gy, cell = grid_f[0], grid_f[1], grid_f[2]
@@ -168,7 +168,7 @@ def _bucket_range(x0: float, y0: float, x1: float, y1: float, grid_f: np.ndarray
     return c0, c1, r0, r1
 
 
-@njit(cache=True)
+@kernel("UniTuple(int64[::1], 2)(float64[:, :, ::1], int64[::1], float64[::1], int64[::1])")
 def _build_index(polys: np.ndarray, nverts: np.ndarray, grid_f: np.ndarray,
                  grid_i: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     nbx, nby = grid_i[0], grid_i[1]
@@ -200,11 +200,11 @@ def polygon_set(polygons: Sequence[np.ndarray], map_size_m: tuple[float, float])
     cell = max(INDEX_CELL_M, max(u, v) / 512.0)
     grid_f = np.array([-1.0, -1.0, cell])
     grid_i = np.array([int((u + 2.0) / cell) + 1, int((v + 2.0) / cell) + 1], dtype=np.int64)
-    offsets, items = _build_index(polys, nverts, grid_f, grid_i)
+    offsets, items = compiled(_build_index)(polys, nverts, grid_f, grid_i)
     return PolygonSet(polys, nverts, offsets, items, grid_f, grid_i)
 
 
-@njit(cache=True)
+@kernel()
 def _shape_clear(shape: np.ndarray, clearance: float, polys: np.ndarray, nverts: np.ndarray, offsets: np.ndarray,
                  items: np.ndarray, grid_f: np.ndarray, grid_i: np.ndarray) -> bool:
     sx0, sy0, sx1, sy1 = _bounds(shape, shape.shape[0])
@@ -226,7 +226,7 @@ def _shape_clear(shape: np.ndarray, clearance: float, polys: np.ndarray, nverts:
     return True
 
 
-@njit(cache=True)
+@kernel("boolean(float64, float64, float64, float64, float64, float64, float64, float64[:, :, ::1], int64[::1], int64[::1], int64[::1], float64[::1], int64[::1])")
 def _segment_clear(ax: float, ay: float, bx: float, by: float, length: float, breadth: float, clearance: float,
                    polys: np.ndarray, nverts: np.ndarray, offsets: np.ndarray, items: np.ndarray,
                    grid_f: np.ndarray, grid_i: np.ndarray) -> bool:
@@ -234,14 +234,14 @@ def _segment_clear(ax: float, ay: float, bx: float, by: float, length: float, br
                         grid_f, grid_i)
 
 
-@njit(cache=True)
+@kernel("boolean(float64, float64, float64, float64[:, :, ::1], int64[::1], int64[::1], int64[::1], float64[::1], int64[::1])")
 def _point_clear(px: float, py: float, radius: float, polys: np.ndarray, nverts: np.ndarray, offsets: np.ndarray,
                  items: np.ndarray, grid_f: np.ndarray, grid_i: np.ndarray) -> bool:
     """No polygon closer than ``radius`` to the point."""
     return _distance_capped(px, py, radius, polys, nverts, offsets, items, grid_f, grid_i) >= radius - 1e-9
 
 
-@njit(cache=True)
+@kernel("boolean[::1](float64[:, ::1], float64, float64[:, :, ::1], int64[::1], int64[::1], int64[::1], float64[::1], int64[::1])")
 def _points_clear(pts: np.ndarray, radius: float, polys: np.ndarray, nverts: np.ndarray, offsets: np.ndarray,
                   items: np.ndarray, grid_f: np.ndarray, grid_i: np.ndarray) -> np.ndarray:
     out = np.empty(pts.shape[0], dtype=np.bool_)
@@ -257,25 +257,25 @@ def _arrays(ps: PolygonSet) -> tuple[np.ndarray, ...]:
 def points_clear(points: np.ndarray, *, radius_m: float, polygons: PolygonSet) -> np.ndarray:
     """(N,) bool: which points are at least ``radius_m`` from every polygon."""
     pts = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 2)
-    return np.asarray(_points_clear(pts, float(radius_m), *_arrays(polygons)))
+    return np.asarray(compiled(_points_clear)(pts, float(radius_m), *_arrays(polygons)))
 
 
 def segment_clear(a: Sequence[float] | np.ndarray, b: Sequence[float] | np.ndarray, *, length_m: float, breadth_m: float,
                   clearance_m: float, polygons: PolygonSet) -> bool:
     """Does the body driven straight from a to b (heading along ab) keep ``clearance_m``?"""
-    return bool(_segment_clear(float(a[0]), float(a[1]), float(b[0]), float(b[1]), float(length_m),
+    return bool(compiled(_segment_clear)(float(a[0]), float(a[1]), float(b[0]), float(b[1]), float(length_m),
                                float(breadth_m), float(clearance_m), *_arrays(polygons)))
 
 
 def turn_clear(p: Sequence[float] | np.ndarray, *, radius_m: float, polygons: PolygonSet) -> bool:
     """Is the point at least ``radius_m`` from every polygon (room to turn in place)?"""
-    return bool(_point_clear(float(p[0]), float(p[1]), float(radius_m), *_arrays(polygons)))
+    return bool(compiled(_point_clear)(float(p[0]), float(p[1]), float(radius_m), *_arrays(polygons)))
 
 
 # --------------------------------------------------------------------------- the search
 
 
-@njit(cache=True)
+@kernel()
 def _buckets(nodes: np.ndarray, size: float) -> tuple[np.ndarray, np.ndarray, int, int, float, float]:
     """Nodes sorted into square buckets of ``size`` (CSR: start offsets per bucket, node ids)."""
     x0 = nodes[:, 0].min()
@@ -294,7 +294,7 @@ def _buckets(nodes: np.ndarray, size: float) -> tuple[np.ndarray, np.ndarray, in
     return offsets, order, nbx, nby, x0, y0
 
 
-@njit(cache=True)
+@kernel("Tuple((int64[::1], float64, int64, int64, int64))(float64[:, ::1], boolean, float64, float64, float64, float64, float64, float64[:, :, ::1], int64[::1], int64[::1], int64[::1], float64[::1], int64[::1], float64)")
 def _lazy_astar(nodes: np.ndarray, start_can_turn: bool, start_heading: float, turn_cost_m_per_rad: float,
                 length: float, breadth: float, clearance: float, polys: np.ndarray, nverts: np.ndarray,
                 offsets_p: np.ndarray, items_p: np.ndarray, grid_f: np.ndarray, grid_i: np.ndarray,
@@ -423,7 +423,7 @@ def _lazy_astar(nodes: np.ndarray, start_can_turn: bool, start_heading: float, t
 # --------------------------------------------------------------------------- the roadmap
 
 
-@njit(cache=True)
+@kernel()
 def _distance_capped(px: float, py: float, cap: float, polys: np.ndarray, nverts: np.ndarray, offsets: np.ndarray,
                      items: np.ndarray, grid_f: np.ndarray, grid_i: np.ndarray) -> float:
     """min(cap, distance from the point to the nearest polygon)."""
@@ -442,7 +442,7 @@ def _distance_capped(px: float, py: float, cap: float, polys: np.ndarray, nverts
     return best
 
 
-@njit(cache=True)
+@kernel("float64(float64, float64, float64, float64, float64, float64, float64[:, :, ::1], int64[::1], int64[::1], int64[::1], float64[::1], int64[::1])")
 def _ray_first_clear(ox: float, oy: float, dx: float, dy: float, radius: float, t_max: float,
                      polys: np.ndarray, nverts: np.ndarray, offsets: np.ndarray, items: np.ndarray,
                      grid_f: np.ndarray, grid_i: np.ndarray) -> float:
@@ -463,7 +463,7 @@ def _ray_first_clear(ox: float, oy: float, dx: float, dy: float, radius: float, 
 def _first_clear_on_ray(origin: np.ndarray, direction: np.ndarray, radius: float,
                         polygons: PolygonSet) -> float | None:
     """Smallest t in [0, RAY_MAX_M] (to 0.05 mm) with origin + t * direction >= radius from everything."""
-    t = _ray_first_clear(float(origin[0]), float(origin[1]), float(direction[0]), float(direction[1]), float(radius),
+    t = compiled(_ray_first_clear)(float(origin[0]), float(origin[1]), float(direction[0]), float(direction[1]), float(radius),
                          RAY_MAX_M, *_arrays(polygons))
     return None if t < 0 else float(t)
 
@@ -564,7 +564,7 @@ def anyangle_search(roadmap: Roadmap, start_heading_rad: float, *, length_m: flo
                     clearance_m: float, turn_cost_m_per_rad: float) -> AnyAngleResult | None:
     """Shortest roadmap path (length plus the start turn's cost), then :func:`relax`-ed; None when none."""
     ps = roadmap.polygons
-    ids, cost, expansions, checks, peak = _lazy_astar(
+    ids, cost, expansions, checks, peak = compiled(_lazy_astar)(
         roadmap.nodes_xy_m, roadmap.start_can_turn, float(start_heading_rad), float(turn_cost_m_per_rad),
         float(length_m), float(breadth_m), float(clearance_m), ps.polys, ps.nverts, ps.offsets, ps.items, ps.grid_f,
         ps.grid_i, EDGE_MAX_M)
@@ -586,7 +586,7 @@ RELAX_STEPS_M = (0.04, 0.02, 0.01, 0.005, 0.0025, 0.001)
 """Step sizes with which :func:`relax` moves each turning point."""
 
 
-@njit(cache=True)
+@kernel()
 def _path_cost(pts: np.ndarray, count: int, start_heading: float, w: float) -> float:
     total = 0.0
     prev = start_heading
@@ -600,7 +600,7 @@ def _path_cost(pts: np.ndarray, count: int, start_heading: float, w: float) -> f
     return total
 
 
-@njit(cache=True)
+@kernel("float64[:, ::1](float64[:, ::1], float64, boolean, float64, float64, float64, float64, float64, float64[::1], float64[:, :, ::1], int64[::1], int64[::1], int64[::1], float64[::1], int64[::1])")
 def _relax(path: np.ndarray, start_heading: float, start_can_turn: bool, w: float, length: float, breadth: float,
            clearance: float, radius: float, steps: np.ndarray, polys: np.ndarray, nverts: np.ndarray,
            offsets: np.ndarray, items: np.ndarray, grid_f: np.ndarray, grid_i: np.ndarray) -> np.ndarray:
@@ -665,7 +665,7 @@ def relax(path_xy_m: np.ndarray, *, start_heading_rad: float, start_can_turn: bo
     pts = np.ascontiguousarray(path_xy_m, dtype=np.float64).reshape(-1, 2)
     if len(pts) <= 2:
         return pts.copy()
-    return np.asarray(_relax(pts, float(start_heading_rad), bool(start_can_turn), float(turn_weight_m_per_rad),
+    return np.asarray(compiled(_relax)(pts, float(start_heading_rad), bool(start_can_turn), float(turn_weight_m_per_rad),
                              float(length_m), float(breadth_m), float(clearance_m), float(turn_radius_m),
                              np.array(RELAX_STEPS_M), *_arrays(polygons)))
 

@@ -22,9 +22,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
 from sanav_replay.errors import NoPathError
+from sanav_replay.planning.kernels import compiled, kernel
 
 SQRT2 = math.sqrt(2.0)
 
@@ -57,7 +57,7 @@ class AStarResult:
 # The arrays grow by doubling, so memory follows the open list, not the grid.
 
 
-@njit(cache=True, inline="always")
+@kernel(inline=True)
 def _before(f1: float, g1: float, n1: int, f2: float, g2: float, n2: int) -> bool:
     if f1 != f2:
         return f1 < f2
@@ -66,7 +66,7 @@ def _before(f1: float, g1: float, n1: int, f2: float, g2: float, n2: int) -> boo
     return n1 < n2
 
 
-@njit(cache=True)
+@kernel()
 def heap_grow(hn: np.ndarray, hf: np.ndarray, hg: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Double the heap's capacity."""
     n = hn.shape[0]
@@ -79,7 +79,7 @@ def heap_grow(hn: np.ndarray, hf: np.ndarray, hg: np.ndarray) -> tuple[np.ndarra
     return hn2, hf2, hg2
 
 
-@njit(cache=True, inline="always")
+@kernel(inline=True)
 def heap_push(hn: np.ndarray, hf: np.ndarray, hg: np.ndarray, size: int, node: int, f: float, g: float) -> int:
     """Insert (node, f, g) (capacity guaranteed by the caller); returns the new size."""
     i = size
@@ -98,7 +98,7 @@ def heap_push(hn: np.ndarray, hf: np.ndarray, hg: np.ndarray, size: int, node: i
     return size + 1
 
 
-@njit(cache=True, inline="always")
+@kernel(inline=True)
 def heap_pop(hn: np.ndarray, hf: np.ndarray, hg: np.ndarray, size: int) -> tuple[int, float, int]:
     """Remove the best entry; returns (node, its g, new size)."""
     node = hn[0]
@@ -128,7 +128,7 @@ def heap_pop(hn: np.ndarray, hf: np.ndarray, hg: np.ndarray, size: int) -> tuple
     return node, g_node, size
 
 
-@njit(cache=True, inline="always")
+@kernel(inline=True)
 def octile(dr: int, dc: int) -> float:
     """Octile distance in cells: max + (sqrt 2 - 1) min of |dr|, |dc|."""
     a = abs(dr)
@@ -141,7 +141,7 @@ def octile(dr: int, dc: int) -> float:
 # --------------------------------------------------------------------------- the search
 
 
-@njit(cache=True)
+@kernel("Tuple((int64[:, ::1], float64, int64))(boolean[:, ::1], int64, int64, int64, int64, boolean)")
 def _astar_kernel(free_pad: np.ndarray, sr: int, sc: int, gr: int, gc: int,
                   corner_cut: bool) -> tuple[np.ndarray, float, int]:
     """A* on a grid padded with one blocked cell on every side (no bounds checks).
@@ -240,7 +240,7 @@ def astar(occupied: np.ndarray, start_rc: tuple[int, int], goal_rc: tuple[int, i
             raise NoPathError(f"{label} cell ({r}, {c}) is occupied")
     free_pad = np.zeros((rows + 2, cols + 2), dtype=np.bool_)
     free_pad[1:-1, 1:-1] = ~occ.astype(np.bool_)
-    path, cost, expansions = _astar_kernel(free_pad, int(start_rc[0]), int(start_rc[1]),
+    path, cost, expansions = compiled(_astar_kernel)(free_pad, int(start_rc[0]), int(start_rc[1]),
                                            int(goal_rc[0]), int(goal_rc[1]), bool(allow_corner_cutting))
     if len(path) == 0:
         raise NoPathError(

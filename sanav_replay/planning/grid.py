@@ -24,9 +24,9 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
 from sanav_replay.errors import BadInputError
+from sanav_replay.planning.kernels import compiled, kernel
 from sanav_replay.world import Obstacle
 
 GEOM_EPS_M = 1e-9
@@ -117,7 +117,7 @@ def grid_from_obstacles(obstacles: Sequence[Obstacle], map_size_m: tuple[float, 
     occupied = np.zeros((rows, cols), dtype=np.bool_)
     if obstacles:
         polys, nverts = pack_polygons([o.corners_m() for o in obstacles])
-        _rasterize_overlap(polys, nverts, cell_size_m, occupied)
+        compiled(_rasterize_overlap)(polys, nverts, cell_size_m, occupied)
     u, v = map_size_m
     centres_x = (np.arange(cols) + 0.5) * cell_size_m
     centres_y = (np.arange(rows) + 0.5) * cell_size_m
@@ -210,7 +210,7 @@ def polygon_distance_m(a: np.ndarray, b: np.ndarray) -> float:
     """Euclidean distance between two convex polygons (0 when they touch or overlap)."""
     a = np.ascontiguousarray(a, dtype=np.float64).reshape(-1, 2)
     b = np.ascontiguousarray(b, dtype=np.float64).reshape(-1, 2)
-    return float(_convex_distance(a, len(a), b, len(b)))
+    return float(compiled(_convex_distance)(a, len(a), b, len(b)))
 
 
 def closest_points_m(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -221,11 +221,11 @@ def closest_points_m(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarr
     """
     a = np.ascontiguousarray(a, dtype=np.float64).reshape(-1, 2)
     b = np.ascontiguousarray(b, dtype=np.float64).reshape(-1, 2)
-    out = _closest_pair_mean(a, b)
+    out = compiled(_closest_pair_mean)(a, b)
     return out[0].copy(), out[1].copy()
 
 
-@njit(cache=True)
+@kernel("float64[:, ::1](float64[:, ::1], float64[:, ::1])")
 def _closest_pair_mean(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Mean of all closest (point on a, point on b) vertex-to-edge pairs (ties within 1e-12 m)."""
     best = math.inf
@@ -278,19 +278,19 @@ def _closest_on_segment(p: np.ndarray, s0: np.ndarray, s1: np.ndarray) -> np.nda
 def point_in_polygon(xy_m: Sequence[float], poly: np.ndarray) -> bool:
     """True when the point is inside or on a convex CCW polygon (3+ vertices)."""
     p = np.ascontiguousarray(poly, dtype=np.float64).reshape(-1, 2)
-    return len(p) >= 3 and bool(_point_polygon_distance(float(xy_m[0]), float(xy_m[1]), p, len(p)) <= GEOM_EPS_M)
+    return len(p) >= 3 and bool(compiled(_point_polygon_distance)(float(xy_m[0]), float(xy_m[1]), p, len(p)) <= GEOM_EPS_M)
 
 
 def clearance_m(shape: np.ndarray, polys: np.ndarray, nverts: np.ndarray) -> tuple[float, int]:
     """(distance, index) of the nearest packed polygon to a convex shape (inf, -1 if none)."""
     s = np.ascontiguousarray(shape, dtype=np.float64).reshape(-1, 2)
-    return _min_distance(s, len(s), polys, nverts)
+    return compiled(_min_distance)(s, len(s), polys, nverts)
 
 
 def clearances_m(shapes: np.ndarray, polys: np.ndarray, nverts: np.ndarray) -> np.ndarray:
     """Distance from each of (S, V, 2) convex shapes to the nearest packed polygon, (S,)."""
     shapes = np.ascontiguousarray(shapes, dtype=np.float64)
-    return _min_distances(shapes, polys, nverts)
+    return compiled(_min_distances)(shapes, polys, nverts)
 
 
 # --------------------------------------------------------------------------- numba kernels
@@ -299,7 +299,7 @@ def clearances_m(shapes: np.ndarray, polys: np.ndarray, nverts: np.ndarray) -> n
 # the left of (or on) every edge: cross(b - a, p - a) >= 0.
 
 
-@njit(cache=True)
+@kernel()
 def _seg_dist(px: float, py: float, ax: float, ay: float, bx: float, by: float) -> float:
     dx = bx - ax
     dy = by - ay
@@ -313,7 +313,7 @@ def _seg_dist(px: float, py: float, ax: float, ay: float, bx: float, by: float) 
     return math.sqrt(ex * ex + ey * ey)
 
 
-@njit(cache=True)
+@kernel()
 def _inside_convex(px: float, py: float, poly: np.ndarray, n: int) -> bool:
     if n < 3:
         return False
@@ -326,7 +326,7 @@ def _inside_convex(px: float, py: float, poly: np.ndarray, n: int) -> bool:
     return True
 
 
-@njit(cache=True)
+@kernel("float64(float64, float64, float64[:, ::1], int64)")
 def _point_polygon_distance(px: float, py: float, poly: np.ndarray, n: int) -> float:
     """Distance from a point to a convex polygon; 0 inside."""
     if _inside_convex(px, py, poly, n):
@@ -340,7 +340,7 @@ def _point_polygon_distance(px: float, py: float, poly: np.ndarray, n: int) -> f
     return best
 
 
-@njit(cache=True)
+@kernel()
 def _separated(p: np.ndarray, np_: int, q: np.ndarray, nq: int, strict_eps: float) -> bool:
     """Separating-axis test over the edge normals of both convex polygons.
 
@@ -375,7 +375,7 @@ def _separated(p: np.ndarray, np_: int, q: np.ndarray, nq: int, strict_eps: floa
     return False
 
 
-@njit(cache=True)
+@kernel("float64(float64[:, ::1], int64, float64[:, ::1], int64)")
 def _convex_distance(p: np.ndarray, np_: int, q: np.ndarray, nq: int) -> float:
     """Distance between convex polygons: 0 if they intersect (SAT finds no separating
     axis), else the smallest vertex-to-edge distance in either direction (for disjoint
@@ -396,7 +396,7 @@ def _convex_distance(p: np.ndarray, np_: int, q: np.ndarray, nq: int) -> float:
     return best
 
 
-@njit(cache=True)
+@kernel()
 def _bounds(pts: np.ndarray, n: int) -> tuple[float, float, float, float]:
     """Axis-aligned bounds (xmin, ymin, xmax, ymax) of the first n points of a (V, 2) array."""
     x0, y0, x1, y1 = math.inf, math.inf, -math.inf, -math.inf
@@ -408,7 +408,7 @@ def _bounds(pts: np.ndarray, n: int) -> tuple[float, float, float, float]:
     return x0, y0, x1, y1
 
 
-@njit(cache=True)
+@kernel("Tuple((float64, int64))(float64[:, ::1], int64, float64[:, :, ::1], int64[::1])")
 def _min_distance(shape: np.ndarray, ns: int, polys: np.ndarray, nverts: np.ndarray) -> tuple[float, int]:
     best = math.inf
     arg = -1
@@ -428,7 +428,7 @@ def _min_distance(shape: np.ndarray, ns: int, polys: np.ndarray, nverts: np.ndar
     return best, arg
 
 
-@njit(cache=True)
+@kernel("float64[::1](float64[:, :, ::1], float64[:, :, ::1], int64[::1])")
 def _min_distances(shapes: np.ndarray, polys: np.ndarray, nverts: np.ndarray) -> np.ndarray:
     out = np.empty(shapes.shape[0])
     for s in range(shapes.shape[0]):
@@ -436,7 +436,7 @@ def _min_distances(shapes: np.ndarray, polys: np.ndarray, nverts: np.ndarray) ->
     return out
 
 
-@njit(cache=True)
+@kernel("void(float64[:, :, ::1], int64[::1], float64, boolean[:, ::1])")
 def _rasterize_overlap(polys: np.ndarray, nverts: np.ndarray, cell: float, out: np.ndarray) -> None:
     """Mark cells whose interior a polygon overlaps (overlap > GEOM_EPS_M on every axis)."""
     rows, cols = out.shape
@@ -464,7 +464,7 @@ def _rasterize_overlap(polys: np.ndarray, nverts: np.ndarray, cell: float, out: 
                     out[r, c] = True
 
 
-@njit(cache=True)
+@kernel("void(float64[:, :, ::1], int64[::1], float64, float64, boolean[:, ::1])")
 def _rasterize_within(polys: np.ndarray, nverts: np.ndarray, cell: float, clearance: float,
                       out: np.ndarray) -> None:
     """Mark cells whose *centroid* is closer than ``clearance - GEOM_EPS_M`` to a polygon.
@@ -504,7 +504,7 @@ def rasterize_within(polygons: Sequence[np.ndarray] | tuple[np.ndarray, np.ndarr
             return out
         polys, nverts = pack_polygons(polygons)
     if len(nverts):
-        _rasterize_within(polys, nverts, float(cell_size_m), float(clearance_m_), out)
+        compiled(_rasterize_within)(polys, nverts, float(cell_size_m), float(clearance_m_), out)
     return out
 
 
@@ -513,11 +513,11 @@ def rasterize_overlap(polygons: Sequence[np.ndarray], shape: tuple[int, int], ce
     out = np.zeros(shape, dtype=np.bool_)
     if polygons:
         polys, nverts = pack_polygons(polygons)
-        _rasterize_overlap(polys, nverts, float(cell_size_m), out)
+        compiled(_rasterize_overlap)(polys, nverts, float(cell_size_m), out)
     return out
 
 
-@njit(cache=True)
+@kernel()
 def _hull_into(points: np.ndarray, out: np.ndarray) -> int:
     """Monotone-chain convex hull of (N, 2) points written CCW into ``out``; returns its size."""
     # sort by x, then y (two stable sorts)
@@ -548,7 +548,7 @@ def _hull_into(points: np.ndarray, out: np.ndarray) -> int:
     return k
 
 
-@njit(cache=True)
+@kernel("Tuple((float64[:, :, ::1], int64[::1]))(float64[:, :, ::1], int64[::1], float64[:, ::1])")
 def _minkowski_batch(polys: np.ndarray, nverts: np.ndarray, shape: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """P_k (+) shape for every packed convex polygon P_k: hulls of all vertex sums."""
     kk = polys.shape[0]
@@ -570,7 +570,7 @@ def _minkowski_batch(polys: np.ndarray, nverts: np.ndarray, shape: np.ndarray) -
 def minkowski_batch(packed: tuple[np.ndarray, np.ndarray], shape: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Minkowski sum of every packed convex polygon with one convex shape (packed result)."""
     polys, nverts = packed
-    return _minkowski_batch(polys, nverts, np.ascontiguousarray(shape, dtype=np.float64))
+    return compiled(_minkowski_batch)(polys, nverts, np.ascontiguousarray(shape, dtype=np.float64))
 
 
 # --------------------------------------------------------------------------- polylines

@@ -52,7 +52,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-from numba import njit
 
 from sanav_replay.config import PlannerParams, RobotParams
 from sanav_replay.errors import NoPathError
@@ -97,6 +96,7 @@ from sanav_replay.planning.grid import (
     wall_polygons,
     wrap_angle_rad,
 )
+from sanav_replay.planning.kernels import compiled, kernel
 from sanav_replay.world import Obstacle, Pose2D
 
 HEADINGS_RAD = np.arange(8) * (math.pi / 4.0)
@@ -279,13 +279,13 @@ def body_layers(grid: Grid, obstacles: Sequence[Obstacle], bridges: Sequence[Bri
 # the goal cell (turn costs are >= 0, so it stays admissible and consistent).
 
 
-@njit(cache=True)
+@kernel()
 def _turn_steps(h: int, d: int) -> int:
     k = abs(d - h)
     return min(k, 8 - k)
 
 
-@njit(cache=True)
+@kernel("Tuple((int64[:, ::1], int64[::1], float64, int64))(boolean[:, :, ::1], boolean[:, ::1], int64, int64, int64, int64, int64, float64)")
 def _shape_aware_kernel(move_ok: np.ndarray, rotate_ok: np.ndarray, sr: int, sc: int, sh: int,
                         gr: int, gc: int, turn_cost: float) -> tuple[np.ndarray, np.ndarray, float, int]:
     rows = rotate_ok.shape[0]
@@ -369,7 +369,7 @@ def _shape_aware_kernel(move_ok: np.ndarray, rotate_ok: np.ndarray, sr: int, sc:
     return path, heads, g[goal_state], expansions
 
 
-@njit(cache=True)
+@kernel("boolean[:, ::1](boolean[:, :, ::1], boolean[:, ::1], int64[::1])")
 def _flood_kernel(move_ok: np.ndarray, rotate_ok: np.ndarray, seeds: np.ndarray) -> np.ndarray:
     """Cells reachable (in any heading) from the seed states over the search's state graph."""
     rows = rotate_ok.shape[0]
@@ -424,7 +424,7 @@ class ShapeAwareResult:
 def shape_aware_search(layers: BodyLayers, start_rc: tuple[int, int], start_heading: int,
                        goal_rc: tuple[int, int], turn_cost_per_45deg: float) -> ShapeAwareResult | None:
     """Heading-aware A* over (cell, heading) on precomputed body layers; None if no path."""
-    path, heads, cost, expansions = _shape_aware_kernel(
+    path, heads, cost, expansions = compiled(_shape_aware_kernel)(
         layers.move_ok, layers.rotate_ok, int(start_rc[0]), int(start_rc[1]), int(start_heading),
         int(goal_rc[0]), int(goal_rc[1]), float(turn_cost_per_45deg))
     if len(path) == 0:
@@ -437,7 +437,7 @@ def reachable_cells(layers: BodyLayers, seeds_rc_h: Sequence[tuple[int, int, int
     """(rows, cols) bool: cells the body can reach from seed states (row, col, heading)."""
     cols = layers.rotate_ok.shape[1]
     seeds = np.array([((r * cols + c) << 3) + h for r, c, h in seeds_rc_h], dtype=np.int64)
-    return _flood_kernel(layers.move_ok, layers.rotate_ok, seeds)
+    return compiled(_flood_kernel)(layers.move_ok, layers.rotate_ok, seeds)
 
 
 # --------------------------------------------------------------------------- the plan
