@@ -12,7 +12,7 @@ Per log and in total, best of ``--repeat`` runs each (the process is pinned to C
 
 Goal (issue #7): full replay >= 500 frames/s and <= 2x the decode-only time; the .rrd
 costs what it costs (``rrd/full``). One-off costs are printed apart: the process's first
-replay (imports, numba cache load) and each log's first frame (obstacle detection + planning).
+replay (imports, planner kernels) and each log's first frame (obstacle detection + planning).
 
 Issue #17 adds, in the same run:
 
@@ -22,7 +22,9 @@ Issue #17 adds, in the same run:
    first frame) against it (goal <= 1.3x, and >= 1,000 frames/s);
 5. start-up in fresh processes: ``sanav --help``, ``sanav info LOG``, and ``sanav replay LOG
    --json`` (wall time to the first frame's result, from the parent's clock, and to exit),
-   against ``python -c pass`` and ``import numpy, cv2`` (goals 0.3 s, 0.3 s, 0.5 s).
+   against ``python -c pass`` and ``import numpy, cv2`` (goals 0.3 s, 0.3 s, 0.5 s), and the
+   replay again with the planner kernels from numba's JIT (``SANAV_KERNELS=jit``) instead of
+   the ahead-of-time build (``make kernels``).
 """
 
 from __future__ import annotations
@@ -113,7 +115,7 @@ def main() -> None:
     print(f"{'TOTAL':16} {n:6d} | {'':9} {ms(read_s, n)} {ms(dec_s, n)} {ms(load_s, n)} {ms(first, n)} "
           f"{ms(loop, n)} {ms(full_s, n)} {ms(rrd_s, n)} | {n / full_s:8.0f} | "
           f"{full_s / dec_s:11.2f} {full_s / (read_s + dec_s):14.2f} {rrd_s / full_s:8.2f}")
-    print(f"one-off: first replay in this process {1000 * first_replay_s:.1f} ms (imports, numba cache load); "
+    print(f"one-off: first replay in this process {1000 * first_replay_s:.1f} ms (imports, kernels); "
           f"first frame (obstacles + planning) {1000 * first / len(rows):.1f} ms per log; "
           f"load {1000 * load_s / len(rows):.1f} ms per log")
     print(f"per-frame loop (decode + pipeline, excl. load and first frame): "
@@ -187,13 +189,14 @@ def floor_ms(path: Path) -> tuple[int, float, float, float, float]:
     return n, 1e3 * dec / n, 1e3 * lk_s / n, 1e3 * kf_s / n, 1e3 * min(loops) / n
 
 
-def _fresh(code: list[str]) -> tuple[float, float | None]:
+def _fresh(code: list[str], env: dict[str, str] | None = None) -> tuple[float, float | None]:
     """(wall s to exit, s to the first frame's result or None) of a fresh Python process."""
     import subprocess
     import sys
 
     t0 = time.time()
-    out = subprocess.run([sys.executable, *code], capture_output=True, text=True, check=True).stdout
+    out = subprocess.run([sys.executable, *code], capture_output=True, text=True, check=True,
+                         env=None if env is None else {**os.environ, **env}).stdout
     wall = time.time() - t0
     first = next((float(line.split()[1]) - t0 for line in out.splitlines() if line.startswith("FIRST ")), None)
     return wall, first
@@ -210,16 +213,22 @@ def startup(log: Path, repeat: int) -> None:
                     "    return real(*a, on_step=hook, **k)\n"
                     "r.replay_log = first\n"
                     f"main(['replay', {str(log)!r}, '--json'])")
-    rows = [
-        ("python -c pass (baseline)", ["-c", "pass"], None),
-        ("import numpy, cv2 (baseline)", ["-c", "import numpy, cv2"], None),
-        ("sanav --help", ["-m", "sanav_replay.cli", "--help"], 0.3),
-        ("sanav info LOG", ["-m", "sanav_replay.cli", "info", str(log)], 0.3),
-        ("sanav replay LOG --json", ["-c", replay_first], 0.5),
+    from sanav_replay.planning import kernels
+
+    built = kernels._load_aot() is not None
+    jit = {kernels.MODE_ENV: "jit"}
+    rows: list[tuple[str, list[str], float | None, dict[str, str] | None]] = [
+        ("python -c pass (baseline)", ["-c", "pass"], None, None),
+        ("import numpy, cv2 (baseline)", ["-c", "import numpy, cv2"], None, None),
+        ("sanav --help", ["-m", "sanav_replay.cli", "--help"], 0.3, None),
+        ("sanav info LOG", ["-m", "sanav_replay.cli", "info", str(log)], 0.3, None),
+        ("sanav replay LOG --json", ["-c", replay_first], 0.5, None),
+        ("  the same, numba JIT kernels", ["-c", replay_first], None, jit),
     ]
-    print(f"start-up, fresh processes, best of {repeat} ({log.name}):")
-    for name, code, goal in rows:
-        runs = [_fresh(code) for _ in range(repeat)]
+    print(f"start-up, fresh processes, best of {repeat} ({log.name}); planner kernels "
+          f"{'compiled ahead of time' if built else 'NOT built ahead of time (run make kernels): numba JIT'}:")
+    for name, code, goal, env in rows:
+        runs = [_fresh(code, env) for _ in range(repeat)]
         wall = min(w for w, _ in runs)
         firsts = [f for _, f in runs if f is not None]
         first = f", first frame's result at {min(firsts):.3f} s" if firsts else ""
