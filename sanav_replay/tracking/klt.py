@@ -106,14 +106,41 @@ def _feature_crop(centre: tuple[int, int], radius: int, shape: tuple[int, ...]) 
     return x0, y0, x0 + side, y1
 
 
+@dataclass(frozen=True, eq=False)
+class PrevCrop:
+    """The square of the previous frame the next KLT step reads: its top-left corner (px) and
+    its pixels (side x side uint8). A tracker keeps this instead of the whole frame."""
+
+    x0: int
+    y0: int
+    pixels: np.ndarray
+
+
+def crop_for_next(gray: np.ndarray, center_px: tuple[float, float], params: TrackerParams, *,
+                  copy: bool = True) -> PrevCrop:
+    """The crop around ``center_px`` that :func:`track_points_from_crop` reads from this frame
+    when it is the previous one (``copy``: own the pixels, the caller may reuse ``gray``)."""
+    x0, y0, side, _ = _crop_rect(center_px, params.klt_crop_px, gray.shape)
+    pixels = gray[y0:y0 + side, x0:x0 + side]
+    return PrevCrop(x0, y0, pixels.copy() if copy else pixels)
+
+
 def track_points(prev_gray: np.ndarray, gray: np.ndarray, points_px: np.ndarray,
                  prev_center_px: tuple[float, float], params: TrackerParams) -> KltTrack:
     """Forward-backward LK of ``points_px`` (N, 2) from ``prev_gray`` to ``gray`` on a crop."""
+    return track_points_from_crop(crop_for_next(prev_gray, prev_center_px, params, copy=False), gray, points_px,
+                                  prev_center_px, params)
+
+
+def track_points_from_crop(prev: PrevCrop, gray: np.ndarray, points_px: np.ndarray,
+                           prev_center_px: tuple[float, float], params: TrackerParams) -> KltTrack:
+    """:func:`track_points` from the previous frame's crop around ``prev_center_px``
+    (:func:`crop_for_next` of that frame)."""
     empty = np.zeros((0, 2), dtype=np.float32)
     if len(points_px) == 0:
         return KltTrack(empty, empty, np.zeros(0, np.float32), None)
-    x0, y0, side, _ = _crop_rect(prev_center_px, params.klt_crop_px, gray.shape)
-    a = prev_gray[y0:y0 + side, x0:x0 + side]
+    x0, y0, a = prev.x0, prev.y0, prev.pixels
+    side = a.shape[0]
     b = gray[y0:y0 + side, x0:x0 + side]
     offset = np.array([x0, y0], dtype=np.float32)
     p0 = (points_px.astype(np.float32) - offset).reshape(-1, 1, 2)

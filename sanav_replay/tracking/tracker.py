@@ -33,7 +33,12 @@ from sanav_replay.calibration import Calibration
 from sanav_replay.config import RobotParams, TrackerParams
 from sanav_replay.tracking.detector import Detection, RobotDetector
 from sanav_replay.tracking.kalman import CvKalman, FilterStep, UnicycleEkf
-from sanav_replay.tracking.klt import select_features, track_points
+from sanav_replay.tracking.klt import (
+    PrevCrop,
+    crop_for_next,
+    select_features,
+    track_points_from_crop,
+)
 from sanav_replay.tracking.training_data import MARKER_DISC_DIAMETER_M
 from sanav_replay.world import Pose2D
 
@@ -81,7 +86,8 @@ class RobotTracker:
         if initial_pose is not None:
             self._start_filters(np.array(initial_pose.xy_m), initial_pose.theta_rad,
                                 params.kalman_initial_heading_sigma_rad)
-        self._prev_gray: np.ndarray | None = None
+        self._prev_crop: PrevCrop | None = None
+        """The previous frame's crop the next KLT step reads (None: no points to track)."""
         self._points = np.zeros((0, 2), dtype=np.float32)
         self._center_px: tuple[float, float] | None = None
         self._last_stamp_ns: int | None = None
@@ -125,8 +131,8 @@ class RobotTracker:
         klt_px: tuple[float, float] | None = None
         klt_velocity_m_s: np.ndarray | None = None
         klt_points = np.zeros((0, 2), dtype=np.float32)
-        if self._prev_gray is not None and self._center_px is not None and len(self._points):
-            tr = track_points(self._prev_gray, gray, self._points, self._center_px, p)
+        if self._prev_crop is not None and self._center_px is not None and len(self._points):
+            tr = track_points_from_crop(self._prev_crop, gray, self._points, self._center_px, p)
             if len(tr.points_px) >= p.klt_min_points and tr.center_px is not None:
                 klt_px, klt_points = tr.center_px, tr.points_px
                 if dt > 0.0:
@@ -199,7 +205,8 @@ class RobotTracker:
         else:
             self._points = np.zeros((0, 2), dtype=np.float32)
             klt_points = self._points
-        self._prev_gray = gray.copy()
+        self._prev_crop = (crop_for_next(gray, self._center_px, p)
+                           if self._center_px is not None and len(self._points) else None)
         return self._output(status, detection, klt_points, meas_px, z_m)
 
     def _output(self, status: str, detection: Detection | None, points: np.ndarray,
