@@ -161,6 +161,11 @@ def _column(z_xy: np.ndarray) -> np.ndarray:
     return z
 
 
+_F_DISPLACEMENT = np.diag([1.0, 1.0, 0.0, 0.0])
+_F_DISPLACEMENT.flags.writeable = False
+"""F of :meth:`CvKalman.predict_displacement`: the position carries over, the velocity is replaced."""
+
+
 class CvKalman:
     """Constant-velocity Kalman filter of the floor position (filterpy KalmanFilter)."""
 
@@ -175,6 +180,7 @@ class CvKalman:
         kf.R = np.eye(2) * params.kalman_measurement_noise_m**2
         self.kf = kf
         self._F = np.eye(4)
+        self._ggt, self._ggt_dt_s = np.zeros((4, 4)), math.nan
         self._x_prior = kf.x[:, 0].copy()
         self._P_prior = kf.P.copy()
 
@@ -198,12 +204,13 @@ class CvKalman:
             self.predict(dt_s)
             return
         d = np.asarray(d_xy_m, dtype=np.float64).reshape(2)
-        F = np.zeros((4, 4))
-        F[0, 0] = F[1, 1] = 1.0
-        G = np.vstack([np.eye(2), np.eye(2) / dt_s])
+        F = _F_DISPLACEMENT
+        if dt_s != self._ggt_dt_s:  # G G^T for this dt (frames mostly come at one rate)
+            G = np.vstack([np.eye(2), np.eye(2) / dt_s])
+            self._ggt, self._ggt_dt_s = G @ G.T, dt_s
         u = np.concatenate([d, d / dt_s]).reshape(4, 1)
         self.kf.x = F @ self.kf.x + u
-        self.kf.P = F @ self.kf.P @ F.T + G @ G.T * sigma_m**2
+        self.kf.P = F @ self.kf.P @ F.T + self._ggt * sigma_m**2
         self._F = F
         self._x_prior = self.kf.x[:, 0].copy()
         self._P_prior = self.kf.P.copy()

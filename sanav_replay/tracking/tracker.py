@@ -114,6 +114,15 @@ class RobotTracker:
     def _published(self) -> CvKalman | UnicycleEkf | None:
         return self._ekf if self.params.kalman_model == "unicycle" else self._cv
 
+    def _predicted_px(self, shape: tuple[int, ...]) -> tuple[float, float] | None:
+        """The published filter's position in raw pixels, None when far outside the frame."""
+        pub = self._published()
+        if pub is None:
+            return None
+        uv = self.calibration.pixel_from_floor(pub.xy_m)[0]
+        h, w = shape[:2]
+        return (float(uv[0]), float(uv[1])) if -w < uv[0] < 2 * w and -h < uv[1] < 2 * h else None
+
     def _marker_diameter_px(self, uv: tuple[float, float]) -> float:
         return MARKER_DISC_DIAMETER_M / self.calibration.metres_per_pixel_at(uv)
 
@@ -146,13 +155,6 @@ class RobotTracker:
             else:
                 self._cv.predict(dt)
             self._ekf.predict(dt, wheel_rates_rad_s)
-        predicted_px: tuple[float, float] | None = None
-        pub = self._published()
-        if pub is not None:
-            uv = self.calibration.pixel_from_floor(pub.xy_m)[0]
-            h, w = gray.shape
-            if -w < uv[0] < 2 * w and -h < uv[1] < 2 * h:
-                predicted_px = (float(uv[0]), float(uv[1]))
         since_detection_s = (math.inf if self._last_detection_ns is None
                              else (int(stamp_ns) - self._last_detection_ns) * 1e-9)
         # lost for: from the last frame with a measurement to the previous frame (0: it had one)
@@ -164,7 +166,7 @@ class RobotTracker:
         detection: Detection | None = None
         z_m: np.ndarray | None = None  # the measurement in floor metres (of meas_px below)
         if klt_px is None or since_detection_s >= p.redetect_interval_s - _STAMP_TOL_S:
-            near = klt_px or (predicted_px if crop_while_lost else None)
+            near = klt_px or (self._predicted_px(gray.shape) if crop_while_lost else None)
             if near is None and crop_while_lost:
                 near = self._center_px
             ref = near or (gray.shape[1] / 2.0, gray.shape[0] / 2.0)
