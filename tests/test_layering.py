@@ -74,3 +74,20 @@ def test_importing_every_core_module_leaves_analysis_unloaded() -> None:
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, check=True)
     assert json.loads(done.stdout.strip().splitlines()[-1]) == []
     assert len(modules) > 30  # the walk found the package
+
+
+def test_the_command_line_starts_without_numpy_opencv_or_numba() -> None:
+    """Every subcommand's parser is built for ``sanav --help``: none may import the heavy
+    libraries at module level (they belong inside ``run``)."""
+    code = (
+        "import contextlib, io, json, sys\n"
+        "from sanav_replay.cli import main\n"
+        "with contextlib.redirect_stdout(io.StringIO()):\n"
+        "    try:\n"
+        "        main(['--help'])\n"
+        "    except SystemExit:\n"
+        "        pass\n"
+        "print(json.dumps(sorted(m for m in ('numpy', 'cv2', 'numba', 'scipy', 'rerun') if m in sys.modules)))\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, check=True)
+    assert json.loads(done.stdout.strip().splitlines()[-1]) == []

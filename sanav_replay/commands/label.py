@@ -5,8 +5,10 @@ from __future__ import annotations
 import argparse
 from collections.abc import Iterator
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import numpy as np
+if TYPE_CHECKING:
+    import numpy as np
 
 HELP = "follow the robot from one box through a log and write positive/negative crops for train-detector"
 
@@ -25,7 +27,7 @@ def _box(text: str) -> tuple[int, int, int, int]:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from sanav_replay.tracking.labeling import TRACKERS
+    from sanav_replay.tracking.label_names import TRACKERS
 
     parser.add_argument("log", help="a sanav log (e.g. from sanav import)")
     parser.add_argument("--box", required=True, type=_box, metavar="X,Y,W,H",

@@ -33,10 +33,8 @@ import numpy as np
 
 from sanav_replay.calibration import Calibration
 from sanav_replay.errors import BadInputError, UsageError
+from sanav_replay.tracking.label_names import LABEL_FILE, TRACKERS
 from sanav_replay.tracking.training_data import ROBOTS_FILE, resample_window
-
-TRACKERS = ("csrt", "kcf", "mil")
-LABEL_FILE = "label.json"
 
 
 @dataclass(frozen=True)
