@@ -57,6 +57,14 @@ def test_scanner_finds_imports_at_any_depth() -> None:
     assert _analysis_imports(tree) == [(1, True), (3, False)]
 
 
+def _loaded_after(code: str, wanted: str) -> list[str]:
+    """Run ``code`` in a fresh interpreter; the sorted names of ``sys.modules`` for which the
+    expression ``wanted`` (over ``m``) holds."""
+    script = f"{code}\nimport json, sys\nprint(json.dumps(sorted(m for m in sys.modules if {wanted})))\n"
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300, check=True)
+    return list(json.loads(done.stdout.strip().splitlines()[-1]))
+
+
 def test_importing_every_core_module_leaves_analysis_unloaded() -> None:
     """Import all modules of sanav_replay in a fresh interpreter (and build the CLI parser)."""
     modules = sorted(
@@ -64,15 +72,13 @@ def test_importing_every_core_module_leaves_analysis_unloaded() -> None:
         for p in CORE.rglob("*.py")
     )
     code = (
-        "import importlib, json, sys\n"
+        "import importlib\n"
         f"for name in {modules!r}:\n"
         "    importlib.import_module(name)\n"
         "from sanav_replay.cli import build_parser\n"
         "build_parser()\n"
-        "print(json.dumps(sorted(m for m in sys.modules if m == 'analysis' or m.startswith('analysis.'))))\n"
     )
-    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, check=True)
-    assert json.loads(done.stdout.strip().splitlines()[-1]) == []
+    assert _loaded_after(code, "m == 'analysis' or m.startswith('analysis.')") == []
     assert len(modules) > 30  # the walk found the package
 
 
@@ -80,14 +86,12 @@ def test_the_command_line_starts_without_numpy_opencv_or_numba() -> None:
     """Every subcommand's parser is built for ``sanav --help``: none may import the heavy
     libraries at module level (they belong inside ``run``)."""
     code = (
-        "import contextlib, io, json, sys\n"
+        "import contextlib, io\n"
         "from sanav_replay.cli import main\n"
         "with contextlib.redirect_stdout(io.StringIO()):\n"
         "    try:\n"
         "        main(['--help'])\n"
         "    except SystemExit:\n"
         "        pass\n"
-        "print(json.dumps(sorted(m for m in ('numpy', 'cv2', 'numba', 'scipy', 'rerun') if m in sys.modules)))\n"
     )
-    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, check=True)
-    assert json.loads(done.stdout.strip().splitlines()[-1]) == []
+    assert _loaded_after(code, "m in ('numpy', 'cv2', 'numba', 'scipy', 'rerun')") == []
