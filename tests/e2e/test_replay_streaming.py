@@ -7,9 +7,6 @@ fallback)."""
 
 from __future__ import annotations
 
-import dataclasses
-import hashlib
-import struct
 from pathlib import Path
 from typing import Any
 
@@ -21,67 +18,26 @@ from sanav_replay import replay as replay_module
 from sanav_replay.log import topics as t
 from sanav_replay.log.reader import LogReader
 from sanav_replay.log.writer import LogWriter
-from sanav_replay.pipeline import Pipeline, StepResult
+from sanav_replay.pipeline import Pipeline
 from sanav_replay.replay import ReplayReport, load_log, replay_log
+from tests.digest import StepDigest
 
 SAMPLES = sorted((Path(__file__).resolve().parents[2] / "sample_logs").glob("*.mcap"))
 
 
-def _feed(h: Any, obj: Any) -> None:
-    """Hash ``obj`` canonically: type tags, exact float bits, array dtype + shape + bytes."""
-    if obj is None:
-        h.update(b"N")
-    elif isinstance(obj, bool | np.bool_):
-        h.update(b"b1" if obj else b"b0")
-    elif isinstance(obj, int | np.integer):
-        h.update(b"i" + str(int(obj)).encode())
-    elif isinstance(obj, float | np.floating):
-        h.update(b"f" + struct.pack("<d", float(obj)))
-    elif isinstance(obj, str):
-        h.update(b"s" + obj.encode() + b"\0")
-    elif isinstance(obj, np.ndarray):
-        a = np.ascontiguousarray(obj)
-        h.update(f"a{a.dtype.str}{a.shape}".encode())
-        h.update(a.tobytes())
-    elif dataclasses.is_dataclass(obj) and not isinstance(obj, type):
-        h.update(b"D" + type(obj).__name__.encode())
-        for f in dataclasses.fields(obj):
-            h.update(f.name.encode())
-            _feed(h, getattr(obj, f.name))
-    elif isinstance(obj, list | tuple):
-        h.update(b"L" + str(len(obj)).encode())
-        for v in obj:
-            _feed(h, v)
-    else:
-        raise TypeError(f"cannot hash {type(obj).__name__}")
-
-
-class _Digest:
-    def __init__(self) -> None:
-        self.sha = hashlib.sha256()
-        self.frames = 0
-
-    def __call__(self, frame_index: int, step: StepResult) -> None:
-        if frame_index == 0:  # a replay that falls back to memory starts again from frame 0
-            self.sha, self.frames = hashlib.sha256(), 0
-        _feed(self.sha, frame_index)
-        _feed(self.sha, step)
-        self.frames += 1
-
-
-def reference_digest(path: Path) -> _Digest:
+def reference_digest(path: Path) -> StepDigest:
     """The reference replay: all frames in memory, full-frame cv2 decode, a default Pipeline."""
     run = load_log(path)
     pipeline = Pipeline(run.config, run.calibration, run.task, truth_obstacles=run.obstacles_truth)
-    digest = _Digest()
+    digest = StepDigest()
     for i, frame in enumerate(run.frames):
         gray = cv2.imdecode(np.frombuffer(frame.data, np.uint8), cv2.IMREAD_GRAYSCALE)
         digest(i, pipeline.step(gray, frame.stamp_ns))
     return digest
 
 
-def streamed_digest(path: Path) -> tuple[_Digest, ReplayReport]:
-    digest = _Digest()
+def streamed_digest(path: Path) -> tuple[StepDigest, ReplayReport]:
+    digest = StepDigest()
     report = replay_log(path, on_step=digest)
     return digest, report
 

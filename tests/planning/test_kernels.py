@@ -88,17 +88,18 @@ def test_astar_kernel_bit_identical(seed: int, density: float, corner_cut: bool)
 
 
 def _replay_digest(mode: str) -> tuple[str, str]:
-    """(SHA-256 over every pickled StepResult of a replay, modules of note loaded) in a fresh process."""
+    """(canonical SHA-256 of every StepResult of a replay, whether numba was loaded), fresh process."""
     code = (
-        "import hashlib, pickle, sys\n"
+        "import sys\n"
         "from sanav_replay.replay import replay_log\n"
-        "h = hashlib.sha256()\n"
-        f"replay_log({str(SAMPLE)!r}, on_step=lambda i, s: h.update(pickle.dumps(s, protocol=5)))\n"
-        "print(h.hexdigest(), 'numba' in sys.modules)\n"
+        "from tests.digest import StepDigest\n"
+        "digest = StepDigest()\n"
+        f"replay_log({str(SAMPLE)!r}, on_step=digest)\n"
+        "print(digest.sha.hexdigest(), 'numba' in sys.modules)\n"
     )
     env = {**os.environ, kernels.MODE_ENV: mode}
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=600,
-                         check=True)
+                         check=True, cwd=ROOT)
     digest, numba_loaded = out.stdout.split()
     return digest, numba_loaded
 
