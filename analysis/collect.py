@@ -42,7 +42,7 @@ def tables_from_run(run: RecordedRun) -> AnalysisTables:
     scenario = run.scenario
     trial = int(run.run.get("trial", "0") or 0)
     keys: dict[str, object] = {NodeErrorsCol.RUN_ID: rid, NodeErrorsCol.SCENARIO: scenario, NodeErrorsCol.TRIAL: trial}
-    stamps_s = np.array([(f.stamp_ns - run.frames[0].stamp_ns) / 1e9 for f in run.frames])
+    stamps_s = (run.stamps_ns - run.stamps_ns[0]) / 1e9
     nodes = run.plans.get("shape_aware")
 
     reached_goal = any(e.kind == EVENT_GOAL_REACHED for e in run.events)
@@ -72,9 +72,9 @@ def tables_from_run(run: RecordedRun) -> AnalysisTables:
     node_errors = concat_tables(TableName.NODE_ERRORS, node_parts) if node_parts else empty_table(TableName.NODE_ERRORS)
 
     vel = metrics.velocity_profile(run.kf_xy_m, stamps_s)
-    truth = run.truth if run.truth is not None else np.full((len(run.frames), 3), np.nan)
+    truth = run.truth if run.truth is not None else np.full((len(run.stamps_ns), 3), np.nan)
     frames = make_table(TableName.FRAMES, {
-        **keys, FramesCol.FRAME: np.arange(len(run.frames)), FramesCol.T_S: stamps_s,
+        **keys, FramesCol.FRAME: np.arange(len(run.stamps_ns)), FramesCol.T_S: stamps_s,
         FramesCol.KLT_X_M: run.klt_xy_m[:, 0], FramesCol.KLT_Y_M: run.klt_xy_m[:, 1],
         FramesCol.KF_X_M: run.kf_xy_m[:, 0], FramesCol.KF_Y_M: run.kf_xy_m[:, 1],
         FramesCol.TRUTH_X_M: truth[:, 0], FramesCol.TRUTH_Y_M: truth[:, 1],
@@ -107,7 +107,7 @@ def tables_from_run(run: RecordedRun) -> AnalysisTables:
         RunsCol.RUN_ID: [rid], RunsCol.SCENARIO: [scenario], RunsCol.TRIAL: [trial],
         RunsCol.SEED: [int(run.run.get("seed", "-1") or -1)],
         RunsCol.MAP_U_M: [run.task.map_size_m[0]], RunsCol.MAP_V_M: [run.task.map_size_m[1]],
-        RunsCol.REACHED_GOAL: [reached_goal], RunsCol.N_FRAMES: [len(run.frames)],
+        RunsCol.REACHED_GOAL: [reached_goal], RunsCol.N_FRAMES: [len(run.stamps_ns)],
         RunsCol.DURATION_S: [float(stamps_s[-1]) if len(stamps_s) else 0.0],
         RunsCol.NODES_REACHED: [n_reached], RunsCol.NODES_TOTAL: [0 if nodes is None else len(nodes)],
         RunsCol.NO_PATH_REASON: [no_path_reason(run)],
@@ -142,7 +142,7 @@ def blocked_gaps(run: RecordedRun) -> tuple[BlockedGap, ...]:
 def tables_from_log(path: str | Path) -> tuple[AnalysisTables, MapGeometry]:
     """Tables of one log plus its map geometry: obstacles (truth when present, else as detected),
     the task's goal, the start, and for a run without a path the gaps that block it."""
-    run = load_log(path)
+    run = load_log(path, images=False)  # statistics need the frames' stamps, not their JPEGs
     obstacles = run.obstacles_truth or run.obstacles or ()
     geometry = MapGeometry(run.task.map_size_m, tuple(o.corners_m() for o in obstacles),
                            goal_xy_m=run.task.goal_xy_m, start_xy_m=start_xy_m(run),

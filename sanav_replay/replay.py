@@ -53,7 +53,10 @@ class RecordedRun:
     config: PipelineConfig
     calibration: Calibration
     frames: list[m.CompressedFrame]
+    """The camera frames in capture-stamp order (empty when loaded with ``images=False``)."""
     frame_log_times_ns: list[int]
+    stamps_ns: np.ndarray
+    """(T,) int64 capture stamp of every frame, in frame order."""
     obstacles: tuple[Obstacle, ...] | None
     obstacles_truth: tuple[Obstacle, ...] | None
     plans: dict[str, np.ndarray]
@@ -207,42 +210,51 @@ def _no_frames_error(path: str | Path, damage: str) -> MissingTopicError:
                              hint="replay needs the recorded frames; check the log with sanav info")
 
 
-def load_log(path: str | Path, *, start_ns: int | None = None, end_ns: int | None = None) -> RecordedRun:
+def load_log(path: str | Path, *, start_ns: int | None = None, end_ns: int | None = None,
+             images: bool = True) -> RecordedRun:
     """Read everything replay needs from a log, every frame in memory (sorted by capture stamp);
-    missing essentials are clear errors. :func:`replay_log` streams instead."""
+    missing essentials are clear errors. ``images=False`` keeps the frames' stamps but not
+    their JPEGs (statistics: memory then does not grow with the log's images). :func:`replay_log`
+    streams instead."""
     with LogReader(path) as reader:
         head = _read_head(reader, path)
-        frames, frame_times, rec = _read_all(reader, start_ns=start_ns, end_ns=end_ns)
+        frames, frame_times, stamps, rec = _read_all(reader, start_ns=start_ns, end_ns=end_ns, images=images)
         status = reader.status
         complete = status.intact
         damage = "" if complete else _damage_text(status)
-    if not frames:
+    if not len(stamps):
         raise _no_frames_error(path, damage)
-    stamps = np.array([f.stamp_ns for f in frames], dtype=np.int64)
     return _recorded_run(str(path), head, rec, frames, frame_times, stamps, complete, damage)
 
 
 def _read_all(reader: LogReader, *, start_ns: int | None = None, end_ns: int | None = None,
-              keep_truth: bool = False) -> tuple[list[m.CompressedFrame], list[int], _Recorded]:
-    """Every frame (sorted by capture stamp, stable) with its log time, and the other streams."""
+              keep_truth: bool = False, images: bool = True,
+              ) -> tuple[list[m.CompressedFrame], list[int], np.ndarray, _Recorded]:
+    """Every frame (sorted by capture stamp, stable; none when not ``images``) with its log
+    time and capture stamp, and the other streams."""
     frames: list[m.CompressedFrame] = []
     frame_times: list[int] = []
+    stamps = array("q")
     rec = _Recorded(keep_truth=keep_truth, truth_limit=None)
     for item in reader.messages(topics=_Recorded.topics(), start_ns=start_ns, end_ns=end_ns):
         if item.topic == t.CAMERA_IMAGE:
-            frames.append(item.msg)
+            if images:
+                frames.append(item.msg)
             frame_times.append(item.log_time_ns)
+            stamps.append(item.msg.stamp_ns)
         else:
             rec.add(item.topic, item.msg)
-    order = np.argsort([f.stamp_ns for f in frames], kind="stable")
-    return [frames[i] for i in order], [frame_times[i] for i in order], rec
+    stamp_arr = np.frombuffer(stamps, dtype=np.int64) if len(stamps) else np.zeros(0, np.int64)
+    order = np.argsort(stamp_arr, kind="stable")
+    ordered_frames = [frames[i] for i in order] if images else []
+    return ordered_frames, [frame_times[i] for i in order], stamp_arr[order], rec
 
 
 def _recorded_run(path: str, head: _LogHead, rec: _Recorded, frames: list[m.CompressedFrame],
                   frame_times: list[int], stamps: np.ndarray, complete: bool, damage: str) -> RecordedRun:
     return RecordedRun(
         path=path, run=head.run, task=head.task, config=head.config, calibration=head.calibration,
-        frames=frames, frame_log_times_ns=frame_times,
+        frames=frames, frame_log_times_ns=frame_times, stamps_ns=stamps,
         obstacles=rec.obstacles(t.OBSTACLES), obstacles_truth=rec.obstacles(t.OBSTACLES_TRUTH),
         plans=rec.plans(), wheels_rad_s=rec.wheels.aligned(stamps), klt_xy_m=rec.klt.aligned(stamps),
         kf_xy_m=rec.kf.aligned(stamps), truth=rec.truth.aligned(stamps) if len(rec.truth) else None,
@@ -614,7 +626,7 @@ def _replay(log: str | Path, path: str | Path, t0: float, *, overrides: Sequence
                              truth_obstacles=truth_obstacles, viewers=viewers, recorded=rec)
         try:
             if in_memory:
-                frames, frame_times, replayer.recorded = _read_all(reader, keep_truth=publish)
+                frames, frame_times, _, replayer.recorded = _read_all(reader, keep_truth=publish)
                 rec = replayer.recorded
                 for frame, log_time in zip(frames, frame_times, strict=True):
                     replayer.replay(frame, log_time)

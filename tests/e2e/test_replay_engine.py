@@ -230,3 +230,15 @@ def test_frames_of_the_wrong_size_are_one_clear_error(case1_log: Path, tmp_path:
     assert main(["replay", str(small)]) == 3
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "320x240" in err[0] and "640x480" in err[0], err
+
+
+def test_load_log_without_images_keeps_every_stream_but_the_jpegs(case1_log: Path) -> None:
+    full = load_log(case1_log)
+    light = load_log(case1_log, images=False)
+    assert light.frames == [] and len(full.frames) == len(light.stamps_ns) > 200
+    assert np.array_equal(light.stamps_ns, [f.stamp_ns for f in full.frames])
+    assert light.frame_log_times_ns == full.frame_log_times_ns
+    for name in ("wheels_rad_s", "klt_xy_m", "kf_xy_m", "truth"):
+        assert np.array_equal(getattr(light, name), getattr(full, name), equal_nan=True), name
+    assert light.klt_status == full.klt_status and light.events == full.events
+    assert light.plans.keys() == full.plans.keys()
