@@ -66,6 +66,8 @@ _IMPL: dict[Callable[..., Any], Callable[..., Any]] = {}
 """What :func:`compiled` returns, by the function it was asked for."""
 _AOT: list[ModuleType | None] = []
 """The loaded ahead-of-time module, once looked for (empty: not yet)."""
+_LOAD_ERRORS: list[str] = []
+"""Builds that matched the code by name but did not load (said when SANAV_KERNELS=aot)."""
 
 
 class KernelBuildMissing(UsageError):
@@ -113,9 +115,10 @@ def _resolve(fn: Callable[..., Any]) -> Callable[..., Any]:
             _IMPL[fn] = getattr(aot, name)
             return _IMPL[fn]
         if how == "aot":
+            found = f"{_LOAD_ERRORS[-1]}" if _LOAD_ERRORS else (
+                f"{build_name()}{_ext_suffix()} is in neither {' nor '.join(map(str, build_dirs()))}")
             raise KernelBuildMissing(
-                f"{MODE_ENV}=aot but no ahead-of-time build of the planner kernels matches this code "
-                f"({build_name()}{_ext_suffix()} is in neither {' nor '.join(map(str, build_dirs()))})",
+                f"{MODE_ENV}=aot but no ahead-of-time build of the planner kernels matches this code ({found})",
                 hint="run: python -m sanav_replay.planning.kernels (needs a C compiler), or unset " + MODE_ENV)
     jitted = jit_all()
     _IMPL[fn] = jitted[name]
@@ -188,11 +191,17 @@ def _load_aot() -> ModuleType | None:
     for folder in build_dirs():
         path = folder / f"{name}{_ext_suffix()}"
         if path.is_file():
-            spec = importlib.util.spec_from_file_location(name, path)
-            if spec is not None and spec.loader is not None:
-                module = importlib.util.module_from_spec(spec)
-                spec.loader.exec_module(module)
-                break
+            try:
+                spec = importlib.util.spec_from_file_location(name, path)
+                if spec is None or spec.loader is None:
+                    continue
+                loaded = importlib.util.module_from_spec(spec)
+                spec.loader.exec_module(loaded)
+            except Exception as err:  # noqa: BLE001 - a damaged or foreign build: the JIT still works
+                _LOAD_ERRORS.append(f"{path}: {type(err).__name__}: {err}")
+                continue
+            module = loaded
+            break
     _AOT.append(module)
     return module
 

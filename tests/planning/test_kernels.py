@@ -135,3 +135,16 @@ def test_unknown_mode_is_a_usage_error(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv(kernels.MODE_ENV, "fast")
     with pytest.raises(UsageError, match=r"SANAV_KERNELS='fast' is not a kernel mode: use one of auto, jit, aot"):
         kernels.mode()
+
+
+def test_a_damaged_build_falls_back_to_the_jit(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    (tmp_path / f"{kernels.build_name()}{kernels._ext_suffix()}").write_bytes(b"\x7fELF truncated")
+    monkeypatch.setattr(kernels, "build_dirs", lambda: (tmp_path,))
+    monkeypatch.setattr(kernels, "_AOT", [])
+    monkeypatch.setattr(kernels, "_LOAD_ERRORS", [])
+    assert kernels._load_aot() is None
+    monkeypatch.setattr(kernels, "_AOT", [])
+    monkeypatch.setattr(kernels, "_IMPL", {})
+    monkeypatch.setenv(kernels.MODE_ENV, "aot")
+    with pytest.raises(kernels.KernelBuildMissing, match=r"ImportError"):
+        kernels.compiled(grid._convex_distance)
