@@ -733,8 +733,9 @@ def _node_errors(nodes: np.ndarray, klt: np.ndarray, kf: np.ndarray, truth: np.n
 
 def _log_recorded(sink: Any, run: RecordedRun, stamps_ns: np.ndarray, replayed: np.ndarray) -> None:
     """The recording's side, after the frames: recorded obstacles and plans, the
-    recorded per-frame streams of every frame and the recorded events of the replayed frames
-    (the true obstacles went with the map, before the frames)."""
+    recorded per-frame streams of every frame (each one column-wise send: one chunk, not
+    one per flush) and the recorded events of the replayed frames (the true obstacles went
+    with the map, before the frames)."""
     from sanav_replay.rerun_adapter import RECORDED as side
     times = run.frame_log_times_ns
     sink.set_frame(0, times[0])
@@ -742,18 +743,15 @@ def _log_recorded(sink: Any, run: RecordedRun, stamps_ns: np.ndarray, replayed: 
         sink.log_obstacles(side, run.obstacles)
     for kind, xy in run.plans.items():
         sink.log_path(side, kind, xy)
-    wheels_ok = np.all(np.isfinite(run.wheels_rad_s), axis=1)
-    kf_ok = np.all(np.isfinite(run.kf_xy_m), axis=1)
-    truth_ok = np.all(np.isfinite(run.truth), axis=1) if run.truth is not None else np.zeros(len(times), bool)
-    for i in np.flatnonzero(wheels_ok | kf_ok | truth_ok):
-        sink.set_frame(i, times[i])
-        if wheels_ok[i]:
-            sink.log_wheels(side, *run.wheels_rad_s[i])
-        if kf_ok[i]:
-            sink.log_kf_point(side, run.kf_xy_m[i])
-        if truth_ok[i]:
-            assert run.truth is not None
-            sink.log_truth(Pose2D(*run.truth[i]))
+    frames = np.arange(len(times))
+    times_ns = np.asarray(times, dtype=np.int64)
+    ok = np.all(np.isfinite(run.wheels_rad_s), axis=1)
+    sink.log_wheels_series(side, frames[ok], times_ns[ok], run.wheels_rad_s[ok])
+    ok = np.all(np.isfinite(run.kf_xy_m), axis=1)
+    sink.log_kf_series(side, frames[ok], times_ns[ok], run.kf_xy_m[ok])
+    if run.truth is not None:
+        ok = np.all(np.isfinite(run.truth), axis=1)
+        sink.log_truth_series(frames[ok], times_ns[ok], run.truth[ok, :2])
     replayed_stamps = stamps_ns[replayed]
     for event in run.events:
         for i in replayed[replayed_stamps == event.stamp_ns]:
@@ -772,10 +770,9 @@ def _log_series(sink: Any, run: RecordedRun, side: str, frames: np.ndarray, kf_x
     if smoothed_xy_m is not None and len(smoothed_xy_m):
         ok = np.all(np.isfinite(kf_xy_m), axis=1)
         err[ok] = 100.0 * distance_to_polyline_m(kf_xy_m[ok], smoothed_xy_m) / metrics.map_scale_m(run.task.map_size_m)
-    for j, i in enumerate(frames):
-        sink.set_frame(int(i), run.frame_log_times_ns[i])
-        sink.log_scalar(side, "velocity_m_per_frame", step[j])
-        sink.log_scalar(side, "error_pct/kf", err[j])
+    times_ns = np.asarray(run.frame_log_times_ns, dtype=np.int64)[frames]
+    sink.log_scalar_series(side, "velocity_m_per_frame", frames, times_ns, step)
+    sink.log_scalar_series(side, "error_pct/kf", frames, times_ns, err)
 
 
 def _log_step(sink: Any, i: int, log_time_ns: int, step: StepResult, jpeg: bytes) -> None:

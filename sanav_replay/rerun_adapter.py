@@ -26,9 +26,11 @@ the top-down map has the same orientation as the camera image.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from array import array
+from collections.abc import Iterable, Sequence
+from datetime import timedelta
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import rerun as rr
@@ -110,11 +112,19 @@ class RerunSink:
     """
 
     def __init__(self, path: str | Path | None = None, *, url: str | None = None, spawn: bool = False,
-                 live: bool = False, application_id: str = "sanav-replay", recording_name: str = "") -> None:
+                 live: bool = False, application_id: str = "sanav-replay", recording_name: str = "",
+                 column_frames: int | None = None) -> None:
+        """``column_frames``: a file recording keeps its small per-frame streams (track, wheels,
+        scalars) as compact columns and sends each entity's rows at once every this many frames
+        (default :data:`COLUMN_FRAMES`; 0: row by row, as a stream always does)."""
         if (path is not None) + (url is not None) + spawn != 1:
             raise ValueError("RerunSink needs exactly one of path, url or spawn")
         self.path = Path(path) if path is not None else None
-        self.rec = rr.RecordingStream(application_id, recording_id=recording_name or None)
+        self.rec = rr.RecordingStream(application_id, recording_id=recording_name or None,
+                                      batcher_config=_file_batcher() if self.path is not None else None)
+        # ``log_time`` is the log's clock (set_frame); the SDK would otherwise stamp each row with
+        # its own wall-clock ``log_time``, overriding ours
+        self.rec.set_log_time_enabled(False)
         layout = blueprint(live=live)
         if self.path is not None:
             self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -127,10 +137,15 @@ class RerunSink:
             self.rec.send_recording_name(recording_name)
         self._last_kf: dict[str, np.ndarray] = {}
         self._frames_since_flush = 0
+        every = COLUMN_FRAMES if column_frames is None else column_frames
+        self._columns = _Columns(every) if self.path is not None and every > 0 else None
+        self._frame = 0
+        self._time_ns = 0
 
     def flush(self, timeout_s: float) -> bool:
         """Wait up to ``timeout_s`` for everything logged so far to reach the file or viewer;
         False when it did not (a stalled or vanished viewer)."""
+        self._send_columns()
         try:
             self.rec.flush(timeout_sec=timeout_s)
         except RuntimeError:
@@ -144,6 +159,9 @@ class RerunSink:
     for a stream to a viewer: a stalled viewer must not stall the run."""
 
     def set_frame(self, frame_index: int, log_time_ns: int) -> None:
+        self._frame, self._time_ns = int(frame_index), int(log_time_ns)
+        if self._columns is not None and self._columns.full():
+            self._send_columns()
         self._frames_since_flush += 1
         if self._frames_since_flush >= self.FLUSH_EVERY_FRAMES:
             self._frames_since_flush = 0
@@ -214,34 +232,87 @@ class RerunSink:
     ) -> None:
         if detection_box_px is not None:
             x, y, w, h = (float(v) for v in detection_box_px)
-            self.rec.log(f"{side}/camera/detection", rr.Boxes2D(mins=[[x, y]], sizes=[[w, h]],
-                                                                colors=[_COLORS["detection"]]))
+            self._row(f"{side}/camera/detection", "boxes", mins=(x, y), sizes=(w, h), color=_COLORS["detection"])
         else:
-            self.rec.log(f"{side}/camera/detection", rr.Clear(recursive=False))
-        self.rec.log(f"{side}/camera/klt_points", rr.Points2D(np.asarray(klt_points_px).reshape(-1, 2),
-                                                              radii=1.5, colors=[_COLORS["klt"]]))
+            self._row(f"{side}/camera/detection", "clear")
+        self._row(f"{side}/camera/klt_points", "points", xy=np.asarray(klt_points_px, dtype=np.float64).reshape(-1, 2),
+                  radius=1.5, color=_COLORS["klt"])
         if klt_xy_m is not None and np.all(np.isfinite(klt_xy_m)):
-            self.rec.log(f"{side}/world/track/klt", rr.Points2D(floor_view(klt_xy_m), radii=0.008,
-                                                                colors=[_COLORS["klt"]]))
+            self._row(f"{side}/world/track/klt", "points", xy=floor_view(klt_xy_m), radius=0.008, color=_COLORS["klt"])
         self.log_kf_point(side, kf_xy_m)
-        self.rec.log(f"{side}/world/track/kf_covariance", _ellipse(kf_xy_m, kf_cov_xy))
+        centre, half = _ellipse(kf_xy_m, kf_cov_xy)
+        self._row(f"{side}/world/track/kf_covariance", "ellipses", centre=centre, half=half,
+                  color=(*_COLORS["kf"], 160), line_radius=0.003)
         if estimate is not None:
             tip = np.array(estimate.xy_m) + 0.15 * np.array([np.cos(estimate.theta_rad), np.sin(estimate.theta_rad)])
-            self.rec.log(f"{side}/world/track/pose_estimate", rr.Arrows2D(
-                origins=floor_view(np.array(estimate.xy_m)), vectors=floor_view(tip - np.array(estimate.xy_m)),
-                colors=[_COLORS["estimate"]]))
+            self._row(f"{side}/world/track/pose_estimate", "arrows", origin=floor_view(np.array(estimate.xy_m)),
+                      vector=floor_view(tip - np.array(estimate.xy_m)), color=_COLORS["estimate"])
 
     def log_kf_point(self, side: str, kf_xy_m: np.ndarray) -> None:
         """One Kalman track point (for the side whose full tracking output is not at hand)."""
-        self.rec.log(f"{side}/world/track/kf", rr.Points2D(floor_view(kf_xy_m), radii=0.01, colors=[_COLORS["kf"]]))
+        self._row(f"{side}/world/track/kf", "points", xy=floor_view(kf_xy_m), radius=0.01, color=_COLORS["kf"])
 
     def log_wheels(self, side: str, left_rad_s: float, right_rad_s: float) -> None:
-        self.rec.log(f"{side}/plots/wheels/left_rad_s", rr.Scalars(float(left_rad_s)))
-        self.rec.log(f"{side}/plots/wheels/right_rad_s", rr.Scalars(float(right_rad_s)))
+        self._row(f"{side}/plots/wheels/left_rad_s", "scalar", value=float(left_rad_s))
+        self._row(f"{side}/plots/wheels/right_rad_s", "scalar", value=float(right_rad_s))
 
     def log_scalar(self, side: str, name: str, value: float) -> None:
         if np.isfinite(value):
-            self.rec.log(f"{side}/plots/{name}", rr.Scalars(float(value)))
+            self._row(f"{side}/plots/{name}", "scalar", value=float(value))
+
+    def _row(self, entity: str, kind: str, **values: Any) -> None:
+        """One row of a small per-frame stream at the current frame: into the columns of a file
+        recording, else logged at once (the same components either way, see :class:`_Columns`)."""
+        if self._columns is not None:
+            self._columns.add(entity, kind, self._frame, self._time_ns, values)
+        else:
+            self.rec.log(entity, _archetype(kind, values))
+
+    def _send_columns(self) -> None:
+        if self._columns is not None:
+            for entity, frames, times_ns, columns in self._columns.drain():
+                self._send(entity, frames, times_ns, columns)
+
+    # -- whole-run series, after the frames: one chunk per entity ----------------------------
+    def log_scalar_series(self, side: str, name: str, frames: np.ndarray, log_times_ns: np.ndarray,
+                          values: np.ndarray) -> None:
+        """``{side}/plots/{name}``: one row per frame where ``values`` is finite (as
+        :meth:`log_scalar` frame by frame). ``frames``/``log_times_ns``: each value's frame
+        index and log time (ns)."""
+        v = np.asarray(values, dtype=np.float64)
+        ok = np.isfinite(v)
+        self._send(f"{side}/plots/{name}", np.asarray(frames)[ok], np.asarray(log_times_ns)[ok],
+                   rr.Scalars.columns(scalars=v[ok]))
+
+    def log_wheels_series(self, side: str, frames: np.ndarray, log_times_ns: np.ndarray,
+                          wheels_rad_s: np.ndarray) -> None:
+        """Wheel commands (N x 2, left/right rad/s) of ``frames``, as :meth:`log_wheels` frame by frame."""
+        w = np.asarray(wheels_rad_s, dtype=np.float64).reshape(-1, 2)
+        for k, name in enumerate(("left_rad_s", "right_rad_s")):
+            self._send(f"{side}/plots/wheels/{name}", frames, log_times_ns, rr.Scalars.columns(scalars=w[:, k]))
+
+    def log_kf_series(self, side: str, frames: np.ndarray, log_times_ns: np.ndarray, kf_xy_m: np.ndarray) -> None:
+        """Kalman track points (N x 2, floor m) of ``frames``, as :meth:`log_kf_point` frame by frame."""
+        self._send_points(f"{side}/world/track/kf", frames, log_times_ns, kf_xy_m, 0.01, _COLORS["kf"])
+
+    def log_truth_series(self, frames: np.ndarray, log_times_ns: np.ndarray, xy_m: np.ndarray) -> None:
+        """Simulator positions (N x 2, floor m) of ``frames``, as :meth:`log_truth` frame by frame."""
+        self._send_points("world/ground_truth", frames, log_times_ns, xy_m, 0.015, _COLORS["truth"])
+
+    def _send_points(self, entity: str, frames: np.ndarray, log_times_ns: np.ndarray, xy_m: np.ndarray,
+                     radius: float, color: tuple[int, int, int]) -> None:
+        n = len(frames)
+        self._send(entity, frames, log_times_ns, rr.Points2D.columns(
+            positions=floor_view(xy_m), radii=np.full(n, radius, dtype=np.float32),
+            colors=np.tile(np.array(color, dtype=np.uint8), (n, 1))))
+
+    def _send(self, entity: str, frames: np.ndarray, log_times_ns: np.ndarray,
+              columns: Iterable[rr.ComponentColumn]) -> None:
+        if len(frames) == 0:
+            return
+        indexes = [rr.TimeColumn("frame", sequence=np.asarray(frames, dtype=np.int64)),
+                   rr.TimeColumn("log_time", timestamp=np.asarray(log_times_ns, dtype=np.int64).astype("datetime64[ns]"))]
+        self.rec.send_columns(entity, indexes=indexes, columns=columns)
 
     def log_event(self, side: str, kind: str, text: str, level: str = "INFO") -> None:
         self.rec.log(f"{side}/events", rr.TextLog(f"[{kind}] {text}", level=level.upper()))
@@ -293,9 +364,24 @@ class RerunSink:
         the flush did not finish (the stream is then left to the process exit)."""
         if timeout_s is not None and not self.flush(timeout_s):
             return False
+        self._send_columns()
         self.rec.flush()
         self.rec.disconnect()
         return True
+
+
+FILE_FLUSH_NUM_BYTES = 32 << 20
+"""A file recording's batcher backstop (bytes queued before a chunk is cut regardless of
+:attr:`RerunSink.FLUSH_EVERY_FRAMES`)."""
+
+
+def _file_batcher() -> rr.ChunkBatcherConfig:
+    """The batcher of a file recording: chunks end at the sink's periodic flush, not on the SDK's
+    200 ms tick. The file sink keeps an index row per chunk until the file is closed (the .rrd
+    footer: rerun's ``RrdManifestBuilder``, one entry per chunk for every (timeline, component)
+    column of the recording, ~250 columns here), so the chunk count, not the data, is what grows
+    in memory; at the default tick a one-hour replay cuts ~20,000 chunks."""
+    return rr.ChunkBatcherConfig(flush_tick=timedelta(hours=24), flush_num_bytes=FILE_FLUSH_NUM_BYTES)
 
 
 def _rectangles(obstacles: Sequence[Obstacle], color: tuple[int, int, int], radius: float) -> rr.LineStrips2D:
@@ -303,15 +389,108 @@ def _rectangles(obstacles: Sequence[Obstacle], color: tuple[int, int, int], radi
     return rr.LineStrips2D(strips, colors=[color], radii=radius, labels=[str(o.id) for o in obstacles])
 
 
-def _ellipse(xy_m: np.ndarray, cov_xy: np.ndarray, n_sigma: float = 2.0) -> rr.Ellipses2D:
-    """The n-sigma ellipse of a 2x2 covariance as an axis-aligned ellipse approximation.
+def _ellipse(xy_m: np.ndarray, cov_xy: np.ndarray, n_sigma: float = 2.0) -> tuple[np.ndarray, np.ndarray]:
+    """(centre (1 x 2), half sizes (1 x 2)) in the world view of the n-sigma ellipse of a 2x2
+    covariance, as an axis-aligned ellipse approximation.
 
     Rerun's Ellipses2D is axis-aligned in the entity's frame; the covariance's off-diagonal
     term is folded in by using the eigen-extent along x and y (a conservative envelope).
     """
     cov = np.asarray(cov_xy, dtype=float).reshape(2, 2)
     half = n_sigma * np.sqrt(np.clip(np.diag(cov), 0.0, None))
-    return rr.Ellipses2D(centers=floor_view(xy_m), half_sizes=[half], colors=[(*_COLORS["kf"], 160)], line_radii=0.003)
+    return floor_view(xy_m), half.reshape(1, 2)
+
+
+COLUMN_FRAMES = 8192
+"""Frames a file recording keeps its small per-frame streams as columns before sending them
+(one chunk per entity then, instead of one per :attr:`RerunSink.FLUSH_EVERY_FRAMES`); about
+40 bytes per row."""
+
+
+def _archetype(kind: str, v: dict[str, Any]) -> Any:
+    """The row of a small per-frame stream as one archetype (logged on its own)."""
+    if kind == "scalar":
+        return rr.Scalars(v["value"])
+    if kind == "points":
+        return rr.Points2D(v["xy"], radii=v["radius"], colors=[v["color"]])
+    if kind == "boxes":
+        return rr.Boxes2D(mins=[v["mins"]], sizes=[v["sizes"]], colors=[v["color"]])
+    if kind == "clear":
+        return rr.Clear(recursive=False)
+    if kind == "ellipses":
+        return rr.Ellipses2D(centers=v["centre"], half_sizes=v["half"], colors=[v["color"]], line_radii=v["line_radius"])
+    if kind == "arrows":
+        return rr.Arrows2D(origins=v["origin"], vectors=v["vector"], colors=[v["color"]])
+    raise ValueError(f"unknown row kind {kind}")
+
+
+class _Columns:
+    """Rows of the small per-frame streams of a file recording, per (entity, kind), as flat
+    typed arrays; :meth:`drain` turns each into the column-wise send of the same components
+    :func:`_archetype` logs row by row (one value of each per row; ``points`` rows hold
+    ``n`` positions)."""
+
+    _FLOATS = {"scalar": ("value",), "points": ("xy", "radius"), "boxes": ("mins", "sizes"), "clear": (),
+               "ellipses": ("centre", "half", "line_radius"), "arrows": ("origin", "vector")}
+
+    def __init__(self, every: int) -> None:
+        self.every = every
+        self._frames: set[int] = set()
+        self._rows: dict[tuple[str, str], dict[str, array[Any]]] = {}
+
+    def full(self) -> bool:
+        return len(self._frames) >= self.every
+
+    def add(self, entity: str, kind: str, frame: int, time_ns: int, values: dict[str, Any]) -> None:
+        self._frames.add(frame)
+        cols = self._rows.get((entity, kind))
+        if cols is None:
+            cols = self._rows[(entity, kind)] = {"frame": array("q"), "time": array("q"), "n": array("q"),
+                                                 "color": array("B"),
+                                                 **{name: array("d") for name in self._FLOATS[kind]}}
+        cols["frame"].append(frame)
+        cols["time"].append(time_ns)
+        for name in self._FLOATS[kind]:
+            cols[name].extend(np.ravel(values[name]).tolist())
+        if kind == "points":
+            cols["n"].append(int(np.size(values["xy"]) // 2))
+        if "color" in values:
+            color = values["color"]
+            cols["color"].extend((*color, 255) if len(color) == 3 else color)
+
+    def drain(self) -> list[tuple[str, np.ndarray, np.ndarray, list[rr.ComponentColumn]]]:
+        """(entity, frames, log times ns, columns) per (entity, kind) held; empties the buffer."""
+        out = []
+        for (entity, kind), cols in self._rows.items():
+            frames, times = np.frombuffer(cols["frame"], np.int64), np.frombuffer(cols["time"], np.int64)
+            out.append((entity, frames, times, _columns(kind, cols, len(frames))))
+        self._rows = {}
+        self._frames = set()
+        return out
+
+
+def _columns(kind: str, cols: dict[str, array[Any]], n: int) -> list[rr.ComponentColumn]:
+    def f(name: str, width: int = 1) -> np.ndarray:
+        a = np.frombuffer(cols[name], np.float64)
+        return a.reshape(-1, width) if width > 1 else a
+
+    colors = np.frombuffer(cols["color"], np.uint8).reshape(-1, 4)
+    if kind == "scalar":
+        return list(rr.Scalars.columns(scalars=f("value")))
+    if kind == "points":
+        return [*rr.Points2D.columns(positions=f("xy", 2)).partition(np.frombuffer(cols["n"], np.int64)),
+                *rr.Points2D.columns(radii=f("radius"), colors=colors)]
+    if kind == "boxes":  # as rr.Boxes2D(mins=, sizes=) computes them: float32
+        half = f("sizes", 2).astype(np.float32) / 2.0
+        return list(rr.Boxes2D.columns(centers=f("mins", 2).astype(np.float32) + half, half_sizes=half, colors=colors))
+    if kind == "clear":
+        return list(rr.Clear.columns(is_recursive=[False] * n))
+    if kind == "ellipses":
+        return list(rr.Ellipses2D.columns(centers=f("centre", 2), half_sizes=f("half", 2), colors=colors,
+                                          line_radii=f("line_radius")))
+    if kind == "arrows":
+        return list(rr.Arrows2D.columns(origins=f("origin", 2), vectors=f("vector", 2), colors=colors))
+    raise ValueError(f"unknown row kind {kind}")
 
 
 def write_stats_rrd(path: str | Path, per_node: Sequence[tuple[str, str, int, float, float | None, float | None]]) -> Path:

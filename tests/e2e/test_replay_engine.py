@@ -65,6 +65,55 @@ def test_rrd_holds_expected_entities_and_verifies(case1_log: Path, tmp_path: Pat
     assert proc.returncode == 0, proc.stderr
 
 
+def _rrd_rows(rrd: Path) -> tuple[Counter[str], dict[int, set[int]]]:
+    """Rows per entity of an .rrd's recording, and the ``log_time`` values (ns) seen per frame."""
+    import rerun.chunk as rc
+
+    rows: Counter[str] = Counter()
+    times: dict[int, set[int]] = {}
+    for chunk in rc.RrdReader(rrd).stream():
+        rows[str(chunk.entity_path)] += chunk.num_rows
+        batch = chunk.to_record_batch()
+        if "frame" in batch.schema.names and "log_time" in batch.schema.names:
+            stamps = batch.column("log_time").cast("int64").to_pylist()
+            for frame, stamp in zip(batch.column("frame").to_pylist(), stamps, strict=True):
+                times.setdefault(frame, set()).add(stamp)
+    return rows, times
+
+
+def test_rrd_rows_per_entity_are_exact_and_log_time_is_the_logs_clock(case1_log: Path, tmp_path: Path) -> None:
+    """Every entity's row count (per-frame streams one row a frame, whole-run series one a
+    frame, context once) and the ``log_time`` timeline: the log time of each frame, the same
+    for every entity (not the wall clock of the replay)."""
+    rrd = tmp_path / "case1.rrd"
+    report = replay_log(case1_log, rrd_path=rrd)
+    rows, times = _rrd_rows(rrd)
+    with LogReader(case1_log) as reader:
+        frame_log_times = [item.log_time_ns for item in reader.messages(topics=[t.CAMERA_IMAGE])]
+        recorded_events = sum(1 for _ in reader.messages(topics=[t.EVENTS]))
+    n = report.frames
+    assert n == len(frame_log_times) == 246
+    per_frame = ["/camera/image", "/world/ground_truth",
+                 *(f"/replayed/camera/{e}" for e in ("detection", "klt_points")),
+                 *(f"/{side}/world/track/kf" for side in ("replayed", "recorded")),
+                 *(f"/replayed/world/track/{e}" for e in ("klt", "kf_covariance", "pose_estimate")),
+                 *(f"/{side}/plots/{e}" for side in ("replayed", "recorded")
+                   for e in ("wheels/left_rad_s", "wheels/right_rad_s", "error_pct/kf"))]
+    once = ["/world/map", "/world/goal", "/world/obstacles_truth", "/__properties",
+            *(f"/replayed/camera/{e}" for e in ("threshold", "eroded", "clusters", "obstacles")),
+            *(f"/replayed/world/{e}" for e in ("grid", "blocked_gaps")),
+            *(f"/{side}/world/{e}" for side in ("replayed", "recorded")
+              for e in ("obstacles", "plan/astar", "plan/shape_aware", "plan/smoothed"))]
+    expected = {**dict.fromkeys(per_frame, n), **dict.fromkeys(once, 1),
+                "/replayed/plots/velocity_m_per_frame": n - 1, "/recorded/plots/velocity_m_per_frame": n - 1,
+                "/replayed/events": len(report.events), "/recorded/events": recorded_events}
+    recording = {e: c for e, c in rows.items() if e in expected or not e.startswith(("/view", "/container"))
+                 and e not in ("/viewport", "/time_panel", "/selection_panel", "/blueprint_panel", "/top_panel")}
+    assert recording == expected
+    assert sorted(times) == list(range(n))
+    assert all(times[i] == {frame_log_times[i]} for i in range(n)), "log_time must be the log's time of the frame"
+
+
 def test_override_that_blocks_every_gap_reports_no_path(case1_log: Path, capsys: pytest.CaptureFixture[str]) -> None:
     code = main(["replay", str(case1_log), "--set", "planner.margin_m=0.5"])
     out = capsys.readouterr().out
