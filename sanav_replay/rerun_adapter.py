@@ -27,7 +27,7 @@ the top-down map has the same orientation as the camera image.
 from __future__ import annotations
 
 from array import array
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from datetime import timedelta
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -155,8 +155,10 @@ class RerunSink:
     # -- time ------------------------------------------------------------------------------
     FLUSH_EVERY_FRAMES = 256
     """Frames between blocking flushes to the ``.rrd`` file: the SDK otherwise queues data faster
-    than its writer thread drains it (images), and memory grows with the replay's length. Not
-    for a stream to a viewer: a stalled viewer must not stall the run."""
+    than its writer thread drains it (images), and memory grows with the replay's length. Each
+    flush ends a chunk of the images (and of the rare rows: layers, plans, events); the small
+    per-frame streams go as columns (:data:`COLUMN_FRAMES`). Not for a stream to a viewer: a
+    stalled viewer must not stall the run."""
 
     def set_frame(self, frame_index: int, log_time_ns: int) -> None:
         self._frame, self._time_ns = int(frame_index), int(log_time_ns)
@@ -273,7 +275,7 @@ class RerunSink:
             for entity, frames, times_ns, columns in self._columns.drain():
                 self._send(entity, frames, times_ns, columns)
 
-    # -- whole-run series, after the frames: one chunk per entity ----------------------------
+    # -- whole-run series, after the frames: a chunk per entity and COLUMN_FRAMES frames -----
     def log_scalar_series(self, side: str, name: str, frames: np.ndarray, log_times_ns: np.ndarray,
                           values: np.ndarray) -> None:
         """``{side}/plots/{name}``: one row per frame where ``values`` is finite (as
@@ -281,15 +283,14 @@ class RerunSink:
         index and log time (ns)."""
         v = np.asarray(values, dtype=np.float64)
         ok = np.isfinite(v)
-        self._send(f"{side}/plots/{name}", np.asarray(frames)[ok], np.asarray(log_times_ns)[ok],
-                   rr.Scalars.columns(scalars=v[ok]))
+        self._send_series(f"{side}/plots/{name}", np.asarray(frames)[ok], np.asarray(log_times_ns)[ok], _scalars(v[ok]))
 
     def log_wheels_series(self, side: str, frames: np.ndarray, log_times_ns: np.ndarray,
                           wheels_rad_s: np.ndarray) -> None:
         """Wheel commands (N x 2, left/right rad/s) of ``frames``, as :meth:`log_wheels` frame by frame."""
         w = np.asarray(wheels_rad_s, dtype=np.float64).reshape(-1, 2)
         for k, name in enumerate(("left_rad_s", "right_rad_s")):
-            self._send(f"{side}/plots/wheels/{name}", frames, log_times_ns, rr.Scalars.columns(scalars=w[:, k]))
+            self._send_series(f"{side}/plots/wheels/{name}", frames, log_times_ns, _scalars(w[:, k]))
 
     def log_kf_series(self, side: str, frames: np.ndarray, log_times_ns: np.ndarray, kf_xy_m: np.ndarray) -> None:
         """Kalman track points (N x 2, floor m) of ``frames``, as :meth:`log_kf_point` frame by frame."""
@@ -301,10 +302,20 @@ class RerunSink:
 
     def _send_points(self, entity: str, frames: np.ndarray, log_times_ns: np.ndarray, xy_m: np.ndarray,
                      radius: float, color: tuple[int, int, int]) -> None:
-        n = len(frames)
-        self._send(entity, frames, log_times_ns, rr.Points2D.columns(
-            positions=floor_view(xy_m), radii=np.full(n, radius, dtype=np.float32),
-            colors=np.tile(np.array(color, dtype=np.uint8), (n, 1))))
+        xy = floor_view(xy_m)
+
+        def columns(s: slice) -> Iterable[rr.ComponentColumn]:
+            n = len(xy[s])
+            return rr.Points2D.columns(positions=xy[s], radii=np.full(n, radius, dtype=np.float32),
+                                       colors=np.tile(np.array(color, dtype=np.uint8), (n, 1)))
+        self._send_series(entity, frames, log_times_ns, columns)
+
+    def _send_series(self, entity: str, frames: np.ndarray, log_times_ns: np.ndarray,
+                     columns: Callable[[slice], Iterable[rr.ComponentColumn]]) -> None:
+        """``columns(rows)`` sent COLUMN_FRAMES rows at a time (bounded transient memory)."""
+        for start in range(0, len(frames), COLUMN_FRAMES):
+            rows = slice(start, start + COLUMN_FRAMES)
+            self._send(entity, frames[rows], log_times_ns[rows], columns(rows))
 
     def _send(self, entity: str, frames: np.ndarray, log_times_ns: np.ndarray,
               columns: Iterable[rr.ComponentColumn]) -> None:
@@ -405,6 +416,10 @@ COLUMN_FRAMES = 8192
 """Frames a file recording keeps its small per-frame streams as columns before sending them
 (one chunk per entity then, instead of one per :attr:`RerunSink.FLUSH_EVERY_FRAMES`); about
 40 bytes per row."""
+
+
+def _scalars(values: np.ndarray) -> Callable[[slice], Iterable[rr.ComponentColumn]]:
+    return lambda rows: rr.Scalars.columns(scalars=values[rows])
 
 
 def _archetype(kind: str, v: dict[str, Any]) -> Any:

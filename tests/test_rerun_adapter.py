@@ -11,12 +11,14 @@ import time
 from collections import Counter, defaultdict
 from pathlib import Path
 from typing import Any
+from unittest import mock
 
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from sanav_replay import rerun_adapter
 from sanav_replay.rerun_adapter import RECORDED, RerunSink
 from sanav_replay.world import Pose2D
 
@@ -73,10 +75,11 @@ def test_series_sent_column_wise_hold_the_rows_of_frame_by_frame_logging(
     by_frame.close()
 
     columns = RerunSink(out / "columns.rrd")
-    columns.log_scalar_series(RECORDED, "error_pct/kf", frames, times, values[:, 2])
-    columns.log_wheels_series(RECORDED, frames[ok], times[ok], values[ok, :2])
-    columns.log_kf_series(RECORDED, frames[ok], times[ok], values[ok, :2])
-    columns.log_truth_series(frames[ok], times[ok], values[ok, :2])
+    with mock.patch.object(rerun_adapter, "COLUMN_FRAMES", 7):  # sent 7 rows at a time
+        columns.log_scalar_series(RECORDED, "error_pct/kf", frames, times, values[:, 2])
+        columns.log_wheels_series(RECORDED, frames[ok], times[ok], values[ok, :2])
+        columns.log_kf_series(RECORDED, frames[ok], times[ok], values[ok, :2])
+        columns.log_truth_series(frames[ok], times[ok], values[ok, :2])
     columns.close()
 
     expected = _rows(out / "by_frame.rrd")
