@@ -188,8 +188,8 @@ class RerunSink:
         self.rec.log("camera/image", rr.EncodedImage(contents=jpeg, media_type="image/jpeg"))
 
     def log_truth(self, pose: Pose2D) -> None:
-        self.rec.log("world/ground_truth", rr.Points2D(floor_view(np.array(pose.xy_m)), radii=0.015,
-                                                       colors=[_COLORS["truth"]]))
+        self._row("world/ground_truth", "points", xy=floor_view(np.array(pose.xy_m)), radius=0.015,
+                  color=_COLORS["truth"])
 
     def log_detection_layers(self, side: str, threshold: np.ndarray, eroded: np.ndarray, labels: np.ndarray) -> None:
         self.rec.log(f"{side}/camera/threshold", rr.Image(threshold, opacity=0.35, draw_order=1.0))

@@ -64,7 +64,7 @@ def test_series_sent_column_wise_hold_the_rows_of_frame_by_frame_logging(
     ok = np.all(np.isfinite(values[:, :2]), axis=1)
     out = tmp_path_factory.mktemp("series")
 
-    by_frame = RerunSink(out / "by_frame.rrd")
+    by_frame = RerunSink(out / "by_frame.rrd", column_frames=0)
     for i, (frame, stamp) in enumerate(zip(frames, times, strict=True)):
         by_frame.set_frame(int(frame), int(stamp))
         by_frame.log_scalar(RECORDED, "error_pct/kf", values[i, 2])
