@@ -8,7 +8,8 @@ Generates a long log quickly (no rendering): the frames and per-frame streams of
 (``sanav replay LOG --json``, with and without ``--rrd``) and its peak RSS is read from the
 kernel (``wait4`` rusage of the child). Baseline: the same commands on the sample log itself.
 Goal (issue #17): the long log's peak RSS within 100 MB of the sample log's, both with and
-without ``--rrd``.
+without ``--rrd``. Then ``sanav stats`` on each (``--no-stats`` skips it): statistics read the
+streams of a log, not its images.
 """
 
 from __future__ import annotations
@@ -78,6 +79,7 @@ def main() -> None:
     ap.add_argument("--minutes", type=float, default=60.0)
     ap.add_argument("--fps", type=float, default=30.0)
     ap.add_argument("--no-rrd", action="store_true", help="skip the --rrd replays")
+    ap.add_argument("--no-stats", action="store_true", help="skip the sanav stats runs")
     ap.add_argument("--keep", type=Path, default=None, help="write the long log (and .rrd files) here")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
@@ -103,7 +105,14 @@ def main() -> None:
             verdict = "MET" if long_mb - base <= 100.0 else "NOT MET"
             print(f"goal (long - sample <= 100 MB, rrd={'yes' if rrd else 'no'}): {verdict} "
                   f"({long_mb - base:+.0f} MB over {frames} frames)")
-
+        if not args.no_stats:  # repeatability statistics read the logs' streams, not their images
+            stats = {}
+            for name, log in (("sample", SAMPLE), ("long", long_log)):
+                out = work / f"stats_{name}"
+                mb, wall = peak_rss_mb(["stats", str(log), "--out", str(out)])
+                stats[name] = mb
+                print(f"{name:8} sanav stats: peak RSS {mb:6.0f} MB, {wall:7.1f} s", flush=True)
+            print(f"sanav stats, long - sample: {stats['long'] - stats['sample']:+.0f} MB over {frames} frames")
 
 if __name__ == "__main__":
     main()
