@@ -286,6 +286,7 @@ class _ReplaySink:
     def __init__(self, stream: RerunStream, file_sink: Any | None) -> None:
         self._stream = stream
         self._file = file_sink
+        self._closed = False
 
     def __getattr__(self, name: str) -> Callable[..., None]:
         def forward(*args: Any, **kwargs: Any) -> None:
@@ -295,6 +296,9 @@ class _ReplaySink:
         return forward
 
     def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
         if self._file is not None:
             self._file.close()
         self._stream.end_frame(essential=True)

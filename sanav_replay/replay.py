@@ -12,7 +12,8 @@ import heapq
 import math
 import time
 from array import array
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -30,7 +31,7 @@ from sanav_replay.compare import (
     compare_series,
 )
 from sanav_replay.config import PipelineConfig
-from sanav_replay.errors import MissingTopicError, UsageError
+from sanav_replay.errors import ImageSizeError, MissingTopicError, UsageError
 from sanav_replay.log import messages as m
 from sanav_replay.log import topics as t
 from sanav_replay.log.convert import messages_from_step
@@ -468,6 +469,13 @@ class _Replayer:
         self._last_stamp = stamp
         self.replay(frame, log_time_ns)
 
+    def _decode(self, i: int, frame: m.CompressedFrame) -> np.ndarray:
+        try:
+            return gray_from_jpeg(frame.data)
+        except ImageSizeError as err:
+            at_s = (frame.stamp_ns - self.stamps[0]) / 1e9
+            raise ImageSizeError(f"frame {i} (at {at_s:.3f} s): {err.what}", hint=err.hint) from None
+
     def replay(self, frame: m.CompressedFrame, log_time_ns: int) -> None:
         """One frame, in stamp order."""
         i = len(self.stamps)
@@ -480,7 +488,7 @@ class _Replayer:
         if self._lo is not None and frame.stamp_ns < self._lo:
             if not self.replan:  # seed the state at T: the frames before the window, not compared
                 a = time.perf_counter()
-                self.collector.seed(self.pipeline.step(gray_from_jpeg(frame.data), frame.stamp_ns))
+                self.collector.seed(self.pipeline.step(self._decode(i, frame), frame.stamp_ns))
                 self.seeded += 1
                 self.seed_s += time.perf_counter() - a
             return
@@ -495,7 +503,7 @@ class _Replayer:
             if delay > 0:
                 time.sleep(delay)
         a = time.perf_counter()
-        gray = gray_from_jpeg(frame.data)
+        gray = self._decode(i, frame)
         b = time.perf_counter()
         step = self.pipeline.step(gray, frame.stamp_ns)
         c = time.perf_counter()
@@ -620,11 +628,11 @@ def _replay(log: str | Path, path: str | Path, t0: float, *, overrides: Sequence
         head = _read_head(reader, path)
         truth_obstacles = _first_truth_obstacles(reader)
         sink = _open_sink(rrd_path, viewers, path, head, truth_obstacles)
-        replayer = _Replayer(head, overrides=overrides, from_s=from_s, to_s=to_s, sink=sink, realtime=realtime,
-                             on_frame=on_frame, on_step=on_step, replan=replan,
-                             expected_frames=reader.counts().get(t.CAMERA_IMAGE),
-                             truth_obstacles=truth_obstacles, viewers=viewers, recorded=rec)
-        try:
+        with _closed_on_error(sink):
+            replayer = _Replayer(head, overrides=overrides, from_s=from_s, to_s=to_s, sink=sink, realtime=realtime,
+                                 on_frame=on_frame, on_step=on_step, replan=replan,
+                                 expected_frames=reader.counts().get(t.CAMERA_IMAGE),
+                                 truth_obstacles=truth_obstacles, viewers=viewers, recorded=rec)
             if in_memory:
                 frames, frame_times, _, replayer.recorded = _read_all(reader, keep_truth=publish)
                 rec = replayer.recorded
@@ -638,25 +646,38 @@ def _replay(log: str | Path, path: str | Path, t0: float, *, overrides: Sequence
                     else:
                         rec.add(item.topic, item.msg)
                 replayer.finish()
-        except _OutOfOrder:
-            if sink is not None:
-                sink.close()
-            raise
-        status = reader.status
+            status = reader.status
+    with _closed_on_error(sink):
+        return _finish(replayer, sink, recorded_streams=rec, head=head, path=path, status=status, t0=t0,
+                       overrides=overrides, from_s=from_s, to_s=to_s)
+
+
+@contextmanager
+def _closed_on_error(sink: Any) -> Iterator[None]:
+    """Close the Rerun sink (the .rrd file gets its end) when the block raises, then re-raise."""
+    try:
+        yield
+    except BaseException:
+        if sink is not None:
+            sink.close()
+        raise
+
+
+def _finish(replayer: _Replayer, sink: Any, *, recorded_streams: _Recorded, head: _LogHead, path: str | Path,
+            status: Any, t0: float, overrides: Sequence[str], from_s: float | None,
+            to_s: float | None) -> ReplayReport:
+    """After the frames: the recorded side and the whole-run series into the sink, the comparisons."""
+    rec = recorded_streams
     complete = status.intact
     damage = "" if complete else _damage_text(status)
     recorded = _recorded_run(str(path), head, rec, [], list(replayer.log_times),
                              np.frombuffer(replayer.stamps, dtype=np.int64), complete, damage)
     n_all = len(replayer.stamps)
     if n_all == 0:
-        if sink is not None:
-            sink.close()
         raise _no_frames_error(path, damage)
     collector = replayer.collector
     first_stamp = replayer.stamps[0]
     if not len(collector):
-        if sink is not None:
-            sink.close()
         window = " ".join(f"{flag} {t:g} s" for flag, t in (("--from", from_s), ("--to", to_s)) if t is not None)
         raise UsageError(f"no frames of {path} fall in {window}",
                          hint=f"the log spans 0..{(max(replayer.stamps) - first_stamp) / 1e9:.2f} s")

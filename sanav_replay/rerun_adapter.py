@@ -141,6 +141,7 @@ class RerunSink:
         self._columns = _Columns(every) if self.path is not None and every > 0 else None
         self._frame = 0
         self._time_ns = 0
+        self._closed = False
 
     def flush(self, timeout_s: float) -> bool:
         """Wait up to ``timeout_s`` for everything logged so far to reach the file or viewer;
@@ -373,11 +374,14 @@ class RerunSink:
     def close(self, *, timeout_s: float | None = None) -> bool:
         """Flush (waiting at most ``timeout_s``, None: until done) and disconnect; False when
         the flush did not finish (the stream is then left to the process exit)."""
+        if self._closed:
+            return True
         if timeout_s is not None and not self.flush(timeout_s):
             return False
         self._send_columns()
         self.rec.flush()
         self.rec.disconnect()
+        self._closed = True
         return True
 
 

@@ -291,3 +291,30 @@ def test_load_log_without_images_keeps_every_stream_but_the_jpegs(case1_log: Pat
         assert np.array_equal(getattr(light, name), getattr(full, name), equal_nan=True), name
     assert light.klt_status == full.klt_status and light.events == full.events
     assert light.plans.keys() == full.plans.keys()
+
+
+def test_an_undecodable_frame_names_itself_and_the_rrd_keeps_the_frames_before(
+        case1_log: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A JPEG that passes the CRC but does not decode: exit 3, one line naming the frame; the
+    .rrd holds every frame before it."""
+    import rerun.chunk as rc
+
+    bad = tmp_path / "bad_frame.mcap"
+    with LogReader(case1_log) as reader, LogWriter(bad) as writer:
+        for name, data in reader.metadata().items():
+            writer.add_metadata(name, data)
+        writer.write_calibration(reader.calibration_bytes() or b"", 0)
+        k = 0
+        for item in reader.messages():
+            msg = item.msg
+            if item.topic == t.CAMERA_IMAGE:
+                if k == 40:
+                    msg = m.CompressedFrame(msg.stamp_ns, b"\xff\xd8 not a jpeg")
+                k += 1
+            writer.write(item.topic, msg, item.log_time_ns)
+    rrd = tmp_path / "bad.rrd"
+    assert main(["replay", str(bad), "--rrd", str(rrd)]) == 3
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "frame 40 (at " in err[0] and "cannot be decoded" in err[0], err
+    images = sum(c.num_rows for c in rc.RrdReader(rrd).stream() if str(c.entity_path) == "/camera/image")
+    assert images == 40
