@@ -66,6 +66,8 @@ _IMPL: dict[Callable[..., Any], Callable[..., Any]] = {}
 """What :func:`compiled` returns, by the function it was asked for."""
 _AOT: list[ModuleType | None] = []
 """The loaded ahead-of-time module, once looked for (empty: not yet)."""
+_JIT: dict[str, Callable[..., Any]] = {}
+"""numba dispatchers of every kernel by export name, once :func:`jit_all` has made them."""
 _LOAD_ERRORS: list[str] = []
 """Builds that matched the code by name but did not load (said when SANAV_KERNELS=aot)."""
 
@@ -130,29 +132,26 @@ def jit_all() -> dict[str, Callable[..., Any]]:
     """numba dispatchers for every kernel, by export name. The first call imports numba and
     rebinds the kernels' names in their modules to the dispatchers, so that kernels calling
     kernels are compiled together."""
+    if _JIT:
+        return _JIT
     for module in KERNEL_MODULES:
         importlib.import_module(f"{__package__}.{module}")
     from numba import njit
 
-    dispatchers: dict[str, Callable[..., Any]] = {}
     raw_to_jit: dict[Callable[..., Any], Callable[..., Any]] = {}
     for name, k in _KERNELS.items():
-        existing = _IMPL.get(k.fn)
-        if existing is not None and hasattr(existing, "py_func"):
-            disp = existing
-        else:
-            disp = njit(cache=True, inline="always" if k.inline else "never")(k.fn)
-        dispatchers[name] = disp
+        disp: Callable[..., Any] = njit(cache=True, inline="always" if k.inline else "never")(k.fn)
+        _JIT[name] = disp
         raw_to_jit[k.fn] = disp
     for module in KERNEL_MODULES:
         mod = sys.modules[f"{__package__}.{module}"]
         for attr, value in list(vars(mod).items()):
             if callable(value) and value in raw_to_jit:
                 setattr(mod, attr, raw_to_jit[value])
-    for raw, disp in raw_to_jit.items():
-        _IMPL.setdefault(raw, disp)
-        _IMPL[disp] = disp
-    return dispatchers
+    for raw, jitted in raw_to_jit.items():
+        _IMPL.setdefault(raw, jitted)
+        _IMPL[jitted] = jitted
+    return _JIT
 
 
 # ------------------------------------------------------------------------------ ahead of time
