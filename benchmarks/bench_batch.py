@@ -25,7 +25,7 @@ SAMPLES = Path(__file__).resolve().parents[1] / "sample_logs"
 
 
 def _warm() -> int:
-    import sanav_replay.replay  # noqa: F401 - pay the imports (cv2, numba, rerun) before timing
+    import sanav_replay.replay  # noqa: F401 - pay the imports (cv2, the planner kernels) before timing
 
     return os.getpid()
 

@@ -13,8 +13,9 @@ corner does not occupy it (separating-axis test with a strict overlap of more th
 
 The geometry (all convex polygons as counter-clockwise ``(V, 2)`` vertex arrays in metres)
 is exact: point-segment distances, separating-axis intersection tests, convex hulls and
-Minkowski sums. The raster kernels are numba-compiled (``cache=True``) because the
-shape-aware planner evaluates them for every cell and heading.
+Minkowski sums. The raster kernels are numba nopython functions (compiled ahead of time, or by
+numba's JIT: :mod:`sanav_replay.planning.kernels`) because the shape-aware planner evaluates
+them for every cell and heading.
 """
 
 from __future__ import annotations
