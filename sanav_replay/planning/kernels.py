@@ -269,7 +269,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         path = build(args.out, verbose=args.verbose)
     except Exception as err:  # noqa: BLE001 - no compiler, no headers: the JIT still works
-        print(f"planner kernels not built ahead of time ({type(err).__name__}: {err}); "
+        why = " ".join(str(err).split())  # one line: compiler errors come with their own line breaks
+        print(f"planner kernels not built ahead of time ({type(err).__name__}: {why[:300]}); "
               "numba compiles them at run time instead", file=sys.stderr)
         return 1
     print(f"planner kernels built ahead of time in {time.perf_counter() - t0:.1f} s: {path}")

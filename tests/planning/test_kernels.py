@@ -148,3 +148,13 @@ def test_a_damaged_build_falls_back_to_the_jit(monkeypatch: pytest.MonkeyPatch, 
     monkeypatch.setenv(kernels.MODE_ENV, "aot")
     with pytest.raises(kernels.KernelBuildMissing, match=r"ImportError"):
         kernels.compiled(grid._convex_distance)
+
+
+def test_building_without_a_c_compiler_says_so_in_one_line(tmp_path: Path) -> None:
+    env = {**os.environ, "CC": "/bin/false"}
+    done = subprocess.run([sys.executable, "-m", "sanav_replay.planning.kernels", "--out", str(tmp_path)],
+                          capture_output=True, text=True, env=env, timeout=300, cwd=ROOT)
+    assert done.returncode == 1
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and "numba compiles them at run time instead" in lines[0], lines
+    assert not list(tmp_path.glob("planner_kernels_*"))
