@@ -97,9 +97,23 @@ def _complete_parameter(prefix: str, **_: Any) -> list[str]:
     return [f"{p.name}=" for p in parameter_info() if p.name.startswith(prefix)]
 
 
+class _VersionAction(argparse.Action):
+    """``--version``: the version, and whether the planner kernels are compiled ahead of time."""
+
+    def __init__(self, option_strings: Sequence[str], dest: str, **kwargs: Any) -> None:
+        super().__init__(option_strings, dest, nargs=0, **kwargs)
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace, values: Any,
+                 option_string: str | None = None) -> None:
+        from sanav_replay.planning import kernels
+
+        print(f"sanav-replay {__version__}\nplanner kernels: {kernels.status()}")
+        parser.exit()
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="sanav", description=DESCRIPTION, epilog=EPILOG, formatter_class=_Formatter)
-    parser.add_argument("--version", action="version", version=f"sanav-replay {__version__}")
+    parser.add_argument("--version", action=_VersionAction, help="show the version and how the planner kernels run")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
     for name, module_name in COMMANDS.items():

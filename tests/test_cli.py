@@ -337,6 +337,19 @@ def test_top_level_help_describes_the_tool(capsys: pytest.CaptureFixture[str]) -
     assert "examples:" in text and "register-python-argcomplete sanav" in text and "exit codes:" in text
 
 
+def test_version_says_how_the_planner_kernels_run(capsys: pytest.CaptureFixture[str],
+                                                  monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("SANAV_KERNELS", "jit")
+    with pytest.raises(SystemExit) as info:
+        main(["--version"])
+    assert info.value.code == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].startswith("sanav-replay ") and lines[1] == "planner kernels: numba JIT (SANAV_KERNELS=jit)"
+    monkeypatch.setenv("SANAV_KERNELS", "bogus")
+    assert main(["--version"]) == 2
+    assert "SANAV_KERNELS='bogus' is not a kernel mode" in capsys.readouterr().err
+
+
 @pytest.mark.parametrize("command", list(COMMANDS))
 def test_subcommand_help_has_examples_and_defaults(command: str, capsys: pytest.CaptureFixture[str]) -> None:
     text = _help([command], capsys)

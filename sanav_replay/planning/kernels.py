@@ -250,6 +250,17 @@ def _writable_build_dir() -> Path:
     raise OSError(f"none of {', '.join(map(str, build_dirs()))} is writable")
 
 
+def status() -> str:
+    """One line: how the kernels run in this environment."""
+    how = mode()
+    if how == "jit":
+        return f"numba JIT ({MODE_ENV}=jit)"
+    if _load_aot() is not None:
+        return f"compiled ahead of time ({build_name()})"
+    why = f"the build does not load: {_LOAD_ERRORS[-1]}" if _LOAD_ERRORS else "no build matches this code"
+    return f"numba JIT ({why}; build: python -m sanav_replay.planning.kernels)"
+
+
 def main(argv: list[str] | None = None) -> int:
     import argparse
     import time
@@ -262,9 +273,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--verbose", action="store_true")
     args = parser.parse_args(argv)
     if args.check:
-        found = [f for f in build_dirs() if (f / f"{build_name()}{_ext_suffix()}").is_file()]
-        print(f"planner kernels: {'built in ' + str(found[0]) if found else 'no build (numba JIT at run time)'}")
-        return 0 if found else 1
+        print(f"planner kernels: {status()}")
+        return 0 if _load_aot() is not None else 1
     t0 = time.perf_counter()
     try:
         path = build(args.out, verbose=args.verbose)
