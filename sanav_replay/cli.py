@@ -144,6 +144,19 @@ def _report_error(err: SanavError, command: str, *, as_json: bool) -> None:
     print(f"sanav{' ' + command if command else ''}: error: {err}", file=sys.stderr)
 
 
+PLANNING_COMMANDS = frozenset({"plan", "simulate", "record", "replay", "check", "stats", "demo"})
+"""Commands that run the planner (and so its compiled kernels)."""
+
+
+def _say_if_kernels_compile(command: str) -> None:
+    from sanav_replay.planning import kernels
+
+    if kernels.jit_is_cold():
+        print(f"sanav {command}: compiling the planner kernels with numba (first run, ~20 s); "
+              "`make kernels` or `python -m sanav_replay.planning.kernels` builds them once ahead of time",
+              file=sys.stderr)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     os.environ.setdefault("OPENCV_LOG_LEVEL", "OFF")  # our own errors say what failed; no C++ log lines
     args_list = list(sys.argv[1:] if argv is None else argv)
@@ -156,6 +169,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     as_json = "--json" in args_list
     try:
         args = parser.parse_args(args_list)
+        if command in PLANNING_COMMANDS and sys.stderr.isatty():
+            _say_if_kernels_compile(command)
         return int(args._run(args))
     except SanavError as err:
         _report_error(err, command, as_json=as_json)

@@ -261,6 +261,24 @@ def status() -> str:
     return f"numba JIT ({why}; build: python -m sanav_replay.planning.kernels)"
 
 
+def jit_is_cold(cache_dir: Path | None = None) -> bool:
+    """True when this process will compile the kernels with numba's JIT from nothing (~20 s): no
+    usable ahead-of-time build and no numba cache index in ``cache_dir`` (default: numba's,
+    ``__pycache__`` beside the kernel sources) — the first run after installing without a
+    compiler, or after editing a kernel."""
+    try:
+        how = mode()
+    except UsageError:
+        return False
+    if how == "aot" or (how == "auto" and _load_aot() is not None):
+        return False
+    if cache_dir is None:
+        if os.environ.get("NUMBA_CACHE_DIR"):
+            return False  # numba caches elsewhere: not worth guessing
+        cache_dir = Path(__file__).resolve().parent / "__pycache__"
+    return not any(cache_dir.glob("*.nbi"))
+
+
 def main(argv: list[str] | None = None) -> int:
     import argparse
     import time

@@ -158,3 +158,16 @@ def test_building_without_a_c_compiler_says_so_in_one_line(tmp_path: Path) -> No
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and "numba compiles them at run time instead" in lines[0], lines
     assert not list(tmp_path.glob("planner_kernels_*"))
+
+
+def test_a_cold_jit_is_told_apart(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    monkeypatch.setattr(kernels, "build_dirs", lambda: (tmp_path / "none",))
+    monkeypatch.setattr(kernels, "_AOT", [])
+    monkeypatch.delenv(kernels.MODE_ENV, raising=False)
+    cache = tmp_path / "cache"
+    cache.mkdir()
+    assert kernels.jit_is_cold(cache)
+    (cache / "grid._seg_dist-302.py311.nbi").write_bytes(b"")
+    assert not kernels.jit_is_cold(cache)
+    monkeypatch.setenv(kernels.MODE_ENV, "aot")  # fails with its own message instead
+    assert not kernels.jit_is_cold(tmp_path / "empty")
