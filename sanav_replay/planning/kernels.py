@@ -50,6 +50,8 @@ MODE_ENV = "SANAV_KERNELS"
 
 MODES = ("auto", "jit", "aot")
 PACKAGE_BUILD_DIR = Path(__file__).resolve().parent / "_aot"
+BUILD_PREFIX = "planner_kernels_"
+"""Start of a build's module (and file) name; the rest is :func:`build_name`'s hash."""
 
 
 @dataclass(frozen=True)
@@ -173,7 +175,7 @@ def build_name(source_dir: Path | None = None) -> str:
             path = Path(spec.origin).parent / version_file
             h.update(path.read_bytes() if path.exists() else b"?")
     h.update(sys.version.encode())
-    return f"planner_kernels_{h.hexdigest()[:16]}"
+    return f"{BUILD_PREFIX}{h.hexdigest()[:16]}"
 
 
 def build_dirs() -> tuple[Path, ...]:
@@ -231,9 +233,12 @@ def build(out_dir: Path | None = None, *, verbose: bool = False) -> Path:
         cc.compile()
         built = Path(tmp) / f"{name}{_ext_suffix()}"
         final = target / built.name
-        shutil.copyfile(built, Path(tmp) / "copy")
-        os.replace(Path(tmp) / "copy", final)  # atomic: a process loading it sees all or nothing
-    for old in target.glob(f"planner_kernels_*{_ext_suffix()}"):
+        # copy beside the target, then rename: atomic (a loading process sees all or nothing) even
+        # when the temporary folder is on another file system, where a rename across would fail
+        partial = target / f".{built.name}.part"
+        shutil.copyfile(built, partial)
+        os.replace(partial, final)
+    for old in target.glob(f"{BUILD_PREFIX}*{_ext_suffix()}"):
         if old != final:
             old.unlink(missing_ok=True)
     return final

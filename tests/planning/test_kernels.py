@@ -157,7 +157,7 @@ def test_building_without_a_c_compiler_says_so_in_one_line(tmp_path: Path) -> No
     assert done.returncode == 1
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and "numba compiles them at run time instead" in lines[0], lines
-    assert not list(tmp_path.glob("planner_kernels_*"))
+    assert not list(tmp_path.glob(f"*{kernels.BUILD_PREFIX}*"))
 
 
 def test_a_cold_jit_is_told_apart(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
