@@ -648,7 +648,7 @@ def _replay(log: str | Path, path: str | Path, t0: float, *, overrides: Sequence
                 replayer.finish()
             status = reader.status
     with _closed_on_error(sink):
-        return _finish(replayer, sink, recorded_streams=rec, head=head, path=path, status=status, t0=t0,
+        return _finish(replayer, sink, rec=rec, head=head, path=path, status=status, t0=t0,
                        overrides=overrides, from_s=from_s, to_s=to_s)
 
 
@@ -663,11 +663,10 @@ def _closed_on_error(sink: Any) -> Iterator[None]:
         raise
 
 
-def _finish(replayer: _Replayer, sink: Any, *, recorded_streams: _Recorded, head: _LogHead, path: str | Path,
+def _finish(replayer: _Replayer, sink: Any, *, rec: _Recorded, head: _LogHead, path: str | Path,
             status: Any, t0: float, overrides: Sequence[str], from_s: float | None,
             to_s: float | None) -> ReplayReport:
     """After the frames: the recorded side and the whole-run series into the sink, the comparisons."""
-    rec = recorded_streams
     complete = status.intact
     damage = "" if complete else _damage_text(status)
     recorded = _recorded_run(str(path), head, rec, [], list(replayer.log_times),
