@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint bench sample-logs clean kernels
+.PHONY: demo test lint bench sample-logs clean kernels native
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -23,14 +23,26 @@ $(KERNELS): $(STAMP) $(KERNEL_SRC)
 	$(BIN)/python -m sanav_replay.planning.kernels || echo "make: going on; numba compiles the planner kernels at run time"
 	touch $(KERNELS)
 
+# The JPEG rectangle decoder (C against the system's libjpeg-turbo, needs libjpeg-dev): a
+# replay then decodes only the parts of a frame the tracker reads. Without it, whole frames.
+JPEG := $(VENV)/.jpeg
+
+$(JPEG): $(STAMP) sanav_replay/vision/jpeg_region.c
+	$(BIN)/python -m sanav_replay.vision.jpeg || echo "make: going on; frames are decoded whole by OpenCV"
+	touch $(JPEG)
+
+NATIVE := $(KERNELS) $(JPEG)
+
 kernels: $(KERNELS)
 
-demo: $(KERNELS)
+native: $(NATIVE)
+
+demo: $(NATIVE)
 	$(BIN)/sanav demo --out out/demo
 
 # The timing-sensitive tests (paced 30 fps recording, signals, servo watchdogs, camera stalls)
 # run serially after the parallel suite, so the other worker's load cannot fail them.
-test: $(KERNELS)
+test: $(NATIVE)
 	$(BIN)/python -m pytest -q -n 2 -m "not slow and not realtime"
 	$(BIN)/python -m pytest -q -p no:xdist -m "realtime and not slow"
 
@@ -38,11 +50,11 @@ lint: $(STAMP)
 	$(BIN)/ruff check sanav_replay recorder analysis tests benchmarks
 	$(BIN)/mypy sanav_replay recorder analysis
 
-bench: $(KERNELS)
+bench: $(NATIVE)
 	$(BIN)/python -m pip install --quiet -e '.[dev,bench]'
 	$(BIN)/python -m benchmarks.run_all
 
-sample-logs: $(KERNELS)
+sample-logs: $(NATIVE)
 	$(BIN)/python scripts/make_sample_logs.py
 
 clean:

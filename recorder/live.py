@@ -29,7 +29,8 @@ from sanav_replay.errors import BadInputError, RecorderError, WheelsError
 from sanav_replay.log import messages as m
 from sanav_replay.log import topics as t
 from sanav_replay.log.convert import messages_from_step
-from sanav_replay.pipeline import Pipeline, Task, gray_from_jpeg
+from sanav_replay.pipeline import Pipeline, Task
+from sanav_replay.vision.jpeg import CompressedGray
 
 if TYPE_CHECKING:
     from sanav_replay.live_view import LiveViewers
@@ -193,7 +194,7 @@ def record_run(
                 receive_ns = frame.stamp_ns if simulated else time.time_ns()
                 image = m.CompressedFrame(frame.stamp_ns, jpeg)
                 rec.submit(t.CAMERA_IMAGE, image, receive_ns)
-                step = pipeline.step(gray_from_jpeg(jpeg), frame.stamp_ns)
+                step = pipeline.step(CompressedGray(jpeg), frame.stamp_ns)  # decoded as replay decodes it
                 if step.command is not None:
                     sink.send_wheel_rates(step.command.left_rad_s, step.command.right_rad_s)
                 else:

@@ -98,7 +98,8 @@ def _complete_parameter(prefix: str, **_: Any) -> list[str]:
 
 
 class _VersionAction(argparse.Action):
-    """``--version``: the version, and whether the planner kernels are compiled ahead of time."""
+    """``--version``: the version, whether the planner kernels are compiled ahead of time, and how
+    JPEG frames are decoded."""
 
     def __init__(self, option_strings: Sequence[str], dest: str, **kwargs: Any) -> None:
         super().__init__(option_strings, dest, nargs=0, **kwargs)
@@ -106,14 +107,15 @@ class _VersionAction(argparse.Action):
     def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace, values: Any,
                  option_string: str | None = None) -> None:
         from sanav_replay.planning import kernels
+        from sanav_replay.vision import jpeg
 
-        print(f"sanav-replay {__version__}\nplanner kernels: {kernels.status()}")
+        print(f"sanav-replay {__version__}\nplanner kernels: {kernels.status()}\nJPEG frames: {jpeg.status()}")
         parser.exit()
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="sanav", description=DESCRIPTION, epilog=EPILOG, formatter_class=_Formatter)
-    parser.add_argument("--version", action=_VersionAction, help="show the version and how the planner kernels run")
+    parser.add_argument("--version", action=_VersionAction, help="show the version and how the planner kernels run and frames are decoded")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
     for name, module_name in COMMANDS.items():

@@ -59,6 +59,10 @@ class ImageSizeError(BadInputError):
     """An image does not have the size the calibration or the camera expects."""
 
 
+class UndecodableFrame(ImageSizeError):
+    """A frame's JPEG data cannot be decoded (raised when the frame is first read)."""
+
+
 class CalibrationError(BadInputError):
     """Calibration could not be computed or loaded."""
 

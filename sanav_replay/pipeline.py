@@ -19,9 +19,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-import cv2
-import numpy as np
-
 from sanav_replay.calibration import Calibration
 from sanav_replay.config import PipelineConfig
 from sanav_replay.control import PathFollower, WheelCommand
@@ -30,6 +27,7 @@ from sanav_replay.planning.shape_aware import PlanResult, plan_paths
 from sanav_replay.planning.smoothing import SmoothedPath, smooth_path
 from sanav_replay.tracking.detector import RobotDetector
 from sanav_replay.tracking.tracker import RobotTracker, TrackStep
+from sanav_replay.vision.jpeg import GrayImage, whole
 from sanav_replay.vision.obstacles import ObstacleDetection, detect_obstacles
 from sanav_replay.world import Obstacle, Pose2D, ids_from_truth
 
@@ -102,15 +100,6 @@ class StepResult:
         return tuple(o.floor for o in self.obstacles.obstacles if o.floor is not None)
 
 
-def gray_from_jpeg(data: bytes) -> np.ndarray:
-    """Decode a JPEG straight to an 8-bit gray image (what every stage works on)."""
-    buf = np.frombuffer(data, dtype=np.uint8)
-    gray = cv2.imdecode(buf, cv2.IMREAD_GRAYSCALE)
-    if gray is None:
-        raise ImageSizeError("a frame's JPEG data cannot be decoded", hint="the log's image data is damaged")
-    return gray
-
-
 class Pipeline:
     """The stateful per-frame pipeline. Build one per run; call :meth:`step` per frame."""
 
@@ -154,8 +143,9 @@ class Pipeline:
     def state(self) -> str:
         return self._plan_state
 
-    def step(self, gray: np.ndarray, stamp_ns: int) -> StepResult:
-        """Run the pipeline on one frame (8-bit gray, the calibration's image size)."""
+    def step(self, gray: GrayImage, stamp_ns: int) -> StepResult:
+        """Run the pipeline on one frame (8-bit gray, the calibration's image size): an array, or a
+        :class:`~sanav_replay.vision.jpeg.CompressedGray` whose stages decode only what they read."""
         width, height = self.calibration.image_size_px
         if gray.ndim != 2 or gray.shape != (height, width):
             raise ImageSizeError(
@@ -171,7 +161,7 @@ class Pipeline:
         obstacles_result: ObstacleDetection | None = None
         every = self.config.detection.redetect_every_frames
         if self._obstacles is None or (every > 0 and index % every == 0):
-            obstacles_result = detect_obstacles(gray, self.config.detection, self.calibration)
+            obstacles_result = detect_obstacles(whole(gray), self.config.detection, self.calibration)
             self._obstacles = ids_from_truth(tuple(o.floor for o in obstacles_result.obstacles if o.floor is not None),
                                              self._truth_obstacles)
 

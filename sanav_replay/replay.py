@@ -31,13 +31,14 @@ from sanav_replay.compare import (
     compare_series,
 )
 from sanav_replay.config import PipelineConfig
-from sanav_replay.errors import ImageSizeError, MissingTopicError, UsageError
+from sanav_replay.errors import MissingTopicError, UndecodableFrame, UsageError
 from sanav_replay.log import messages as m
 from sanav_replay.log import topics as t
 from sanav_replay.log.convert import messages_from_step
 from sanav_replay.log.reader import LogReader
 from sanav_replay.metrics import distance_to_polyline_m
-from sanav_replay.pipeline import Pipeline, StepResult, Task, gray_from_jpeg
+from sanav_replay.pipeline import Pipeline, StepResult, Task
+from sanav_replay.vision.jpeg import CompressedGray
 from sanav_replay.world import Obstacle, Pose2D
 
 PLAN_KINDS = ("astar", "shape_aware", "smoothed")
@@ -469,12 +470,24 @@ class _Replayer:
         self._last_stamp = stamp
         self.replay(frame, log_time_ns)
 
-    def _decode(self, i: int, frame: m.CompressedFrame) -> np.ndarray:
+    def _decode(self, i: int, frame: m.CompressedFrame) -> CompressedGray:
+        """The frame, its header read (its pixels are decoded as the pipeline reads them)."""
         try:
-            return gray_from_jpeg(frame.data)
-        except ImageSizeError as err:
-            at_s = (frame.stamp_ns - self.stamps[0]) / 1e9
-            raise ImageSizeError(f"frame {i} (at {at_s:.3f} s): {err.what}", hint=err.hint) from None
+            return CompressedGray(frame.data)
+        except UndecodableFrame as err:
+            raise self._named(i, frame, err) from None
+
+    def _named(self, i: int, frame: m.CompressedFrame, err: UndecodableFrame) -> UndecodableFrame:
+        at_s = (frame.stamp_ns - self.stamps[0]) / 1e9
+        return UndecodableFrame(f"frame {i} (at {at_s:.3f} s): {err.what}", hint=err.hint)
+
+    def _step(self, i: int, frame: m.CompressedFrame, gray: CompressedGray) -> StepResult:
+        """The pipeline on frame ``i``; a JPEG that fails as a stage reads it is named like one
+        whose header does not decode."""
+        try:
+            return self.pipeline.step(gray, frame.stamp_ns)
+        except UndecodableFrame as err:
+            raise self._named(i, frame, err) from None
 
     def replay(self, frame: m.CompressedFrame, log_time_ns: int) -> None:
         """One frame, in stamp order."""
@@ -488,7 +501,7 @@ class _Replayer:
         if self._lo is not None and frame.stamp_ns < self._lo:
             if not self.replan:  # seed the state at T: the frames before the window, not compared
                 a = time.perf_counter()
-                self.collector.seed(self.pipeline.step(self._decode(i, frame), frame.stamp_ns))
+                self.collector.seed(self._step(i, frame, self._decode(i, frame)))
                 self.seeded += 1
                 self.seed_s += time.perf_counter() - a
             return
@@ -505,7 +518,7 @@ class _Replayer:
         a = time.perf_counter()
         gray = self._decode(i, frame)
         b = time.perf_counter()
-        step = self.pipeline.step(gray, frame.stamp_ns)
+        step = self._step(i, frame, gray)
         c = time.perf_counter()
         self.collector.add(i, step)
         if self.on_step is not None:

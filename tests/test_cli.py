@@ -345,6 +345,8 @@ def test_version_says_how_the_planner_kernels_run(capsys: pytest.CaptureFixture[
     assert info.value.code == 0
     lines = capsys.readouterr().out.splitlines()
     assert lines[0].startswith("sanav-replay ") and lines[1] == "planner kernels: numba JIT (SANAV_KERNELS=jit)"
+    assert lines[2].startswith("JPEG frames: by rectangle with libjpeg") or lines[2].startswith(
+        "JPEG frames: whole frames with OpenCV (")
     monkeypatch.setenv("SANAV_KERNELS", "bogus")
     assert main(["--version"]) == 2
     assert "SANAV_KERNELS='bogus' is not a kernel mode" in capsys.readouterr().err

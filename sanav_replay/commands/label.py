@@ -49,7 +49,7 @@ def log_frames(path: str | Path, start: int) -> tuple[object, Iterator[tuple[int
     from sanav_replay.errors import MissingTopicError
     from sanav_replay.log import topics as t
     from sanav_replay.log.reader import LogReader
-    from sanav_replay.pipeline import gray_from_jpeg
+    from sanav_replay.vision.jpeg import gray_from_jpeg
 
     with LogReader(path) as reader:
         data = reader.calibration_bytes()

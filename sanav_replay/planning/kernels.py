@@ -28,7 +28,6 @@ import hashlib
 import importlib
 import importlib.util
 import os
-import shutil
 import sys
 import sysconfig
 import tempfile
@@ -39,6 +38,8 @@ from types import ModuleType
 from typing import Any, TypeVar
 
 from sanav_replay.errors import UsageError
+from sanav_replay.native_build import build_dirs as native_build_dirs
+from sanav_replay.native_build import install_build, writable_build_dir
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -180,8 +181,7 @@ def build_name(source_dir: Path | None = None) -> str:
 
 def build_dirs() -> tuple[Path, ...]:
     """Where builds are looked for: the package's ``_aot`` folder, then the user cache."""
-    cache = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "sanav-replay" / "kernels"
-    return PACKAGE_BUILD_DIR, cache
+    return native_build_dirs(PACKAGE_BUILD_DIR, "kernels")
 
 
 def _load_aot() -> ModuleType | None:
@@ -220,8 +220,7 @@ def build(out_dir: Path | None = None, *, verbose: bool = False) -> Path:
         from numba.pycc import CC
 
     jit_all()  # kernels called by kernels must be dispatchers when pycc compiles their callers
-    target = out_dir if out_dir is not None else _writable_build_dir()
-    target.mkdir(parents=True, exist_ok=True)
+    target = out_dir if out_dir is not None else writable_build_dir(build_dirs())
     name = build_name()
     with tempfile.TemporaryDirectory(prefix="sanav-kernels-") as tmp:
         cc = CC(name)
@@ -231,28 +230,7 @@ def build(out_dir: Path | None = None, *, verbose: bool = False) -> Path:
             if k.signature is not None:
                 cc.export(export, k.signature)(k.fn)
         cc.compile()
-        built = Path(tmp) / f"{name}{_ext_suffix()}"
-        final = target / built.name
-        # copy beside the target, then rename: atomic (a loading process sees all or nothing) even
-        # when the temporary folder is on another file system, where a rename across would fail
-        partial = target / f".{built.name}.part"
-        shutil.copyfile(built, partial)
-        os.replace(partial, final)
-    for old in target.glob(f"{BUILD_PREFIX}*{_ext_suffix()}"):
-        if old != final:
-            old.unlink(missing_ok=True)
-    return final
-
-
-def _writable_build_dir() -> Path:
-    for folder in build_dirs():
-        try:
-            folder.mkdir(parents=True, exist_ok=True)
-            with tempfile.NamedTemporaryFile(dir=folder):
-                return folder
-        except OSError:
-            continue
-    raise OSError(f"none of {', '.join(map(str, build_dirs()))} is writable")
+        return install_build(Path(tmp) / f"{name}{_ext_suffix()}", target, f"{BUILD_PREFIX}*{_ext_suffix()}")
 
 
 def status() -> str:

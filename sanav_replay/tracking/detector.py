@@ -20,6 +20,7 @@ import numpy as np
 from sanav_replay.config import TrackerParams
 from sanav_replay.errors import BadInputError
 from sanav_replay.tracking.cascade_xml import cascade_from_xml, load_cv_cascade
+from sanav_replay.vision.jpeg import GrayImage, pixels, whole
 
 SHIPPED_CASCADE = "robot_cascade.xml"
 SHIPPED_RECIPE = "robot_cascade_recipe.json"
@@ -69,7 +70,7 @@ class RobotDetector:
 
     def detect(
         self,
-        gray: np.ndarray,
+        gray: GrayImage,
         marker_diameter_px: float,
         center_px: tuple[float, float] | None = None,
         crop_px: int | None = None,
@@ -83,13 +84,14 @@ class RobotDetector:
             raise ValueError(f"detect expects a (H, W) uint8 gray image, got {gray.shape} {gray.dtype}")
         lo, hi = self.window_range_px(marker_diameter_px)
         x0 = y0 = 0
-        roi = gray
-        if center_px is not None:
+        if center_px is None:
+            roi = whole(gray)
+        else:
             side = int(crop_px or self.params.vj_search_crop_px)
             side = max(side, hi + 4)
             x0 = int(np.clip(round(center_px[0] - side / 2), 0, max(gray.shape[1] - side, 0)))
             y0 = int(np.clip(round(center_px[1] - side / 2), 0, max(gray.shape[0] - side, 0)))
-            roi = gray[y0:y0 + side, x0:x0 + side]
+            roi = pixels(gray, x0, y0, x0 + side, y0 + side)
         if roi.shape[0] <= lo or roi.shape[1] <= lo:
             return ()
         rects, neighbours = self.classifier.detectMultiScale2(

@@ -18,6 +18,7 @@ import cv2
 import numpy as np
 
 from sanav_replay.config import TrackerParams
+from sanav_replay.vision.jpeg import GrayImage, pixels
 
 
 @dataclass(frozen=True, eq=False)
@@ -55,7 +56,7 @@ def _median_rows(values: np.ndarray) -> tuple[float, float]:
     return (0.0 + float(lo[0]) + float(hi[0])) / 2.0, (0.0 + float(lo[1]) + float(hi[1])) / 2.0
 
 
-def select_features(gray: np.ndarray, bbox_px: tuple[int, int, int, int], params: TrackerParams,
+def select_features(gray: GrayImage, bbox_px: tuple[int, int, int, int], params: TrackerParams,
                     radius_fraction: float = 0.95) -> np.ndarray:
     """Shi-Tomasi corners (N, 2) float32 in the disc inscribed in ``bbox_px`` (x, y, w, h)."""
     x, y, w, h = bbox_px
@@ -66,7 +67,7 @@ def select_features(gray: np.ndarray, bbox_px: tuple[int, int, int, int], params
     cv2.circle(mask, centre, radius, 255, thickness=-1)
     x0, y0, x1, y1 = _feature_crop(centre, radius, gray.shape)
     pts = cv2.goodFeaturesToTrack(
-        gray[y0:y1, x0:x1], maxCorners=params.klt_max_corners, qualityLevel=params.klt_quality_level,
+        pixels(gray, x0, y0, x1, y1), maxCorners=params.klt_max_corners, qualityLevel=params.klt_quality_level,
         minDistance=params.klt_min_distance_px, mask=mask[y0:y1, x0:x1], blockSize=_GFTT_BLOCK_PX,
     )
     if pts is None:
@@ -116,13 +117,13 @@ class PrevCrop:
     pixels: np.ndarray
 
 
-def crop_for_next(gray: np.ndarray, center_px: tuple[float, float], params: TrackerParams, *,
+def crop_for_next(gray: GrayImage, center_px: tuple[float, float], params: TrackerParams, *,
                   copy: bool = True) -> PrevCrop:
     """The crop around ``center_px`` that :func:`track_points_from_crop` reads from this frame
     when it is the previous one (``copy``: own the pixels, the caller may reuse ``gray``)."""
     x0, y0, side, _ = _crop_rect(center_px, params.klt_crop_px, gray.shape)
-    pixels = gray[y0:y0 + side, x0:x0 + side]
-    return PrevCrop(x0, y0, pixels.copy() if copy else pixels)
+    crop = pixels(gray, x0, y0, x0 + side, y0 + side)
+    return PrevCrop(x0, y0, crop.copy() if copy else crop)
 
 
 def track_points(prev_gray: np.ndarray, gray: np.ndarray, points_px: np.ndarray,
@@ -132,7 +133,7 @@ def track_points(prev_gray: np.ndarray, gray: np.ndarray, points_px: np.ndarray,
                                   prev_center_px, params)
 
 
-def track_points_from_crop(prev: PrevCrop, gray: np.ndarray, points_px: np.ndarray,
+def track_points_from_crop(prev: PrevCrop, gray: GrayImage, points_px: np.ndarray,
                            prev_center_px: tuple[float, float], params: TrackerParams) -> KltTrack:
     """:func:`track_points` from the previous frame's crop around ``prev_center_px``
     (:func:`crop_for_next` of that frame)."""
@@ -141,7 +142,7 @@ def track_points_from_crop(prev: PrevCrop, gray: np.ndarray, points_px: np.ndarr
         return KltTrack(empty, empty, np.zeros(0, np.float32), None)
     x0, y0, a = prev.x0, prev.y0, prev.pixels
     side = a.shape[0]
-    b = gray[y0:y0 + side, x0:x0 + side]
+    b = pixels(gray, x0, y0, x0 + side, y0 + side)
     offset = np.array([x0, y0], dtype=np.float32)
     p0 = (points_px.astype(np.float32) - offset).reshape(-1, 1, 2)
     win = (params.klt_window_px, params.klt_window_px)

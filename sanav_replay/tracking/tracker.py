@@ -40,6 +40,7 @@ from sanav_replay.tracking.klt import (
     track_points_from_crop,
 )
 from sanav_replay.tracking.training_data import MARKER_DISC_DIAMETER_M
+from sanav_replay.vision.jpeg import GrayImage
 from sanav_replay.world import Pose2D
 
 _NAN2 = np.array([math.nan, math.nan])
@@ -127,7 +128,7 @@ class RobotTracker:
         return MARKER_DISC_DIAMETER_M / self.calibration.metres_per_pixel_at(uv)
 
     # -- the step -------------------------------------------------------------------------------
-    def step(self, gray: np.ndarray, stamp_ns: int,
+    def step(self, gray: GrayImage, stamp_ns: int,
              wheel_rates_rad_s: tuple[float, float] | None) -> TrackStep:
         """Track the robot in one gray (H, W) uint8 frame captured at ``stamp_ns``."""
         if gray.ndim != 2 or gray.dtype != np.uint8:

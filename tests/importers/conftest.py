@@ -13,8 +13,9 @@ import pytest
 from sanav_replay.config import PipelineConfig
 from sanav_replay.log import topics as t
 from sanav_replay.log.reader import LogReader
-from sanav_replay.pipeline import Pipeline, gray_from_jpeg
+from sanav_replay.pipeline import Pipeline
 from sanav_replay.replay import load_log
+from sanav_replay.vision.jpeg import gray_from_jpeg
 
 CMD_DELAY_NS = 1_000_000
 """A command is published 1 ms after the frame it was computed from."""

@@ -107,8 +107,9 @@ def label_and_train(tmp: Path, native_run: Any, bag_writer: Any, *, frames: int,
 def klt_errors_m(log: Path, poses: list[Pose2D], cascade: str) -> list[float]:
     """Replay the imported log's frames through the pipeline with ``cascade`` ('' = shipped):
     KLT floor position vs the simulated truth, per frame with a track (m)."""
-    from sanav_replay.pipeline import Pipeline, gray_from_jpeg
+    from sanav_replay.pipeline import Pipeline
     from sanav_replay.replay import load_log
+    from sanav_replay.vision.jpeg import gray_from_jpeg
 
     run = load_log(log)
     pipe = Pipeline(run.config.with_overrides([f"tracker.cascade={cascade}"] if cascade else []), run.calibration,
