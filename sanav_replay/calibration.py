@@ -192,11 +192,18 @@ class Calibration:
 
     def metres_per_pixel_at(self, uv_px: ArrayLike) -> float:
         """Local scale at one raw pixel: sqrt(|det J|) of floor_from_pixel, metres per pixel."""
+        return self.floor_and_scale_at(uv_px)[1]
+
+    def floor_and_scale_at(self, uv_px: ArrayLike) -> tuple[np.ndarray, float]:
+        """(floor metres (2,), metres per pixel) at one raw pixel, from one conversion of the
+        pixel and its two neighbours. The position is ``floor_from_pixel(uv_px)[0]`` bit for bit:
+        each point is undistorted on its own and each row of the homography product is the same
+        whatever the number of rows (tests/test_calibration.py checks both)."""
         p = _as_points(uv_px, "uv_px")[0]
         pts = np.array([p, p + (1.0, 0.0), p + (0.0, 1.0)])
         xy = self.floor_from_pixel(pts)
         J = np.column_stack([xy[1] - xy[0], xy[2] - xy[0]])
-        return float(np.sqrt(abs(np.linalg.det(J))))
+        return xy[0].copy(), float(np.sqrt(abs(np.linalg.det(J))))
 
     def check_image(self, image: np.ndarray) -> None:
         """Raise ImageSizeError unless the image is ``image_size_px`` (width, height)."""

@@ -91,6 +91,8 @@ class RobotTracker:
         """The previous frame's crop the next KLT step reads (None: no points to track)."""
         self._points = np.zeros((0, 2), dtype=np.float32)
         self._center_px: tuple[float, float] | None = None
+        self._center_m: np.ndarray | None = None
+        """``_center_px`` in floor metres (the measurement it was)."""
         self._last_stamp_ns: int | None = None
         self._last_detection_ns: int | None = None
         self._last_measured_ns: int | None = None
@@ -139,19 +141,21 @@ class RobotTracker:
         self._last_stamp_ns = int(stamp_ns)
         # KLT from the previous frame
         klt_px: tuple[float, float] | None = None
+        klt_m = np.zeros(2)  # klt_px in floor metres, and metres per pixel there (when klt_px)
+        klt_mpp = math.nan
         klt_velocity_m_s: np.ndarray | None = None
         klt_points = np.zeros((0, 2), dtype=np.float32)
         if self._prev_crop is not None and self._center_px is not None and len(self._points):
             tr = track_points_from_crop(self._prev_crop, gray, self._points, self._center_px, p)
             if len(tr.points_px) >= p.klt_min_points and tr.center_px is not None:
                 klt_px, klt_points = tr.center_px, tr.points_px
-                if dt > 0.0:
-                    a, b = self.calibration.floor_from_pixel([self._center_px, klt_px])
-                    klt_velocity_m_s = (b - a) / dt
+                klt_m, klt_mpp = self.calibration.floor_and_scale_at(klt_px)
+                if dt > 0.0 and self._center_m is not None:
+                    klt_velocity_m_s = (klt_m - self._center_m) / dt
         displacement = p.kalman_klt_input == "displacement" and klt_velocity_m_s is not None
         if self._cv is not None and self._ekf is not None:
             if displacement and klt_px is not None and klt_velocity_m_s is not None:
-                sigma_m = p.kalman_klt_displacement_noise_px * self.calibration.metres_per_pixel_at(klt_px)
+                sigma_m = p.kalman_klt_displacement_noise_px * klt_mpp
                 self._cv.predict_displacement(dt, klt_velocity_m_s * dt, sigma_m)
             else:
                 self._cv.predict(dt)
@@ -183,10 +187,8 @@ class RobotTracker:
             meas_px, status = detection.center_px, "redetected"
             klt_points = select_features(gray, detection.bbox_px, p)
             self._last_detection_ns = int(stamp_ns)
-        elif klt_px is not None:
-            z_try = self.calibration.floor_from_pixel(klt_px)[0]
-            if self._gate_ok(z_try):
-                meas_px, status, z_m = klt_px, "ok", z_try
+        elif klt_px is not None and self._gate_ok(klt_m):
+            meas_px, status, z_m = klt_px, "ok", klt_m
         if meas_px is not None:
             assert z_m is not None
             if self._cv is None or self._ekf is None:
@@ -195,7 +197,7 @@ class RobotTracker:
                 # KLT is precise frame to frame (-> velocity of the 'cv' filter), a detection is
                 # an absolute position with its own error (see kalman.py)
                 if klt_velocity_m_s is not None and not displacement:
-                    mpp = self.calibration.metres_per_pixel_at(meas_px)
+                    mpp = klt_mpp if detection is None else self.calibration.metres_per_pixel_at(meas_px)
                     self._cv.update_velocity(klt_velocity_m_s, p.kalman_klt_displacement_noise_px * mpp / dt)
                 if detection is not None:
                     self._cv.update(z_m, p.kalman_detection_noise_m)
@@ -203,7 +205,7 @@ class RobotTracker:
                 else:
                     self._ekf.update(z_m)
             self._points = klt_points
-            self._center_px = meas_px
+            self._center_px, self._center_m = meas_px, z_m
             self._last_measured_ns = int(stamp_ns)
         else:
             self._points = np.zeros((0, 2), dtype=np.float32)
