@@ -83,6 +83,11 @@ class PathFollower:
         seg = np.diff(self._xy, axis=0)
         self._seg_len = np.hypot(seg[:, 0], seg[:, 1])
         self._arc = np.concatenate(([0.0], np.cumsum(self._seg_len)))
+        # per segment, for the vectorised scan of _advance: start, direction, squared length
+        self._a_x, self._a_y = self._xy[:-1, 0].copy(), self._xy[:-1, 1].copy()
+        self._ab_x, self._ab_y = seg[:, 0].copy(), seg[:, 1].copy()
+        self._has_length = self._seg_len > 0
+        self._l2 = np.where(self._has_length, self._seg_len * self._seg_len, 1.0)
         # _cusp_after[i]: the first turn-in-place sample after i (the last sample when none)
         cusp_after = np.full(len(self._xy), len(self._xy) - 1, dtype=np.int64)
         nxt = len(self._xy) - 1
@@ -142,7 +147,7 @@ class PathFollower:
         stop = min(self._next_cusp(), last)
         # search a window of a few look-ahead lengths ahead of the current progress
         reach = self._arc[self._index] + 4.0 * self.params.lookahead_m + 0.1
-        end = min(int(np.searchsorted(self._arc, reach)) + 1, stop)
+        end = min(int(self._arc.searchsorted(reach)) + 1, stop)
         best_d, best = math.inf, (self._index, 0.0, self._xy[self._index])
         i0, i1 = self._index, min(max(end, self._index + 1), last)
         if i1 > i0:
@@ -150,13 +155,11 @@ class PathFollower:
             # Distances of all segments at once (numpy) decide every comparison they are clearly
             # on one side of; the winners and any near-tie are recomputed exactly, segment by
             # segment, so the result is the one of the plain sequential scan bit for bit.
-            a = self._xy[i0:i1]
-            ab = self._xy[i0 + 1:i1 + 1] - a
-            pa = p - a
-            length = self._seg_len[i0:i1]
-            l2 = np.where(length > 0, length * length, 1.0)
-            t = np.where(length > 0, np.clip((pa[:, 0] * ab[:, 0] + pa[:, 1] * ab[:, 1]) / l2, 0.0, 1.0), 0.0)
-            approx = np.hypot(pa[:, 0] - t * ab[:, 0], pa[:, 1] - t * ab[:, 1]).tolist()
+            ab_x, ab_y = self._ab_x[i0:i1], self._ab_y[i0:i1]
+            pa_x, pa_y = p[0] - self._a_x[i0:i1], p[1] - self._a_y[i0:i1]
+            t = np.minimum(np.maximum((pa_x * ab_x + pa_y * ab_y) / self._l2[i0:i1], 0.0), 1.0)
+            t[~self._has_length[i0:i1]] = 0.0
+            approx = np.hypot(pa_x - t * ab_x, pa_y - t * ab_y).tolist()
             margin = 1e-10  # >> the rounding difference of the two evaluations (~1e-15 m)
             for k, d_approx in enumerate(approx):
                 threshold = best_d - 1e-12
@@ -208,7 +211,7 @@ class PathFollower:
 
         # large heading error to the look-ahead point: turn in place first
         s_ahead = min(self._arc[seg] + t * self._seg_len[seg] + self.params.lookahead_m, self._arc[min(cusp, last)])
-        k = min(int(np.searchsorted(self._arc, s_ahead)), last)
+        k = min(int(self._arc.searchsorted(s_ahead)), last)
         target = self._xy[k]
         if float(np.hypot(*(target - p))) > 1e-6:
             bearing = _wrap(math.atan2(target[1] - p[1], target[0] - p[0]) - pose.theta_rad)

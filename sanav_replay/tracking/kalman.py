@@ -143,8 +143,7 @@ class ExtendedKalmanFilter:
 
     def update(self, z: np.ndarray, HJacobian: Callable[[np.ndarray], np.ndarray],  # noqa: N803 - filterpy's names
                Hx: Callable[[np.ndarray], np.ndarray], R: np.ndarray | None = None) -> None:  # noqa: N803
-        from scipy.linalg import inv  # ~0.07 s to import; needed from the first update on
-
+        inv = _scipy_inv()
         R = self.R if R is None else R
         H = HJacobian(self.x)
         PHT = dot(self.P, H.T)
@@ -154,6 +153,30 @@ class ExtendedKalmanFilter:
         self.x = self.x + dot(K, y)
         I_KH = self._I - dot(K, H)
         self.P = dot(I_KH, self.P).dot(I_KH.T) + dot(K, R).dot(K.T)
+
+
+_INV: list[Callable[[np.ndarray], np.ndarray]] = []
+
+
+def _scipy_inv() -> Callable[[np.ndarray], np.ndarray]:
+    """``scipy.linalg.inv`` (filterpy's), imported at the first update (~0.07 s)."""
+    if not _INV:
+        from scipy.linalg import inv
+
+        _INV.append(inv)
+    return _INV[0]
+
+
+def _constant(rows: list[list[float]]) -> np.ndarray:
+    a = np.array(rows)
+    a.flags.writeable = False
+    return a
+
+
+_H_POSITION = _constant([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+"""H of the unicycle EKF: the position (x, y) of the state (x, y, theta)."""
+_H_VELOCITY = _constant([[0.0, 0, 1.0, 0], [0, 0, 0, 1.0]])
+"""H of a velocity measurement of the constant-velocity filter (x, y, vx, vy)."""
 
 
 def _column(z_xy: np.ndarray) -> np.ndarray:
@@ -228,8 +251,7 @@ class CvKalman:
 
     def update_velocity(self, v_xy_m_s: np.ndarray, sigma_m_s: float) -> None:
         """Velocity measurement (m/s), e.g. a KLT displacement over dt."""
-        H = np.array([[0.0, 0, 1.0, 0], [0, 0, 0, 1.0]])
-        self.kf.update(_column(v_xy_m_s), R=np.eye(2) * sigma_m_s**2, H=H)
+        self.kf.update(_column(v_xy_m_s), R=np.eye(2) * sigma_m_s**2, H=_H_VELOCITY)
         self._check()
 
     def _check(self) -> None:
@@ -310,7 +332,7 @@ class UnicycleEkf:
 
     @staticmethod
     def _H(x: np.ndarray) -> np.ndarray:
-        return np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+        return _H_POSITION
 
     @staticmethod
     def _hx(x: np.ndarray) -> np.ndarray:
