@@ -202,7 +202,7 @@ class Calibration:
         p = _as_points(uv_px, "uv_px")[0]
         pts = np.array([p, p + (1.0, 0.0), p + (0.0, 1.0)])
         xy = self.floor_from_pixel(pts)
-        J = np.column_stack([xy[1] - xy[0], xy[2] - xy[0]])
+        J = (xy[1:] - xy[0]).T  # columns d/du, d/dv
         return xy[0].copy(), float(np.sqrt(abs(np.linalg.det(J))))
 
     def check_image(self, image: np.ndarray) -> None:

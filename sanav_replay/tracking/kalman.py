@@ -306,8 +306,9 @@ class UnicycleEkf:
         self.speed_m_s = 0.0
 
     def predict(self, dt_s: float, wheel_rates_rad_s: tuple[float, float] | None) -> None:
-        F = np.eye(3)
-        if dt_s > 0.0:
+        if dt_s <= 0.0:
+            F = np.eye(3)
+        else:
             r, L, k = self.robot.wheel_radius_m, self.robot.axle_length_m, self.params.unicycle_wheel_noise
             w_l, w_r = wheel_rates_rad_s if wheel_rates_rad_s is not None else (0.0, 0.0)
             d_l, d_r = r * w_l * dt_s, r * w_r * dt_s
@@ -320,10 +321,11 @@ class UnicycleEkf:
                 [0.5 * s - d_c * c / (2 * L), 0.5 * s + d_c * c / (2 * L)],
                 [-1.0 / L, 1.0 / L],
             ])
-            M = np.diag([(k * d_l) ** 2, (k * d_r) ** 2])
+            M = np.array([[(k * d_l) ** 2, 0.0], [0.0, (k * d_r) ** 2]])
             qp, qh = self.params.unicycle_position_noise_m_s, self.params.unicycle_heading_noise_rad_s
+            qp2 = qp**2 * dt_s
             self.ekf.F = F
-            self.ekf.Q = V @ M @ V.T + np.diag([qp**2 * dt_s, qp**2 * dt_s, qh**2 * dt_s])
+            self.ekf.Q = V @ M @ V.T + np.array([[qp2, 0.0, 0.0], [0.0, qp2, 0.0], [0.0, 0.0, qh**2 * dt_s]])
             self.ekf.predict(u=np.array([d_l, d_r]))
             self.speed_m_s = d_c / dt_s
         self._F = F
