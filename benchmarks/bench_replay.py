@@ -16,10 +16,12 @@ replay (imports, planner kernels) and each log's first frame (obstacle detection
 
 Issue #17 adds, in the same run:
 
-4. the per-frame floor: JPEG decode + the two pyramidal LK passes on the crop (the tracker's
-   own points and centres, from the replay) + one Kalman step (both filters' predict and
-   update), timed side by side over the same frames; the replay's per-frame loop (after the
-   first frame) against it (goal <= 1.3x, and >= 1,000 frames/s);
+4. the per-frame floor: JPEG decode (the whole frame, OpenCV) + the two pyramidal LK passes on
+   the crop (the tracker's own points and centres, from the replay) + one Kalman step (both
+   filters' predict and update), each timed in its own loop over the same frames, and the three
+   again per frame, one after the other ("in turn": what a pipeline doing nothing else would
+   cost, caches shared as in a replay); the replay's per-frame loop (after the first frame)
+   against the floor (goal <= 1.3x, and >= 1,000 frames/s). Best of 5 interleaved rounds;
 5. start-up in fresh processes: ``sanav --help``, ``sanav info LOG``, and ``sanav replay LOG
    --json`` (wall time to the first frame's result, from the parent's clock, and to exit),
    against ``python -c pass`` and ``import numpy, cv2`` (goals 0.3 s, 0.3 s, 0.5 s), and the
@@ -126,28 +128,37 @@ def main() -> None:
           f"<= 2x decode-only {'MET' if ok_ratio else 'NOT MET'} ({full_s / dec_s:.2f}x decode, "
           f"{full_s / (read_s + dec_s):.2f}x read+decode); .rrd costs {rrd_s / full_s:.2f}x full")
 
-    print("per-frame floor (after the first frame), ms/frame, side by side in this process:")
-    print(f"  {'log':16} {'decode':>7} {'LK':>7} {'KF':>7} {'floor':>7} {'replay':>7} {'ratio':>6} {'fps':>6}")
-    agg = np.zeros(5)
+    print("per-frame floor (after the first frame), ms/frame, side by side in this process, best of "
+          f"{FLOOR_ROUNDS} interleaved rounds (floor = decode + LK + KF, each in its own loop; in turn = the "
+          "three per frame, one after the other):")
+    print(f"  {'log':16} {'decode':>7} {'LK':>7} {'KF':>7} {'floor':>7} {'in turn':>7} {'replay':>7} {'ratio':>6} "
+          f"{'/turn':>6} {'fps':>6}")
+    agg = np.zeros(6)
     for path in logs:
-        nf, d, lk_ms, kf_ms, loop_ms = floor_ms(path)
+        nf, d, lk_ms, kf_ms, turn_ms, loop_ms = floor_ms(path)
         fl = d + lk_ms + kf_ms
-        agg += (nf, d * nf, lk_ms * nf, kf_ms * nf, loop_ms * nf)
-        print(f"  {path.stem:16} {d:7.3f} {lk_ms:7.3f} {kf_ms:7.3f} {fl:7.3f} {loop_ms:7.3f} {loop_ms / fl:6.2f} "
-              f"{1e3 / loop_ms:6.0f}")
+        agg += (nf, d * nf, lk_ms * nf, kf_ms * nf, turn_ms * nf, loop_ms * nf)
+        print(f"  {path.stem:16} {d:7.3f} {lk_ms:7.3f} {kf_ms:7.3f} {fl:7.3f} {turn_ms:7.3f} {loop_ms:7.3f} "
+              f"{loop_ms / fl:6.2f} {loop_ms / turn_ms:6.2f} {1e3 / loop_ms:6.0f}")
     nf = agg[0]
-    d, lk_ms, kf_ms, loop_ms = (float(v) / nf for v in agg[1:])
+    d, lk_ms, kf_ms, turn_ms, loop_ms = (float(v) / nf for v in agg[1:])
     fl = d + lk_ms + kf_ms
-    print(f"  {'TOTAL':16} {d:7.3f} {lk_ms:7.3f} {kf_ms:7.3f} {fl:7.3f} {loop_ms:7.3f} {loop_ms / fl:6.2f} "
-          f"{1e3 / loop_ms:6.0f}")
-    print(f"goal: replay <= 1.3x floor {'MET' if loop_ms / fl <= 1.3 else 'NOT MET'} ({loop_ms / fl:.2f}x); "
+    print(f"  {'TOTAL':16} {d:7.3f} {lk_ms:7.3f} {kf_ms:7.3f} {fl:7.3f} {turn_ms:7.3f} {loop_ms:7.3f} "
+          f"{loop_ms / fl:6.2f} {loop_ms / turn_ms:6.2f} {1e3 / loop_ms:6.0f}")
+    print(f"goal: replay <= 1.3x floor {'MET' if loop_ms / fl <= 1.3 else 'NOT MET'} ({loop_ms / fl:.2f}x; "
+          f"{loop_ms / turn_ms:.2f}x the same three stages run in turn); "
           f">= 1,000 frames/s {'MET' if 1e3 / loop_ms >= 1000 else 'NOT MET'} ({1e3 / loop_ms:.0f})")
     startup(logs[0], args.repeat)
 
 
-def floor_ms(path: Path) -> tuple[int, float, float, float, float]:
-    """(frames, decode, LK, KF, replay loop) ms per frame over the frames after the first,
-    timed side by side in this process (best of 3 each)."""
+FLOOR_ROUNDS = 5
+"""Rounds of the floor measurement; each times every part once, the best of each is kept (the
+rounds interleave the parts, so a noisy spell on the machine does not hit one part only)."""
+
+
+def floor_ms(path: Path) -> tuple[int, float, float, float, float, float]:
+    """(frames, decode, LK, KF, the three in turn, replay loop) ms per frame over the frames after
+    the first, timed side by side in this process (best of :data:`FLOOR_ROUNDS` rounds)."""
     from sanav_replay.config import RobotParams
     from sanav_replay.pipeline import StepResult
     from sanav_replay.tracking.kalman import CvKalman, UnicycleEkf
@@ -157,36 +168,55 @@ def floor_ms(path: Path) -> tuple[int, float, float, float, float]:
     steps: list[StepResult] = []
     report = replay_log(path, on_step=lambda i, s: steps.append(s))
     jpegs = read_frames(path)
-    grays = [cv2.imdecode(np.frombuffer(j, np.uint8), cv2.IMREAD_GRAYSCALE) for j in jpegs]
+    grays: list[np.ndarray] = [cv2.imdecode(np.frombuffer(j, np.uint8), cv2.IMREAD_GRAYSCALE) for j in jpegs]
     with LogReader(path) as reader:
         params = reader.config().tracker
-    pairs = [(k, steps[k - 1]) for k in range(1, len(steps))
-             if len(steps[k - 1].track.klt_points_px) and steps[k - 1].track.klt_xy_px is not None]
+    # the tracker's own points and centres: frame k is tracked from frame k - 1
+    pairs: dict[int, tuple[np.ndarray, tuple[float, float]]] = {}
+    for k in range(1, len(steps)):
+        prev = steps[k - 1].track
+        if len(prev.klt_points_px) and prev.klt_xy_px is not None:
+            pairs[k] = (prev.klt_points_px, prev.klt_xy_px)
+    z = np.array([0.01, 0.02])
+
+    def filters() -> tuple[CvKalman, UnicycleEkf]:
+        return CvKalman(params, np.zeros(2)), UnicycleEkf(params, RobotParams(), Pose2D(0.0, 0.0, 0.0), 0.3)
+
+    def kf_step(cv: CvKalman, ekf: UnicycleEkf) -> None:
+        cv.predict(0.1)
+        ekf.predict(0.1, (1.0, 1.1))
+        cv.update_velocity(z, 0.01)
+        ekf.update(z)
 
     def lk() -> None:
-        for k, prev in pairs:
-            track_points(grays[k - 1], grays[k], prev.track.klt_points_px, prev.track.klt_xy_px, params)
+        for k, (points, centre) in pairs.items():
+            track_points(grays[k - 1], grays[k], points, centre, params)
 
     def kf() -> None:
-        cv = CvKalman(params, np.zeros(2))
-        ekf = UnicycleEkf(params, RobotParams(), Pose2D(0.0, 0.0, 0.0), 0.3)
-        z = np.array([0.01, 0.02])
+        cv, ekf = filters()
         for _ in range(len(steps) - 1):
-            cv.predict(0.1)
-            ekf.predict(0.1, (1.0, 1.1))
-            cv.update_velocity(z, 0.01)
-            ekf.update(z)
+            kf_step(cv, ekf)
+
+    def in_turn() -> None:
+        cv, ekf = filters()
+        prev = cv2.imdecode(np.frombuffer(jpegs[0], np.uint8), cv2.IMREAD_GRAYSCALE)
+        for k in range(1, len(steps)):
+            gray = cv2.imdecode(np.frombuffer(jpegs[k], np.uint8), cv2.IMREAD_GRAYSCALE)
+            if k in pairs:
+                track_points(prev, gray, *pairs[k], params)
+            kf_step(cv, ekf)
+            prev = gray
+
+    def loop() -> float:
+        r = replay_log(path)
+        return float(r.timing["decode_s"] + r.timing["pipeline_s"] - r.timing["first_frame_s"])
 
     n = len(steps) - 1
-    dec = best(lambda: decode_all(jpegs[1:]), 3)
-    lk_s = best(lk, 3)
-    kf_s = best(kf, 3)
-    loops = []
-    for _ in range(3):
-        r = replay_log(path)
-        loops.append(r.timing["decode_s"] + r.timing["pipeline_s"] - r.timing["first_frame_s"])
+    times = np.array([(best(lambda: decode_all(jpegs[1:]), 1), best(lk, 1), best(kf, 1), best(in_turn, 1), loop())
+                      for _ in range(FLOOR_ROUNDS)]).min(axis=0)
     assert report.frames == len(steps)
-    return n, 1e3 * dec / n, 1e3 * lk_s / n, 1e3 * kf_s / n, 1e3 * min(loops) / n
+    dec, lk_s, kf_s, turn_s, loop_s = (1e3 * float(v) / n for v in times)
+    return n, dec, lk_s, kf_s, turn_s, loop_s
 
 
 def _fresh(code: list[str], env: dict[str, str] | None = None) -> tuple[float, float | None]:
