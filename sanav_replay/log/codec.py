@@ -121,6 +121,11 @@ def _resolve(ftype: str, pkg: str) -> str:
     return f"{pkg}/{ftype}"
 
 
+_DECODERS: dict[tuple[str, str], dict[str, Callable[[memoryview, int], tuple[Any, int]]]] = {}
+"""Generated struct decoders by (message type, schema text): every reader of a log with the
+same schemas shares them (generating one costs ~0.1 ms)."""
+
+
 class CdrCodec:
     """Encode/decode one ROS 2 type from its concatenated ros2msg schema text."""
 
@@ -128,6 +133,7 @@ class CdrCodec:
         self.msgtype = msgtype
         self._structs = parse_schema(msgtype, schema_text)
         self._root = _short(msgtype)
+        self._decoders = _DECODERS.setdefault((msgtype, schema_text), {})
         for fields in self._structs.values():
             for f in fields:
                 if f.base not in _PRIM and f.base not in _STRINGS and f.base not in self._structs:
@@ -200,63 +206,88 @@ class CdrCodec:
         if len(mv) < 4 or mv[1] != 1:
             raise ValueError("not little-endian CDR (encapsulation header is not 00 01)")
         try:
-            value, _ = self._dec_struct(mv, 4, self._root)
+            value, _ = self._decoder(self._root)(mv, 4)
         except (struct.error, ValueError, IndexError, UnicodeDecodeError) as err:
             raise ValueError(f"{self.msgtype}: payload does not match the schema ({err})") from None
         return value  # type: ignore[no-any-return]
 
-    def _dec_struct(self, mv: memoryview, pos: int, name: str) -> tuple[Any, int]:
+    def _decoder(self, name: str) -> Callable[[memoryview, int], tuple[Any, int]]:
+        """The decoder of struct ``name``: ``(mv, pos) -> (dict, pos after it)``, generated once.
+
+        Python source is written for the struct's fields (as rosbags and genpy do) and compiled:
+        a run of scalar primitives whose sizes do not grow needs no padding after its first
+        field, so the run is one ``struct.unpack_from``; nested structs call their own decoder.
+        The result, and the checks that raise ``ValueError``, are those of a field-by-field
+        reading of the CDR rules (tests/log/test_cdr_decoder.py holds that reading and compares)."""
+        fn = self._decoders.get(name)
+        if fn is not None:
+            return fn
+        env: dict[str, Any] = {"_U32": _U32, "_dec_string": _dec_string, "np": np}
+        body: list[str] = []
         fields = self._structs[name]
-        if not fields:
-            return {}, pos + 1
-        out: dict[str, Any] = {}
-        for f in fields:
-            base = f.base
+        if not fields:  # ROS 2's `uint8 structure_needs_at_least_one_member`
+            body.append("return {}, pos + 1")
+        else:
+            body.append("out = {}")
+        i = 0
+        while i < len(fields):
+            f = fields[i]
+            key, base = repr(f.name), f.base
+            if f.array is None and base in _PRIM:
+                run = [f]
+                while (i + len(run) < len(fields) and fields[i + len(run)].array is None
+                       and fields[i + len(run)].base in _PRIM
+                       and _PRIM[fields[i + len(run)].base][1] <= _PRIM[run[-1].base][1]):
+                    run.append(fields[i + len(run)])
+                packer = struct.Struct("<" + "".join(_PRIM[g.base][0] for g in run))
+                env[f"_s{i}"] = packer
+                if _PRIM[base][1] > 1:
+                    body.append(f"pos += -(pos - 4) % {_PRIM[base][1]}")
+                targets = ", ".join(f"out[{g.name!r}]" for g in run)
+                body.append(f"{targets}{',' if len(run) == 1 else ''} = _s{i}.unpack_from(mv, pos)")
+                body.append(f"pos += {packer.size}")
+                i += len(run)
+                continue
+            i += 1
             if f.array is None:
-                if base in _PRIM:
-                    fmt, size, _ = _PRIM[base]
-                    pos += -(pos - 4) % size
-                    out[f.name] = struct.unpack_from("<" + fmt, mv, pos)[0]
-                    pos += size
-                elif base in _STRINGS:
-                    out[f.name], pos = _dec_string(mv, pos)
+                if base in _STRINGS:
+                    body.append(f"out[{key}], pos = _dec_string(mv, pos)")
                 else:
-                    out[f.name], pos = self._dec_struct(mv, pos, base)
+                    env[f"_d{i}"] = self._decoder(base)
+                    body.append(f"out[{key}], pos = _d{i}(mv, pos)")
                 continue
             if f.array >= 0:
-                n = f.array
+                body.append(f"n = {f.array}")
             else:
-                pos += -(pos - 4) % 4
-                n = _U32.unpack_from(mv, pos)[0]
-                pos += 4
+                body += ["pos += -(pos - 4) % 4", "n = _U32.unpack_from(mv, pos)[0]", "pos += 4"]
             if base in _PRIM:
                 _, size, dtype = _PRIM[base]
-                if n:
-                    pos += -(pos - 4) % size
-                if pos + n * size > len(mv):
-                    raise ValueError(f"array {f.name} of {n} runs past the end")
+                if size > 1:
+                    body.append(f"if n: pos += -(pos - 4) % {size}")
+                body.append(f"if pos + n * {size} > len(mv): "
+                            f"raise ValueError(f\"array {f.name} of {{n}} runs past the end\")")
                 if base in ("uint8", "byte"):
-                    out[f.name] = bytes(mv[pos : pos + n])
+                    body.append(f"out[{key}] = bytes(mv[pos : pos + n])")
                 else:
-                    out[f.name] = np.frombuffer(mv, dtype=dtype, count=n, offset=pos).copy()
-                pos += n * size
-            elif base in _STRINGS:
-                if n > len(mv):
-                    raise ValueError(f"string array {f.name} of {n} runs past the end")
-                strings = []
-                for _ in range(n):
-                    s, pos = _dec_string(mv, pos)
-                    strings.append(s)
-                out[f.name] = strings
+                    body.append(f"out[{key}] = np.frombuffer(mv, dtype={dtype!r}, count=n, offset=pos).copy()")
+                body.append(f"pos += n * {size}")
+                continue
+            what = "string array" if base in _STRINGS else "sequence"
+            body.append(f"if n > len(mv): raise ValueError(f\"{what} {f.name} of {{n}} runs past the end\")")
+            if base in _STRINGS:
+                item = "_dec_string"
             else:
-                if n > len(mv):
-                    raise ValueError(f"sequence {f.name} of {n} runs past the end")
-                items = []
-                for _ in range(n):
-                    item, pos = self._dec_struct(mv, pos, base)
-                    items.append(item)
-                out[f.name] = items
-        return out, pos
+                env[f"_d{i}"] = self._decoder(base)
+                item = f"_d{i}"
+            body += ["items = []", "for _ in range(n):", f"    v, pos = {item}(mv, pos)", "    items.append(v)",
+                     f"out[{key}] = items"]
+        if fields:
+            body.append("return out, pos")
+        source = "def decode(mv, pos):\n" + "".join(f"    {line}\n" for line in body)
+        exec(compile(source, f"<cdr decoder of {name}>", "exec"), env)  # noqa: S102 - generated from the parsed schema
+        fn = env["decode"]
+        self._decoders[name] = fn
+        return fn  # type: ignore[no-any-return]
 
 
 class _Out:
@@ -340,6 +371,8 @@ def _yaw(q: Mapping[str, Any]) -> float:
 
 
 _COV_INDEX = (0, 1, 5)  # x, y, yaw rows/cols in the ROS 6x6 covariance
+_COV_FLAT = np.array([6 * r + c for r in _COV_INDEX for c in _COV_INDEX])
+"""The same 3 x 3 entries as flat indices of the row-major 6 x 6 covariance."""
 
 
 def _enc_frame(msg: m.CompressedFrame) -> dict[str, Any]:
@@ -553,7 +586,8 @@ def _enc_posecov(msg: m.PoseCovMsg) -> dict[str, Any]:
 
 def _dec_posecov(d: Mapping[str, Any]) -> m.PoseCovMsg:
     h, p = d["header"], d["pose"]
-    cov = np.asarray(p["covariance"], dtype=float).reshape(6, 6)[np.ix_(_COV_INDEX, _COV_INDEX)]
+    flat = np.asarray(p["covariance"], dtype=float).reshape(36)
+    cov = flat[_COV_FLAT].reshape(3, 3)
     pos = p["pose"]["position"]
     return m.PoseCovMsg(
         _stamp(h["stamp"]), float(pos["x"]), float(pos["y"]), _yaw(p["pose"]["orientation"]),
