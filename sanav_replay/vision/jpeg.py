@@ -173,8 +173,10 @@ def _decode_rect(lib: Any, data: bytes, out: np.ndarray, x0: int, y0: int, x1: i
 def _self_test(lib: Any) -> str | None:
     """None when the library decodes rectangles of OpenCV-encoded frames (gray and YCbCr, 4:2:0
     and 4:4:4, restart markers, sizes not a multiple of the block) exactly as OpenCV decodes them."""
-    rng = np.random.default_rng(17)
-    bgr = cv2.GaussianBlur(rng.integers(0, 256, (75, 101, 3), dtype=np.uint8), (5, 5), 0)
+    y, x, c = np.mgrid[0:75, 0:101, 0:3]
+    noise = (x * 7919 + y * 104729 + c * 1299709) % 31 - 15  # deterministic, without importing numpy.random
+    texture = 3 * x + 2 * y + 40 * np.sin(x / 5.0) * np.cos(y / 7.0) + 40 * c + noise
+    bgr = np.clip(texture, 0, 255).astype(np.uint8)
     cases = [
         (bgr, [cv2.IMWRITE_JPEG_QUALITY, 90]),
         (bgr, [cv2.IMWRITE_JPEG_QUALITY, 60, cv2.IMWRITE_JPEG_SAMPLING_FACTOR, cv2.IMWRITE_JPEG_SAMPLING_FACTOR_444]),
