@@ -37,24 +37,33 @@ static void sj_error_exit(j_common_ptr cinfo) {
 
 static void sj_output_message(j_common_ptr cinfo) { (void)cinfo; }
 
+/* Errors jump back to the caller's setjmp (which must follow this, in the caller itself). */
+static void sj_init(struct jpeg_decompress_struct *cinfo, struct sj_error *err, char *message, int message_len) {
+    memset(cinfo, 0, sizeof *cinfo);
+    cinfo->err = jpeg_std_error(&err->pub);
+    err->pub.error_exit = sj_error_exit;
+    err->pub.output_message = sj_output_message;
+    err->message = message;
+    err->message_len = message_len;
+}
+
+static void sj_open(struct jpeg_decompress_struct *cinfo, const unsigned char *data, unsigned long size) {
+    jpeg_create_decompress(cinfo);
+    jpeg_mem_src(cinfo, data, size);
+}
+
 /* Header facts: width, height, components, and whether a rectangle may be decoded on its own
  * (8-bit sequential Huffman, gray or YCbCr, no Adobe/EXIF marker that a whole-image decoder
  * might act on). Returns 0, or -1 with the message. */
 SJ_API int sj_header(const unsigned char *data, unsigned long size, int *info, char *message, int message_len) {
     struct jpeg_decompress_struct cinfo;
     struct sj_error err;
-    memset(&cinfo, 0, sizeof cinfo);
-    cinfo.err = jpeg_std_error(&err.pub);
-    err.pub.error_exit = sj_error_exit;
-    err.pub.output_message = sj_output_message;
-    err.message = message;
-    err.message_len = message_len;
+    sj_init(&cinfo, &err, message, message_len);
     if (setjmp(err.jump)) {
         jpeg_destroy_decompress(&cinfo);
         return -1;
     }
-    jpeg_create_decompress(&cinfo);
-    jpeg_mem_src(&cinfo, data, size);
+    sj_open(&cinfo, data, size);
     jpeg_save_markers(&cinfo, JPEG_APP0 + 1, 0xFFFF);  /* EXIF (orientation) */
     jpeg_save_markers(&cinfo, JPEG_APP0 + 14, 0xFFFF); /* Adobe (colour transform) */
     jpeg_read_header(&cinfo, TRUE);
@@ -78,18 +87,12 @@ SJ_API int sj_decode(const unsigned char *data, unsigned long size, unsigned cha
                      int x0, int y0, int x1, int y1, int *cols, char *message, int message_len) {
     struct jpeg_decompress_struct cinfo;
     struct sj_error err;
-    memset(&cinfo, 0, sizeof cinfo);
-    cinfo.err = jpeg_std_error(&err.pub);
-    err.pub.error_exit = sj_error_exit;
-    err.pub.output_message = sj_output_message;
-    err.message = message;
-    err.message_len = message_len;
+    sj_init(&cinfo, &err, message, message_len);
     if (setjmp(err.jump)) {
         jpeg_destroy_decompress(&cinfo);
         return -1;
     }
-    jpeg_create_decompress(&cinfo);
-    jpeg_mem_src(&cinfo, data, size);
+    sj_open(&cinfo, data, size);
     jpeg_read_header(&cinfo, TRUE);
     cinfo.out_color_space = JCS_GRAYSCALE;
     jpeg_start_decompress(&cinfo);

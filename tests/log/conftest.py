@@ -9,6 +9,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+from hypothesis import strategies as st
 
 from sanav_replay.cli import main as cli_main
 from sanav_replay.config import PipelineConfig
@@ -94,3 +95,21 @@ def subprocess_env() -> dict[str, str]:
 
 
 PYTHON = sys.executable
+
+
+PAYLOAD_EDITS = st.lists(st.tuples(st.sampled_from(["set", "cut", "append"]), st.integers(0, 10_000),
+                                   st.integers(0, 255)), max_size=4)
+"""Damage to a message payload: set a byte, cut the tail, append bytes (position, value)."""
+
+
+def edited(payload: bytes, changes: list[tuple[str, int, int]]) -> bytes:
+    """``payload`` with the :data:`PAYLOAD_EDITS` ``changes`` applied in order."""
+    enc = bytearray(payload)
+    for op, pos, value in changes:
+        if op == "set" and enc:
+            enc[pos % len(enc)] = value
+        elif op == "cut":
+            del enc[pos % (len(enc) + 1):]
+        elif op == "append":
+            enc += bytes([value]) * (pos % 5)
+    return bytes(enc)

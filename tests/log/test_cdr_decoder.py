@@ -15,6 +15,7 @@ from hypothesis import strategies as st
 from sanav_replay.log import codec as c
 from sanav_replay.log import topics as t
 from sanav_replay.log.schemas import schema_text
+from tests.log.conftest import PAYLOAD_EDITS, edited
 from tests.log.test_roundtrip import MESSAGES
 
 
@@ -100,24 +101,14 @@ def _same(a: Any, b: Any) -> bool:
 
 CODECS = {topic: c.TopicCodec(t.topic_spec(topic).dataclass, t.topic_spec(topic).msgtype,
                               schema_text(t.topic_spec(topic).msgtype)) for topic in MESSAGES}
-edits = st.lists(st.tuples(st.sampled_from(["set", "cut", "append"]), st.integers(0, 10_000), st.integers(0, 255)),
-                 max_size=3)
 
 
 @settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(data=st.data(), topic=st.sampled_from(sorted(MESSAGES)), changes=edits)
+@given(data=st.data(), topic=st.sampled_from(sorted(MESSAGES)), changes=PAYLOAD_EDITS)
 def test_generated_decoders_read_what_the_cdr_rules_read(data: st.DataObject, topic: str,
                                                          changes: list[tuple[str, int, int]]) -> None:
     codec = CODECS[topic]
-    enc = bytearray(codec.encode(data.draw(MESSAGES[topic])))
-    for op, pos, value in changes:
-        if op == "set" and enc:
-            enc[pos % len(enc)] = value
-        elif op == "cut":
-            del enc[pos % (len(enc) + 1):]
-        elif op == "append":
-            enc += bytes([value]) * (pos % 5)
-    payload = bytes(enc)
+    payload = edited(codec.encode(data.draw(MESSAGES[topic])), changes)
     if len(payload) < 4 or payload[1] != 1:
         return  # the encapsulation check comes first in both
     ref, got = _reference(codec.cdr, payload), _generated(codec.cdr, payload)

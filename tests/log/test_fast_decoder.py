@@ -12,6 +12,7 @@ from sanav_replay.log import codec as c
 from sanav_replay.log import messages as m
 from sanav_replay.log import topics as t
 from sanav_replay.log.schemas import schema_text
+from tests.log.conftest import PAYLOAD_EDITS, edited
 
 SPEC = t.topic_spec(t.CAMERA_IMAGE)
 CODEC = c.TopicCodec(SPEC.dataclass, SPEC.msgtype, schema_text(SPEC.msgtype))
@@ -26,26 +27,17 @@ def _generic(data: bytes | memoryview) -> tuple[str, object]:
         return "error", err
 
 
-edits = st.lists(st.tuples(st.sampled_from(["set", "cut", "append"]), st.integers(0, 10_000), st.integers(0, 255)),
-                 max_size=4)
 
 
 @settings(max_examples=300, deadline=None)
 @given(stamp=st.sampled_from([0, 1, 1_700_000_000_123_456_789, m.MAX_STAMP_NS]),
        data=st.binary(max_size=24), fmt=st.sampled_from(["jpeg", "", "png"]),
-       frame_id=st.sampled_from(["", "camera", "cam\u00e9ra"]), changes=edits, as_view=st.booleans())
+       frame_id=st.sampled_from(["", "camera", "cam\u00e9ra"]), changes=PAYLOAD_EDITS, as_view=st.booleans())
 def test_fast_decoder_agrees_with_the_generic_one(stamp: int, data: bytes, fmt: str, frame_id: str,
                                                   changes: list[tuple[str, int, int]], as_view: bool) -> None:
     assert CODEC.fast_decode is not None
-    enc = bytearray(CODEC.encode(m.CompressedFrame(stamp, data, fmt, frame_id)))
-    for op, pos, value in changes:
-        if op == "set" and enc:
-            enc[pos % len(enc)] = value
-        elif op == "cut":
-            del enc[pos % (len(enc) + 1):]
-        elif op == "append":
-            enc += bytes([value]) * (pos % 5)
-    payload: bytes | memoryview = memoryview(bytes(enc)) if as_view else bytes(enc)
+    enc = edited(CODEC.encode(m.CompressedFrame(stamp, data, fmt, frame_id)), changes)
+    payload: bytes | memoryview = memoryview(enc) if as_view else enc
     status, generic = _generic(payload)
     fast = CODEC.fast_decode(payload)
     if fast is None:
