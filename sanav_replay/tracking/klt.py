@@ -61,14 +61,16 @@ def select_features(gray: GrayImage, bbox_px: tuple[int, int, int, int], params:
     """Shi-Tomasi corners (N, 2) float32 in the disc inscribed in ``bbox_px`` (x, y, w, h)."""
     x, y, w, h = bbox_px
     cx, cy = x + w / 2.0, y + h / 2.0
-    mask = np.zeros(gray.shape[:2], dtype=np.uint8)
     radius = max(1, int(round(radius_fraction * min(w, h) / 2.0)))
     centre = (int(round(cx)), int(round(cy)))
-    cv2.circle(mask, centre, radius, 255, thickness=-1)
     x0, y0, x1, y1 = _feature_crop(centre, radius, gray.shape)
+    # the disc drawn on the crop alone: OpenCV's filled circle at an integer centre is the same
+    # pixels shifted (tests/tracking/test_klt.py checks both that and the features)
+    mask = np.zeros((y1 - y0, x1 - x0), dtype=np.uint8)
+    cv2.circle(mask, (centre[0] - x0, centre[1] - y0), radius, 255, thickness=-1)
     pts = cv2.goodFeaturesToTrack(
         pixels(gray, x0, y0, x1, y1), maxCorners=params.klt_max_corners, qualityLevel=params.klt_quality_level,
-        minDistance=params.klt_min_distance_px, mask=mask[y0:y1, x0:x1], blockSize=_GFTT_BLOCK_PX,
+        minDistance=params.klt_min_distance_px, mask=mask, blockSize=_GFTT_BLOCK_PX,
     )
     if pts is None:
         return np.zeros((0, 2), dtype=np.float32)

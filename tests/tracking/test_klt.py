@@ -79,3 +79,18 @@ def test_median_rows_is_numpy_median_bit_for_bit() -> None:
             v = np.round(rng.normal(0, 2, (n, 2)) * 8) / 8 * rng.choice([1.0, -0.0, 1e-3], size=(n, 2))
             ours = np.array(_median_rows(v))
             assert ours.tobytes() == np.median(v, axis=0).tobytes()
+
+
+def test_a_filled_circle_drawn_on_a_crop_is_the_whole_frames_circle_cropped() -> None:
+    """select_features draws its disc mask on the crop only: OpenCV's filled circle at an
+    integer centre must be the same pixels shifted, clipped at any crop edge."""
+    rng = np.random.default_rng(11)
+    for _ in range(3000):
+        cx, cy, r = int(rng.integers(-60, 700)), int(rng.integers(-60, 540)), int(rng.integers(1, 90))
+        full = np.zeros((480, 640), np.uint8)
+        cv2.circle(full, (cx, cy), r, 255, thickness=-1)
+        x0, y0 = int(rng.integers(0, 640)), int(rng.integers(0, 480))
+        x1, y1 = int(rng.integers(x0 + 1, 641)), int(rng.integers(y0 + 1, 481))
+        crop = np.zeros((y1 - y0, x1 - x0), np.uint8)
+        cv2.circle(crop, (cx - x0, cy - y0), r, 255, thickness=-1)
+        assert np.array_equal(crop, full[y0:y1, x0:x1]), (cx, cy, r, x0, y0, x1, y1)
