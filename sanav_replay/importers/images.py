@@ -100,7 +100,10 @@ def compressed_format(fmt: str) -> str:
 def decode_compressed(data: bytes | np.ndarray) -> np.ndarray:
     """Decode CompressedImage bytes to 8-bit pixels (mono stays one channel)."""
     buf = np.frombuffer(data, np.uint8) if isinstance(data, bytes | bytearray | memoryview) else np.asarray(data, np.uint8)
-    image = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED)
+    try:
+        image = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED)
+    except cv2.error:  # a header claiming more pixels than OpenCV's limit: it raises, not returns None
+        image = None
     if image is None:
         raise BadInputError("a compressed image cannot be decoded", hint="the bag's image data is damaged")
     if image.dtype == np.uint16:

@@ -14,8 +14,8 @@ is its Y component, each 8 x 8 block transformed on its own with libjpeg's exact
 so a rectangle's pixels do not depend on what else is decoded. Only 8-bit sequential Huffman
 gray/YCbCr JPEGs without EXIF/Adobe markers (OpenCV may rotate or convert those) are decoded by
 rectangle; the library is checked against OpenCV on synthetic frames when it loads, and a frame
-libjpeg warns about (corrupt data it recovers from) is decoded whole by OpenCV instead, so any
-doubt falls back to the reference decoder.
+libjpeg fails on or warns about (corrupt data it recovers from) is decoded whole by OpenCV
+instead, so any doubt falls back to the reference decoder.
 
 ``SANAV_JPEG=opencv`` turns rectangle decoding off; without a build (no compiler, no
 ``libjpeg-dev``) frames are decoded whole, with the same results.
@@ -55,13 +55,18 @@ the frame (the tracker's crop around the centre it just measured) then mostly fa
 where decoding the union again would cost a second decode. Rows above a rectangle are skipped
 and columns outside it are not transformed, so a margin costs little."""
 
+_MAX_RECTANGLE_FRAME_PX = 1 << 26
+"""Larger frames (64 Mpx) are left to OpenCV, which has its own limit on what it allocates."""
 _UNDECODABLE = "a frame's JPEG data cannot be decoded"
 _UNDECODABLE_HINT = "the log's image data is damaged"
 
 
 def gray_from_jpeg(data: bytes) -> np.ndarray:
     """Decode a JPEG straight to an 8-bit gray image with OpenCV (the reference decoder)."""
-    gray = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_GRAYSCALE)
+    try:
+        gray = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_GRAYSCALE)
+    except cv2.error:  # e.g. a header claiming more pixels than OpenCV's limit (it raises, not returns None)
+        gray = None
     if gray is None:
         raise UndecodableFrame(_UNDECODABLE, hint=_UNDECODABLE_HINT)
     return gray
@@ -221,7 +226,8 @@ class CompressedGray:
             return
         info = (ctypes.c_int * 4)()
         message = ctypes.create_string_buffer(_MESSAGE_BYTES)
-        if lib.sj_header(self.data, len(self.data), info, message, _MESSAGE_BYTES) != 0 or not info[3]:
+        if (lib.sj_header(self.data, len(self.data), info, message, _MESSAGE_BYTES) != 0 or not info[3]
+                or info[0] * info[1] > _MAX_RECTANGLE_FRAME_PX):
             # not a JPEG this libjpeg reads (PNG, lossless JPEG: OpenCV's decoders may), or one
             # OpenCV may treat differently (EXIF orientation, Adobe RGB/CMYK, progressive)
             self._decode_whole()
@@ -255,9 +261,7 @@ class CompressedGray:
         if self._pixels is None:
             self._pixels = np.empty(self.shape, dtype=np.uint8)
         ret, c0, c1 = _decode_rect(_library(), self.data, self._pixels, x0, y0, x1, y1)
-        if ret < 0:
-            raise UndecodableFrame(_UNDECODABLE, hint=_UNDECODABLE_HINT)
-        if ret > 0:  # libjpeg recovered from corrupt data: let the reference decoder decide
+        if ret != 0:  # libjpeg failed, or recovered from corrupt data: the reference decoder decides
             self._decode_whole()
             return
         self._have = (c0, y0, c1, y1)

@@ -71,6 +71,12 @@ def test_bad_images() -> None:
         pixels_from_image("rgb8", 4, 4, 12, bytes(10))
     with pytest.raises(BadInputError, match="cannot be decoded"):
         decode_compressed(b"not an image")
+    ok, buf = cv2.imencode(".jpg", np.zeros((16, 16), np.uint8))
+    huge = bytearray(buf.tobytes())
+    sof = huge.index(b"\xff\xc0")
+    huge[sof + 5:sof + 9] = (40000).to_bytes(2, "big") * 2  # 1.6 Gpx: OpenCV raises instead of returning None
+    with pytest.raises(BadInputError, match="cannot be decoded"):
+        decode_compressed(bytes(huge))
     with pytest.raises(BadInputError, match="not supported"):
         compressed_format("theora")
     assert compressed_format("rgb8; jpeg compressed bgr8") == "jpeg"
