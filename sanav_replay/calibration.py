@@ -104,12 +104,32 @@ def _distort_one(u: float, v: float, camera_matrix: np.ndarray, dist_coeffs: np.
     return fx * xd + skew * yd + cx, fy * yd + cy
 
 
+_SMALL_N = 8
+"""Up to this many points, :func:`_apply_h` runs in Python floats (less overhead than arrays)."""
+
+
 def _apply_h(H: np.ndarray, pts: np.ndarray) -> np.ndarray:
-    hom = np.empty((len(pts), 3))  # [pts | 1], C-ordered like np.column_stack's
-    hom[:, :2] = pts
-    hom[:, 2] = 1.0
-    hom = hom @ H.T
-    return hom[:, :2] / hom[:, 2:3]
+    """(N, 2) points through the homography ``H``, in plain IEEE double arithmetic:
+
+        w = H20 x + H21 y + H22,   x' = (H00 x + H01 y + H02) / w,   y' = (H10 x + H11 y + H12) / w
+
+    No BLAS: a matrix product goes to OpenBLAS, whose kernels fuse multiply-adds and differ
+    between one point (gemv) and several (gemm), so a point's floor position would depend on
+    the points converted with it (and on the CPU's kernel). Small N in Python floats, larger N
+    in NumPy, the same operations in the same order (elementwise float64 rounds as Python does)."""
+    (h00, h01, h02), (h10, h11, h12), (h20, h21, h22) = H.tolist()
+    if len(pts) <= _SMALL_N:
+        rows = []
+        for x, y in pts.tolist():
+            w = h20 * x + h21 * y + h22
+            rows.append(((h00 * x + h01 * y + h02) / w, (h10 * x + h11 * y + h12) / w))
+        return np.array(rows, dtype=np.float64).reshape(len(pts), 2)
+    x, y = pts[:, 0], pts[:, 1]
+    w = h20 * x + h21 * y + h22
+    out = np.empty((len(pts), 2))
+    out[:, 0] = (h00 * x + h01 * y + h02) / w
+    out[:, 1] = (h10 * x + h11 * y + h12) / w
+    return out
 
 
 @dataclass(frozen=True, eq=False)
@@ -197,8 +217,7 @@ class Calibration:
     def floor_and_scale_at(self, uv_px: ArrayLike) -> tuple[np.ndarray, float]:
         """(floor metres (2,), metres per pixel) at one raw pixel, from one conversion of the
         pixel and its two neighbours. The position is ``floor_from_pixel(uv_px)[0]`` bit for bit:
-        each point is undistorted on its own and each row of the homography product is the same
-        whatever the number of rows (tests/test_calibration.py checks both)."""
+        each point is undistorted and transformed on its own (tests/test_calibration.py)."""
         p = _as_points(uv_px, "uv_px")[0]
         pts = np.array([p, p + (1.0, 0.0), p + (0.0, 1.0)])
         xy = self.floor_from_pixel(pts)

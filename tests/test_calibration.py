@@ -187,6 +187,28 @@ def test_one_point_fast_paths_equal_the_array_code_bit_for_bit() -> None:
     assert np.array_equal(batch, np.stack([K[0, 0] * d[:, 0] + K[0, 1] * d[:, 1] + K[0, 2], K[1, 1] * d[:, 1] + K[1, 2]], 1))
 
 
+def test_a_pixels_floor_position_does_not_depend_on_the_points_converted_with_it() -> None:
+    """The tracker converts a pixel once (floor_and_scale_at, three points) and reuses that
+    position where it had converted it alone or in a pair: every row of floor_from_pixel must be
+    the same bits whatever the number of rows (undistortion is per point; the homography product
+    is checked here row by row for 1-4 rows)."""
+    rng = np.random.default_rng(4)
+    H = np.array([[0.0061, 0.0002, -1.9], [-0.0001, -0.0062, 1.5], [1e-6, -2e-6, 1.0]])
+    for D in (np.zeros(5), np.array([-0.12, 0.03, 0.001, -0.002, 0.004])):
+        cal = Calibration(np.array([[584.0, 0.3, 319.5], [0.0, 583.0, 239.5], [0.0, 0.0, 1.0]]), D, H, (640, 480))
+        for _ in range(2000):
+            pts = rng.uniform(-20, 660, (4, 2))
+            rows = cal.floor_from_pixel(pts)
+            for n in (1, 2, 3):
+                for start in range(4 - n + 1):
+                    assert cal.floor_from_pixel(pts[start:start + n]).tobytes() == rows[start:start + n].tobytes()
+            xy, mpp = cal.floor_and_scale_at(pts[0])
+            assert xy.tobytes() == rows[0].tobytes() and mpp == cal.metres_per_pixel_at(pts[0])
+        many = rng.uniform(-20, 660, (50, 2))  # the array path (more than a few points) agrees too
+        assert cal.floor_from_pixel(many).tobytes() == np.vstack([cal.floor_from_pixel(p) for p in many]).tobytes()
+        assert cal.pixel_from_floor(cal.floor_from_pixel(many)).shape == (50, 2)
+
+
 def test_read_calibration_errors_are_one_line(tmp_path) -> None:  # type: ignore[no-untyped-def]
     from sanav_replay.calibration import read_calibration
     from sanav_replay.errors import CalibrationError
