@@ -179,6 +179,11 @@ _H_VELOCITY = _constant([[0.0, 0, 1.0, 0], [0, 0, 0, 1.0]])
 """H of a velocity measurement of the constant-velocity filter (x, y, vx, vy)."""
 
 
+def _check_priors(keep_priors: bool) -> None:
+    if not keep_priors:
+        raise RuntimeError("this filter was made with keep_priors=False: it keeps no steps to record")
+
+
 def _column(z_xy: np.ndarray) -> np.ndarray:
     z = np.asarray(z_xy, dtype=np.float64).reshape(2, 1)
     return z
@@ -192,8 +197,12 @@ _F_DISPLACEMENT.flags.writeable = False
 class CvKalman:
     """Constant-velocity Kalman filter of the floor position (filterpy KalmanFilter)."""
 
-    def __init__(self, params: TrackerParams, xy_m: np.ndarray, velocity_m_s: np.ndarray | None = None) -> None:
+    def __init__(self, params: TrackerParams, xy_m: np.ndarray, velocity_m_s: np.ndarray | None = None, *,
+                 keep_priors: bool = True) -> None:
+        """``keep_priors=False``: no copy of each prediction is kept (:meth:`record` is then
+        unavailable; a replay that smooths nothing saves the copies)."""
         self.params = params
+        self.keep_priors = keep_priors
         kf = KalmanFilter(dim_x=4, dim_z=2)
         v = np.zeros(2) if velocity_m_s is None else np.asarray(velocity_m_s, dtype=np.float64)
         kf.x = np.array([[xy_m[0]], [xy_m[1]], [v[0]], [v[1]]], dtype=np.float64)
@@ -216,8 +225,9 @@ class CvKalman:
             self.kf.Q = white_noise_acceleration_q(dt_s, self.params.kalman_process_noise)
             self.kf.predict()
         self._F = F
-        self._x_prior = self.kf.x[:, 0].copy()
-        self._P_prior = self.kf.P.copy()
+        if self.keep_priors:
+            self._x_prior = self.kf.x[:, 0].copy()
+            self._P_prior = self.kf.P.copy()
 
     def predict_displacement(self, dt_s: float, d_xy_m: np.ndarray, sigma_m: float) -> None:
         """Prediction from a measured displacement ``d_xy_m`` (m) over ``dt_s`` with std ``sigma_m``
@@ -235,8 +245,9 @@ class CvKalman:
         self.kf.x = F @ self.kf.x + u
         self.kf.P = F @ self.kf.P @ F.T + self._ggt * sigma_m**2
         self._F = F
-        self._x_prior = self.kf.x[:, 0].copy()
-        self._P_prior = self.kf.P.copy()
+        if self.keep_priors:
+            self._x_prior = self.kf.x[:, 0].copy()
+            self._P_prior = self.kf.P.copy()
 
     def mahalanobis2(self, z_xy: np.ndarray) -> float:
         y = _column(z_xy) - self.kf.H @ self.kf.x
@@ -271,6 +282,7 @@ class CvKalman:
         return self.kf.x[2:, 0].copy()
 
     def record(self) -> FilterStep:
+        _check_priors(self.keep_priors)
         return FilterStep(self.kf.x[:, 0].copy(), self.kf.P.copy(), self._x_prior, self._P_prior, self._F)
 
 
@@ -290,8 +302,11 @@ class _OdometryEkf(ExtendedKalmanFilter):
 class UnicycleEkf:
     """Pose (x, y, theta) EKF predicted from the recorded wheel commands."""
 
-    def __init__(self, params: TrackerParams, robot: RobotParams, pose: Pose2D, heading_sigma_rad: float) -> None:
+    def __init__(self, params: TrackerParams, robot: RobotParams, pose: Pose2D, heading_sigma_rad: float, *,
+                 keep_priors: bool = True) -> None:
+        """``keep_priors``: as for :class:`CvKalman`."""
         self.params = params
+        self.keep_priors = keep_priors
         self.robot = robot
         ekf = _OdometryEkf(dim_x=3, dim_z=2)
         ekf.axle_length_m = robot.axle_length_m
@@ -329,8 +344,9 @@ class UnicycleEkf:
             self.ekf.predict(u=np.array([d_l, d_r]))
             self.speed_m_s = d_c / dt_s
         self._F = F
-        self._x_prior = self.ekf.x[:, 0].copy()
-        self._P_prior = self.ekf.P.copy()
+        if self.keep_priors:
+            self._x_prior = self.ekf.x[:, 0].copy()
+            self._P_prior = self.ekf.P.copy()
 
     @staticmethod
     def _H(x: np.ndarray) -> np.ndarray:
@@ -372,6 +388,7 @@ class UnicycleEkf:
         return np.array([self.speed_m_s * math.cos(th), self.speed_m_s * math.sin(th)])
 
     def record(self) -> FilterStep:
+        _check_priors(self.keep_priors)
         return FilterStep(self.ekf.x[:, 0].copy(), self.ekf.P.copy(), self._x_prior, self._P_prior, self._F)
 
 

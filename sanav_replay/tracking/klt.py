@@ -109,6 +109,10 @@ def _feature_crop(centre: tuple[int, int], radius: int, shape: tuple[int, ...]) 
     return x0, y0, x0 + side, y1
 
 
+_LK_CRITERIA = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 20, 0.03)
+"""Each LK pass stops after 20 iterations or a step under 0.03 px."""
+
+
 @dataclass(frozen=True, eq=False)
 class PrevCrop:
     """The square of the previous frame the next KLT step reads: its top-left corner (px) and
@@ -146,9 +150,9 @@ def track_points_from_crop(prev: PrevCrop, gray: GrayImage, points_px: np.ndarra
     side = a.shape[0]
     b = pixels(gray, x0, y0, x0 + side, y0 + side)
     offset = np.array([x0, y0], dtype=np.float32)
-    p0 = (points_px.astype(np.float32) - offset).reshape(-1, 1, 2)
+    p0 = (np.asarray(points_px, dtype=np.float32) - offset).reshape(-1, 1, 2)
     win = (params.klt_window_px, params.klt_window_px)
-    crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 20, 0.03)
+    crit = _LK_CRITERIA
     p1, st1, _ = cv2.calcOpticalFlowPyrLK(a, b, p0, None, winSize=win, maxLevel=params.klt_pyramid_levels,
                                           criteria=crit)
     p0r, st0, _ = cv2.calcOpticalFlowPyrLK(b, a, p1, None, winSize=win, maxLevel=params.klt_pyramid_levels,

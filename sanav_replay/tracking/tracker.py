@@ -81,6 +81,9 @@ class RobotTracker:
         self.calibration = calibration
         self.robot = robot
         self.detector = detector
+        self.keep_history = keep_history
+        """Append every frame's filter states to ``history_cv`` / ``history_ekf`` (for RTS smoothing;
+        fixed at construction: without it the filters keep no copies of their predictions)."""
         self._cv: CvKalman | None = None
         self._ekf: UnicycleEkf | None = None
         self._heading_known = initial_pose is not None
@@ -97,16 +100,14 @@ class RobotTracker:
         self._last_detection_ns: int | None = None
         self._last_measured_ns: int | None = None
         self._prev_stamp_ns: int | None = None
-        self.keep_history = keep_history
-        """Append every frame's filter states to ``history_cv`` / ``history_ekf`` (for RTS smoothing)."""
         self.history_cv: list[FilterStep] = []
         self.history_ekf: list[FilterStep] = []
 
     # -- filters ------------------------------------------------------------------------------
     def _start_filters(self, xy_m: np.ndarray, theta_rad: float, heading_sigma: float) -> None:
-        self._cv = CvKalman(self.params, xy_m)
+        self._cv = CvKalman(self.params, xy_m, keep_priors=self.keep_history)
         self._ekf = UnicycleEkf(self.params, self.robot, Pose2D(float(xy_m[0]), float(xy_m[1]), theta_rad),
-                                heading_sigma)
+                                heading_sigma, keep_priors=self.keep_history)
 
     def _gate_ok(self, z_m: np.ndarray) -> bool:
         f = self._published()
