@@ -218,9 +218,8 @@ class Calibration:
         """(floor metres (2,), metres per pixel) at one raw pixel, from one conversion of the
         pixel and its two neighbours. The position is ``floor_from_pixel(uv_px)[0]`` bit for bit:
         each point is undistorted and transformed on its own (tests/test_calibration.py)."""
-        p = _as_points(uv_px, "uv_px")[0]
-        pts = np.array([p, p + (1.0, 0.0), p + (0.0, 1.0)])
-        xy = self.floor_from_pixel(pts)
+        u, v = _as_points(uv_px, "uv_px")[0].tolist()
+        xy = self.floor_from_pixel(np.array([[u, v], [u + 1.0, v + 0.0], [u + 0.0, v + 1.0]]))  # + 0.0: as p + (1, 0)
         J = (xy[1:] - xy[0]).T  # columns d/du, d/dv
         return xy[0].copy(), float(np.sqrt(abs(np.linalg.det(J))))
 

@@ -142,7 +142,7 @@ class RobotTracker:
         self._last_stamp_ns = int(stamp_ns)
         # KLT from the previous frame
         klt_px: tuple[float, float] | None = None
-        klt_m = np.zeros(2)  # klt_px in floor metres, and metres per pixel there (when klt_px)
+        klt_m: np.ndarray | None = None  # klt_px in floor metres, and metres per pixel there
         klt_mpp = math.nan
         klt_velocity_m_s: np.ndarray | None = None
         klt_points = np.zeros((0, 2), dtype=np.float32)
@@ -188,7 +188,7 @@ class RobotTracker:
             meas_px, status = detection.center_px, "redetected"
             klt_points = select_features(gray, detection.bbox_px, p)
             self._last_detection_ns = int(stamp_ns)
-        elif klt_px is not None and self._gate_ok(klt_m):
+        elif klt_m is not None and self._gate_ok(klt_m):
             meas_px, status, z_m = klt_px, "ok", klt_m
         if meas_px is not None:
             assert z_m is not None

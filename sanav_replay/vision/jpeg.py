@@ -32,6 +32,7 @@ import subprocess
 import sys
 import sysconfig
 import tempfile
+import threading
 from pathlib import Path
 from typing import Any, TypeAlias
 
@@ -166,10 +167,20 @@ def status() -> str:
     return f"whole frames with OpenCV ({_WHY_NOT[-1]})"
 
 
+class _Scratch(threading.local):
+    """Per-thread argument buffers of the C calls (made once, not per frame)."""
+
+    def __init__(self) -> None:
+        self.ints = (ctypes.c_int * 4)()
+        self.message = ctypes.create_string_buffer(_MESSAGE_BYTES)
+
+
+_SCRATCH = _Scratch()
+
+
 def _decode_rect(lib: Any, data: bytes, out: np.ndarray, x0: int, y0: int, x1: int, y1: int) -> tuple[int, int, int]:
     """(warnings or -1, first column, end column) of decoding a rectangle into ``out`` (H, W)."""
-    cols = (ctypes.c_int * 2)()
-    message = ctypes.create_string_buffer(_MESSAGE_BYTES)
+    cols, message = _SCRATCH.ints, _SCRATCH.message
     ret = lib.sj_decode(data, len(data), out.ctypes.data, out.shape[1], x0, y0, x1, y1, cols, message,
                         _MESSAGE_BYTES)
     return int(ret), int(cols[0]), int(cols[1])
@@ -224,8 +235,7 @@ class CompressedGray:
         if lib is None:
             self._decode_whole()
             return
-        info = (ctypes.c_int * 4)()
-        message = ctypes.create_string_buffer(_MESSAGE_BYTES)
+        info, message = _SCRATCH.ints, _SCRATCH.message
         if (lib.sj_header(self.data, len(self.data), info, message, _MESSAGE_BYTES) != 0 or not info[3]
                 or info[0] * info[1] > _MAX_RECTANGLE_FRAME_PX):
             # not a JPEG this libjpeg reads (PNG, lossless JPEG: OpenCV's decoders may), or one
