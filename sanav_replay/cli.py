@@ -34,6 +34,8 @@ examples:
 
 Every reporting command takes --json (schemas in sanav_replay/schemas/).
 exit codes: 0 ok, 1 check failed or no path, 2 usage error, 3 bad or damaged input.
+environment: SANAV_KERNELS=auto|jit|aot (planner kernels), SANAV_JPEG=auto|opencv (frame
+decoding); `sanav --version` says how both run here.
 shell completion: eval "$(register-python-argcomplete sanav)"   (bash, zsh)
                   register-python-argcomplete --shell fish sanav | source   (fish)"""
 
