@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import importlib.util
+import math
 import os
 import subprocess
 import sys
@@ -179,6 +180,58 @@ def main_read(path: str, repeat: int, ref: str | None, baseline: ModuleType | No
               f"{best['LogReader read+decode'] / best['baseline LogReader read+decode']:.3f}x (best times)")
 
 
+def _rosbags_store(msgtypes: set[str]) -> Any:
+    """rosbags' Humble type store with our own message types added from the schemas we write."""
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    from sanav_replay.log.schemas import schema_text
+
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    types: dict[str, Any] = {}
+    for msgtype in sorted(msgtypes):
+        first, *rest = schema_text(msgtype).split("=" * 80)
+        found = dict(get_types_from_msg(first, msgtype))
+        for part in rest:
+            lines = part.strip().splitlines()
+            if lines and lines[0].startswith("MSG: "):
+                found.update(get_types_from_msg("\n".join(lines[1:]), lines[0][5:].strip()))
+        types.update({k: v for k, v in found.items() if k not in store.fielddefs})
+    store.register(types)
+    return store
+
+
+def cdr_vs_rosbags(path: str, repeat: int) -> None:
+    """Our schema-generated CDR decoders against rosbags' ``Typestore.deserialize_cdr`` on the
+    same payloads: every message of the log but its images (CDR to structure only, no dataclass)."""
+    from sanav_replay.log.codec import CdrCodec
+    from sanav_replay.log.schemas import schema_text
+
+    with LogReader(path) as reader:
+        payloads = [(t.topic_spec(item.topic).msgtype, bytes(item.data)) for item in reader.raw_messages()
+                    if item.topic != t.CAMERA_IMAGE]
+    kinds = {mt for mt, _ in payloads}
+    codecs = {mt: CdrCodec(mt, schema_text(mt)) for mt in kinds}
+    store = _rosbags_store(kinds)
+
+    def ours() -> None:
+        for mt, data in payloads:
+            codecs[mt].decode(data)
+
+    def theirs() -> None:
+        for mt, data in payloads:
+            store.deserialize_cdr(data, mt)
+
+    best = {"ours": math.inf, "rosbags": math.inf}
+    for _ in range(repeat):
+        for name, fn in (("ours", ours), ("rosbags", theirs)):
+            t0 = time.perf_counter()
+            fn()
+            best[name] = min(best[name], time.perf_counter() - t0)
+    n = len(payloads)
+    print(f"  CDR decode of its {n} other messages: ours {1e6 * best['ours'] / n:.2f} us/message, rosbags "
+          f"deserialize_cdr {1e6 * best['rosbags'] / n:.2f} us/message ({best['rosbags'] / best['ours']:.2f}x ours)")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=600)
@@ -191,6 +244,7 @@ def main() -> None:
     args = parser.parse_args()
     if args.read:
         main_read(args.read, max(args.repeat, 1), args.baseline)
+        cdr_vs_rosbags(args.read, max(args.repeat, 1))
         return
     frames = make_frames()
     print(f"{len(frames)} distinct JPEG frames, mean {np.mean([len(f) for f in frames]) / 1e3:.1f} KB")
