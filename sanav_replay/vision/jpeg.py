@@ -49,7 +49,6 @@ MODES = ("auto", "opencv")
 SOURCE = Path(__file__).resolve().with_name("jpeg_region.c")
 PACKAGE_BUILD_DIR = Path(__file__).resolve().parent / "_native"
 BUILD_PREFIX = "jpeg_region_"
-_MESSAGE_BYTES = 256
 DECODE_MARGIN_PX = 32
 """A rectangle is decoded with this margin around it (clipped to the image): the next read of
 the frame (the tracker's crop around the centre it just measured) then mostly falls inside,
@@ -139,12 +138,10 @@ def _load() -> Any:
         except OSError as err:
             _WHY_NOT.append(f"{path} does not load: {err}")
             continue
-        lib.sj_header.argtypes = [ctypes.c_char_p, ctypes.c_ulong, ctypes.POINTER(ctypes.c_int), ctypes.c_char_p,
-                                  ctypes.c_int]
+        lib.sj_header.argtypes = [ctypes.c_char_p, ctypes.c_ulong, ctypes.POINTER(ctypes.c_int)]
         lib.sj_header.restype = ctypes.c_int
         lib.sj_decode.argtypes = [ctypes.c_char_p, ctypes.c_ulong, ctypes.c_void_p, ctypes.c_int, ctypes.c_int,
-                                  ctypes.c_int, ctypes.c_int, ctypes.c_int, ctypes.POINTER(ctypes.c_int),
-                                  ctypes.c_char_p, ctypes.c_int]
+                                  ctypes.c_int, ctypes.c_int, ctypes.c_int, ctypes.POINTER(ctypes.c_int)]
         lib.sj_decode.restype = ctypes.c_int
         mismatch = _self_test(lib)
         if mismatch is not None:
@@ -168,11 +165,10 @@ def status() -> str:
 
 
 class _Scratch(threading.local):
-    """Per-thread argument buffers of the C calls (made once, not per frame)."""
+    """Per-thread output buffer of the C calls (made once, not per frame)."""
 
     def __init__(self) -> None:
-        self.ints = (ctypes.c_int * 4)()
-        self.message = ctypes.create_string_buffer(_MESSAGE_BYTES)
+        self.ints = (ctypes.c_int * 3)()
 
 
 _SCRATCH = _Scratch()
@@ -180,9 +176,8 @@ _SCRATCH = _Scratch()
 
 def _decode_rect(lib: Any, data: bytes, out: np.ndarray, x0: int, y0: int, x1: int, y1: int) -> tuple[int, int, int]:
     """(warnings or -1, first column, end column) of decoding a rectangle into ``out`` (H, W)."""
-    cols, message = _SCRATCH.ints, _SCRATCH.message
-    ret = lib.sj_decode(data, len(data), out.ctypes.data, out.shape[1], x0, y0, x1, y1, cols, message,
-                        _MESSAGE_BYTES)
+    cols = _SCRATCH.ints
+    ret = lib.sj_decode(data, len(data), out.ctypes.data, out.shape[1], x0, y0, x1, y1, cols)
     return int(ret), int(cols[0]), int(cols[1])
 
 
@@ -235,8 +230,8 @@ class CompressedGray:
         if lib is None:
             self._decode_whole()
             return
-        info, message = _SCRATCH.ints, _SCRATCH.message
-        if (lib.sj_header(self.data, len(self.data), info, message, _MESSAGE_BYTES) != 0 or not info[3]
+        info = _SCRATCH.ints  # width, height, plain
+        if (lib.sj_header(self.data, len(self.data), info) != 0 or not info[2]
                 or info[0] * info[1] > _MAX_RECTANGLE_FRAME_PX):
             # not a JPEG this libjpeg reads (PNG, lossless JPEG: OpenCV's decoders may), or one
             # OpenCV may treat differently (EXIF orientation, Adobe RGB/CMYK, progressive)

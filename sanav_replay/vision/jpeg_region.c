@@ -8,10 +8,11 @@
  * block, so a rectangle's pixels are the same bits as those of a whole-image decode.
  *
  * Errors never exit the process: libjpeg's error_exit jumps back here and the call returns -1
- * with libjpeg's message. Warnings (corrupt data libjpeg recovers from) are counted, not printed.
+ * (the caller then leaves the frame to OpenCV). Warnings (corrupt data libjpeg recovers from) are
+ * counted, not printed.
  */
 #include <setjmp.h>
-#include <stdio.h>
+#include <stdio.h> /* jpeglib.h needs FILE */
 #include <string.h>
 
 #include <jpeglib.h>
@@ -21,30 +22,18 @@
 struct sj_error {
     struct jpeg_error_mgr pub;
     jmp_buf jump;
-    char *message;
-    int message_len;
 };
 
-static void sj_error_exit(j_common_ptr cinfo) {
-    struct sj_error *err = (struct sj_error *)cinfo->err;
-    if (err->message != NULL && err->message_len > 0) {
-        char text[JMSG_LENGTH_MAX];
-        (*cinfo->err->format_message)(cinfo, text);
-        snprintf(err->message, (size_t)err->message_len, "%s", text);
-    }
-    longjmp(err->jump, 1);
-}
+static void sj_error_exit(j_common_ptr cinfo) { longjmp(((struct sj_error *)cinfo->err)->jump, 1); }
 
 static void sj_output_message(j_common_ptr cinfo) { (void)cinfo; }
 
 /* Errors jump back to the caller's setjmp (which must follow this, in the caller itself). */
-static void sj_init(struct jpeg_decompress_struct *cinfo, struct sj_error *err, char *message, int message_len) {
+static void sj_init(struct jpeg_decompress_struct *cinfo, struct sj_error *err) {
     memset(cinfo, 0, sizeof *cinfo);
     cinfo->err = jpeg_std_error(&err->pub);
     err->pub.error_exit = sj_error_exit;
     err->pub.output_message = sj_output_message;
-    err->message = message;
-    err->message_len = message_len;
 }
 
 static void sj_open(struct jpeg_decompress_struct *cinfo, const unsigned char *data, unsigned long size) {
@@ -52,13 +41,13 @@ static void sj_open(struct jpeg_decompress_struct *cinfo, const unsigned char *d
     jpeg_mem_src(cinfo, data, size);
 }
 
-/* Header facts: width, height, components, and whether a rectangle may be decoded on its own
+/* Header facts in info: width, height, and whether a rectangle may be decoded on its own
  * (8-bit sequential Huffman, gray or YCbCr, no Adobe/EXIF marker that a whole-image decoder
- * might act on). Returns 0, or -1 with the message. */
-SJ_API int sj_header(const unsigned char *data, unsigned long size, int *info, char *message, int message_len) {
+ * might act on). Returns 0, or -1 when libjpeg cannot read the header. */
+SJ_API int sj_header(const unsigned char *data, unsigned long size, int *info) {
     struct jpeg_decompress_struct cinfo;
     struct sj_error err;
-    sj_init(&cinfo, &err, message, message_len);
+    sj_init(&cinfo, &err);
     if (setjmp(err.jump)) {
         jpeg_destroy_decompress(&cinfo);
         return -1;
@@ -73,8 +62,7 @@ SJ_API int sj_header(const unsigned char *data, unsigned long size, int *info, c
                 && cinfo.marker_list == NULL;
     info[0] = (int)cinfo.image_width;
     info[1] = (int)cinfo.image_height;
-    info[2] = cinfo.num_components;
-    info[3] = plain;
+    info[2] = plain;
     jpeg_destroy_decompress(&cinfo);
     return 0;
 }
@@ -82,12 +70,12 @@ SJ_API int sj_header(const unsigned char *data, unsigned long size, int *info, c
 /* Decode rows [y0, y1) of the columns [x0, x1) into out (height x stride bytes, the image's
  * own coordinates). The columns actually written, a superset widened to iMCU boundaries, are
  * returned in cols[0] (first) and cols[1] (end). Returns libjpeg's warning count (>= 0), or -1
- * with the message. */
+ * (a libjpeg error, or a rectangle outside the image). */
 SJ_API int sj_decode(const unsigned char *data, unsigned long size, unsigned char *out, int stride,
-                     int x0, int y0, int x1, int y1, int *cols, char *message, int message_len) {
+                     int x0, int y0, int x1, int y1, int *cols) {
     struct jpeg_decompress_struct cinfo;
     struct sj_error err;
-    sj_init(&cinfo, &err, message, message_len);
+    sj_init(&cinfo, &err);
     if (setjmp(err.jump)) {
         jpeg_destroy_decompress(&cinfo);
         return -1;
@@ -98,8 +86,6 @@ SJ_API int sj_decode(const unsigned char *data, unsigned long size, unsigned cha
     jpeg_start_decompress(&cinfo);
     int width = (int)cinfo.output_width, height = (int)cinfo.output_height;
     if (x0 < 0 || y0 < 0 || x1 > width || y1 > height || x0 >= x1 || y0 >= y1 || stride < width) {
-        snprintf(message, (size_t)message_len, "rectangle (%d, %d)-(%d, %d) is outside the %dx%d image",
-                 x0, y0, x1, y1, width, height);
         jpeg_destroy_decompress(&cinfo);
         return -1;
     }

@@ -211,7 +211,7 @@ class _WrongLibrary:
 
     @staticmethod
     def sj_decode(data: bytes, size: int, out: int, stride: int, x0: int, y0: int, x1: int, y1: int,
-                  cols: Any, message: Any, message_len: int) -> int:
+                  cols: Any) -> int:
         cols[0], cols[1] = x0, x1
         return 0
 
