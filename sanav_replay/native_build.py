@@ -13,6 +13,8 @@ import shutil
 import tempfile
 from pathlib import Path
 
+from sanav_replay.errors import UsageError
+
 
 def build_dirs(package_dir: Path, kind: str) -> tuple[Path, Path]:
     """(the package's folder, the user cache's ``sanav-replay/<kind>``), in look-up order."""
@@ -47,3 +49,12 @@ def install_build(built: Path, target: Path, stale_glob: str) -> Path:
         if old != final:
             old.unlink(missing_ok=True)
     return final
+
+
+def env_mode(variable: str, modes: tuple[str, ...], *, what: str, hint: str) -> str:
+    """The value of the switch ``variable`` (one of ``modes``; unset or empty: the first),
+    or a UsageError "``variable``='value' is not ``what``"."""
+    value = os.environ.get(variable, modes[0]).strip().lower() or modes[0]
+    if value not in modes:
+        raise UsageError(f"{variable}={value!r} is not {what}", hint=hint)
+    return value

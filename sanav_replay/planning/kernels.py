@@ -39,7 +39,7 @@ from typing import Any, TypeVar
 
 from sanav_replay.errors import UsageError
 from sanav_replay.native_build import build_dirs as native_build_dirs
-from sanav_replay.native_build import install_build, writable_build_dir
+from sanav_replay.native_build import env_mode, install_build, writable_build_dir
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -105,10 +105,7 @@ def compiled(fn: F) -> F:
 
 
 def mode() -> str:
-    value = os.environ.get(MODE_ENV, "auto").strip().lower() or "auto"
-    if value not in MODES:
-        raise UsageError(f"{MODE_ENV}={value!r} is not a kernel mode", hint=f"use one of {', '.join(MODES)}")
-    return value
+    return env_mode(MODE_ENV, MODES, what="a kernel mode", hint=f"use one of {', '.join(MODES)}")
 
 
 def _resolve(fn: Callable[..., Any]) -> Callable[..., Any]:

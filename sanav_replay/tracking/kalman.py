@@ -167,8 +167,9 @@ def _scipy_inv() -> Callable[[np.ndarray], np.ndarray]:
     return _INV[0]
 
 
-def _constant(rows: list[list[float]]) -> np.ndarray:
-    a = np.array(rows)
+def _constant(rows: list[list[float]] | np.ndarray) -> np.ndarray:
+    """A read-only float array (shared by every filter; a write would be a bug)."""
+    a = np.array(rows, dtype=np.float64)
     a.flags.writeable = False
     return a
 
@@ -189,8 +190,7 @@ def _column(z_xy: np.ndarray) -> np.ndarray:
     return z
 
 
-_F_DISPLACEMENT = np.diag([1.0, 1.0, 0.0, 0.0])
-_F_DISPLACEMENT.flags.writeable = False
+_F_DISPLACEMENT = _constant(np.diag([1.0, 1.0, 0.0, 0.0]))
 """F of :meth:`CvKalman.predict_displacement`: the position carries over, the velocity is replaced."""
 
 

@@ -41,7 +41,7 @@ import numpy as np
 
 from sanav_replay.errors import UndecodableFrame, UsageError
 from sanav_replay.native_build import build_dirs as native_build_dirs
-from sanav_replay.native_build import install_build, writable_build_dir
+from sanav_replay.native_build import env_mode, install_build, writable_build_dir
 
 MODE_ENV = "SANAV_JPEG"
 """Environment variable: ``auto`` (default: decode rectangles when the library is built) or ``opencv``."""
@@ -74,11 +74,7 @@ def gray_from_jpeg(data: bytes) -> np.ndarray:
 
 # ------------------------------------------------------------------------------ the library
 def mode() -> str:
-    value = os.environ.get(MODE_ENV, "auto").strip().lower() or "auto"
-    if value not in MODES:
-        raise UsageError(f"{MODE_ENV}={value!r} is not one of {', '.join(MODES)}",
-                         hint=f"unset {MODE_ENV} or set it to opencv")
-    return value
+    return env_mode(MODE_ENV, MODES, what=f"one of {', '.join(MODES)}", hint=f"unset {MODE_ENV} or set it to opencv")
 
 
 def build_name() -> str:
