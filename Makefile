@@ -33,16 +33,29 @@ $(JPEG): $(STAMP) sanav_replay/vision/jpeg_region.c
 
 NATIVE := $(KERNELS) $(JPEG)
 
+# Bytecode of our own modules, written once: an editable install writes none, and where
+# PYTHONDONTWRITEBYTECODE is set (many container images, this CI) every process would compile
+# them again (~0.1 s more to a replay's first frame; see benchmarks/bench_replay.py). Python
+# never runs a .pyc older than its source.
+PY_SRC := $(shell find sanav_replay recorder analysis -name '*.py')
+BYTECODE := $(VENV)/.bytecode
+
+$(BYTECODE): $(STAMP) $(PY_SRC)
+	$(BIN)/python -m compileall -q sanav_replay recorder analysis
+	touch $(BYTECODE)
+
+BUILT := $(NATIVE) $(BYTECODE)
+
 kernels: $(KERNELS)
 
 native: $(NATIVE)
 
-demo: $(NATIVE)
+demo: $(BUILT)
 	$(BIN)/sanav demo --out out/demo
 
 # The timing-sensitive tests (paced 30 fps recording, signals, servo watchdogs, camera stalls)
 # run serially after the parallel suite, so the other worker's load cannot fail them.
-test: $(NATIVE)
+test: $(BUILT)
 	$(BIN)/python -m pytest -q -n 2 -m "not slow and not realtime"
 	$(BIN)/python -m pytest -q -p no:xdist -m "realtime and not slow"
 
@@ -50,7 +63,7 @@ lint: $(STAMP)
 	$(BIN)/ruff check sanav_replay recorder analysis tests benchmarks
 	$(BIN)/mypy sanav_replay recorder analysis
 
-bench: $(NATIVE)
+bench: $(BUILT)
 	$(BIN)/python -m pip install --quiet -e '.[dev,bench]'
 	$(BIN)/python -m benchmarks.run_all
 

@@ -21,7 +21,10 @@ Issue #17 adds, in the same run:
    filters' predict and update), each timed in its own loop over the same frames, and the three
    again per frame, one after the other ("in turn": what a pipeline doing nothing else would
    cost, caches shared as in a replay); the replay's per-frame loop (after the first frame)
-   against the floor (goal <= 1.3x, and >= 1,000 frames/s). Best of 5 interleaved rounds;
+   against the floor (goal <= 1.3x, and >= 1,000 frames/s). Best of 5 interleaved rounds. Then
+   the two ``cv2.calcOpticalFlowPyrLK`` calls alone, split into their fixed cost (the same calls
+   with one point) and the cost per point: the most an optical flow of our own with OpenCV's
+   output bits could save (the second call's pyramids), against the goals;
 5. start-up in fresh processes: ``sanav --help``, ``sanav info LOG``, and ``sanav replay LOG
    --json`` (wall time to the first frame's result, from the parent's clock, and to exit),
    against ``python -c pass`` and ``import numpy, cv2`` (goals 0.3 s, 0.3 s, 0.5 s), and the
@@ -35,6 +38,7 @@ import argparse
 import os
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
@@ -133,21 +137,29 @@ def main() -> None:
           "three per frame, one after the other):")
     print(f"  {'log':16} {'decode':>7} {'LK':>7} {'KF':>7} {'floor':>7} {'in turn':>7} {'replay':>7} {'ratio':>6} "
           f"{'/turn':>6} {'fps':>6}")
-    agg = np.zeros(6)
+    agg = np.zeros(9)
     for path in logs:
-        nf, d, lk_ms, kf_ms, turn_ms, loop_ms = floor_ms(path)
+        nf, d, lk_ms, kf_ms, turn_ms, loop_ms, split = floor_ms(path)
         fl = d + lk_ms + kf_ms
-        agg += (nf, d * nf, lk_ms * nf, kf_ms * nf, turn_ms * nf, loop_ms * nf)
+        agg += (nf, d * nf, lk_ms * nf, kf_ms * nf, turn_ms * nf, loop_ms * nf, split.calls_ms * nf,
+                split.fixed_ms * nf, split.points_per_frame * nf)
         print(f"  {path.stem:16} {d:7.3f} {lk_ms:7.3f} {kf_ms:7.3f} {fl:7.3f} {turn_ms:7.3f} {loop_ms:7.3f} "
               f"{loop_ms / fl:6.2f} {loop_ms / turn_ms:6.2f} {1e3 / loop_ms:6.0f}")
     nf = agg[0]
-    d, lk_ms, kf_ms, turn_ms, loop_ms = (float(v) / nf for v in agg[1:])
+    d, lk_ms, kf_ms, turn_ms, loop_ms, calls_ms, fixed_ms, points = (float(v) / nf for v in agg[1:])
+    split = LkSplit(calls_ms, fixed_ms, points)
     fl = d + lk_ms + kf_ms
     print(f"  {'TOTAL':16} {d:7.3f} {lk_ms:7.3f} {kf_ms:7.3f} {fl:7.3f} {turn_ms:7.3f} {loop_ms:7.3f} "
           f"{loop_ms / fl:6.2f} {loop_ms / turn_ms:6.2f} {1e3 / loop_ms:6.0f}")
     print(f"goal: replay <= 1.3x floor {'MET' if loop_ms / fl <= 1.3 else 'NOT MET'} ({loop_ms / fl:.2f}x; "
           f"{loop_ms / turn_ms:.2f}x the same three stages run in turn); "
           f">= 1,000 frames/s {'MET' if 1e3 / loop_ms >= 1000 else 'NOT MET'} ({1e3 / loop_ms:.0f})")
+    # what an optical flow of our own, bit-identical to OpenCV's, could win at most: the second
+    # call's fixed cost (its pyramids are the first call's), with the per-point work as fast as OpenCV's
+    print(f"the two LK calls: {split.calls_ms:.3f} ms/frame ({split.points_per_frame:.1f} points per frame), "
+          f"of which fixed (the same calls with one point: binding, pyramids, derivatives) {split.fixed_ms:.3f}, "
+          f"per point and call {split.per_point_us:.2f} us; the floor itself runs at {1e3 / fl:.0f} frames/s; "
+          f"the replay with the second call's fixed cost gone: {1e3 / (loop_ms - split.fixed_ms / 2):.0f} frames/s")
     startup(logs[0], args.repeat)
 
 
@@ -156,13 +168,29 @@ FLOOR_ROUNDS = 5
 rounds interleave the parts, so a noisy spell on the machine does not hit one part only)."""
 
 
-def floor_ms(path: Path) -> tuple[int, float, float, float, float, float]:
+@dataclass(frozen=True)
+class LkSplit:
+    """What the two ``cv2.calcOpticalFlowPyrLK`` calls of a frame cost, ms per frame: in all, and
+    their fixed part (the same two calls with one point: binding, both pyramids, derivatives)."""
+
+    calls_ms: float
+    fixed_ms: float
+    points_per_frame: float
+
+    @property
+    def per_point_us(self) -> float:
+        """Each point's share of one call (both calls track every point)."""
+        return 1e3 * (self.calls_ms - self.fixed_ms) / (2.0 * self.points_per_frame)
+
+
+def floor_ms(path: Path) -> tuple[int, float, float, float, float, float, LkSplit]:
     """(frames, decode, LK, KF, the three in turn, replay loop) ms per frame over the frames after
-    the first, timed side by side in this process (best of :data:`FLOOR_ROUNDS` rounds)."""
+    the first, timed side by side in this process (best of :data:`FLOOR_ROUNDS` rounds), and the
+    LK calls' split into fixed and per-point cost."""
     from sanav_replay.config import RobotParams
     from sanav_replay.pipeline import StepResult
     from sanav_replay.tracking.kalman import CvKalman, UnicycleEkf
-    from sanav_replay.tracking.klt import track_points
+    from sanav_replay.tracking.klt import _LK_CRITERIA, crop_for_next, track_points
     from sanav_replay.world import Pose2D
 
     steps: list[StepResult] = []
@@ -178,6 +206,21 @@ def floor_ms(path: Path) -> tuple[int, float, float, float, float, float]:
         if len(prev.klt_points_px) and prev.klt_xy_px is not None:
             pairs[k] = (prev.klt_points_px, prev.klt_xy_px)
     z = np.array([0.01, 0.02])
+    # the two LK calls alone, on the tracker's crops: as track_points makes them
+    lk_args: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+    for k, (points, centre) in pairs.items():
+        crop = crop_for_next(grays[k - 1], centre, params)
+        side = crop.pixels.shape[0]
+        b = grays[k][crop.y0:crop.y0 + side, crop.x0:crop.x0 + side]
+        p0 = (points - np.array([crop.x0, crop.y0], dtype=np.float32)).reshape(-1, 1, 2)
+        lk_args.append((crop.pixels, b, p0))
+    win, levels = (params.klt_window_px, params.klt_window_px), params.klt_pyramid_levels
+
+    def lk_calls(n_points: int | None) -> None:
+        for a, b, p0 in lk_args:
+            p1, _, _ = cv2.calcOpticalFlowPyrLK(a, b, p0[:n_points], None, winSize=win, maxLevel=levels,
+                                                criteria=_LK_CRITERIA)
+            cv2.calcOpticalFlowPyrLK(b, a, p1, None, winSize=win, maxLevel=levels, criteria=_LK_CRITERIA)
 
     def filters() -> tuple[CvKalman, UnicycleEkf]:
         return CvKalman(params, np.zeros(2)), UnicycleEkf(params, RobotParams(), Pose2D(0.0, 0.0, 0.0), 0.3)
@@ -212,11 +255,13 @@ def floor_ms(path: Path) -> tuple[int, float, float, float, float, float]:
         return float(r.timing["decode_s"] + r.timing["pipeline_s"] - r.timing["first_frame_s"])
 
     n = len(steps) - 1
-    times = np.array([(best(lambda: decode_all(jpegs[1:]), 1), best(lk, 1), best(kf, 1), best(in_turn, 1), loop())
+    times = np.array([(best(lambda: decode_all(jpegs[1:]), 1), best(lk, 1), best(kf, 1), best(in_turn, 1), loop(),
+                       best(lambda: lk_calls(None), 1), best(lambda: lk_calls(1), 1))
                       for _ in range(FLOOR_ROUNDS)]).min(axis=0)
     assert report.frames == len(steps)
-    dec, lk_s, kf_s, turn_s, loop_s = (1e3 * float(v) / n for v in times)
-    return n, dec, lk_s, kf_s, turn_s, loop_s
+    dec, lk_s, kf_s, turn_s, loop_s, calls_s, fixed_s = (1e3 * float(v) / n for v in times)
+    n_points = float(sum(len(a[2]) for a in lk_args))
+    return n, dec, lk_s, kf_s, turn_s, loop_s, LkSplit(calls_s, fixed_s, n_points / n)
 
 
 def _fresh(code: list[str], env: dict[str, str] | None = None) -> tuple[float, float | None]:
@@ -230,6 +275,19 @@ def _fresh(code: list[str], env: dict[str, str] | None = None) -> tuple[float, f
     wall = time.time() - t0
     first = next((float(line.split()[1]) - t0 for line in out.splitlines() if line.startswith("FIRST ")), None)
     return wall, first
+
+
+def _bytecode_state() -> str:
+    """How many of our modules have a bytecode cache at least as new as their source (without
+    one, and with PYTHONDONTWRITEBYTECODE set, every process compiles them again: ``make``)."""
+    import importlib.util
+
+    root = Path(__file__).resolve().parents[1]
+    sources = [p for d in ("sanav_replay", "recorder", "analysis") for p in (root / d).rglob("*.py")]
+    cached = sum(1 for p in sources if (c := Path(importlib.util.cache_from_source(str(p)))).exists()
+                 and c.stat().st_mtime >= p.stat().st_mtime)
+    unset = "set" if os.environ.get("PYTHONDONTWRITEBYTECODE") else "unset"
+    return f"bytecode cached for {cached} of {len(sources)} modules (PYTHONDONTWRITEBYTECODE {unset})"
 
 
 def startup(log: Path, repeat: int) -> None:
@@ -256,7 +314,8 @@ def startup(log: Path, repeat: int) -> None:
         ("  the same, numba JIT kernels", ["-c", replay_first], None, jit),
     ]
     print(f"start-up, fresh processes, best of {repeat} ({log.name}); planner kernels "
-          f"{'compiled ahead of time' if built else 'NOT built ahead of time (run make kernels): numba JIT'}:")
+          f"{'compiled ahead of time' if built else 'NOT built ahead of time (run make kernels): numba JIT'}; "
+          f"{_bytecode_state()}:")
     for name, code, goal, env in rows:
         runs = [_fresh(code, env) for _ in range(repeat)]
         wall = min(w for w, _ in runs)
