@@ -95,3 +95,18 @@ def test_the_command_line_starts_without_numpy_opencv_or_numba() -> None:
         "        pass\n"
     )
     assert _loaded_after(code, "m in ('numpy', 'cv2', 'numba', 'scipy', 'rerun')") == []
+
+
+def test_reading_a_log_summary_leaves_the_pipeline_config_unloaded() -> None:
+    """``sanav info`` reads a log's summary: the parameter dataclasses (~12 ms of its ~0.25 s
+    start) are imported only where a log's ``sanav.config`` is turned into a PipelineConfig."""
+    log = CORE.parent / "sample_logs" / "case1_trial1.mcap"
+    code = (
+        "import contextlib, io\n"
+        "from sanav_replay.cli import main\n"
+        "with contextlib.redirect_stdout(io.StringIO()):\n"
+        f"    assert main(['info', {str(log)!r}]) == 0\n"
+    )
+    assert _loaded_after(code, "m == 'sanav_replay.config'") == []
+    assert _loaded_after(code + f"from sanav_replay.log.reader import LogReader\nLogReader({str(log)!r}).config()\n",
+                         "m == 'sanav_replay.config'") == ["sanav_replay.config"]

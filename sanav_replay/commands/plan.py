@@ -8,12 +8,12 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from sanav_replay.commands.argtypes import positive_float
-from sanav_replay.config import PipelineConfig, describe_overrides, override_values
 from sanav_replay.errors import BadInputError, NoPathError
 
 if TYPE_CHECKING:  # numpy and the planner (numba) are imported when the command runs (fast --help)
     import numpy as np
 
+    from sanav_replay.config import PipelineConfig
     from sanav_replay.planning.shape_aware import PlanResult
     from sanav_replay.planning.smoothing import SmoothedPath
     from sanav_replay.world import Obstacle
@@ -120,6 +120,7 @@ def _print_text(data: dict[str, Any]) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from sanav_replay.config import PipelineConfig, describe_overrides, override_values
     from sanav_replay.json_output import error_object, print_json
     from sanav_replay.planning.shape_aware import plan_paths
     from sanav_replay.planning.smoothing import smooth_path

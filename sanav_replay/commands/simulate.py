@@ -8,7 +8,6 @@ from pathlib import Path
 
 from sanav_replay import view_args
 from sanav_replay.commands.argtypes import positive_float, positive_int
-from sanav_replay.config import PipelineConfig, describe_overrides
 
 HELP = "run simulated trials of a scenario as fast as possible, one MCAP log per trial"
 
@@ -35,6 +34,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from recorder.live import Progress
     from recorder.runs import simulate_trial, trial_seed
+    from sanav_replay.config import PipelineConfig, describe_overrides
     from sanav_replay.errors import UsageError
     from sanav_replay.log.output import claim_output, file_size_text, refuse_existing
     from sanav_replay.world import load_scenario

@@ -37,7 +37,7 @@ from collections.abc import Callable, Container, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
-from typing import Any, BinaryIO, TypeVar
+from typing import TYPE_CHECKING, Any, BinaryIO, TypeVar
 
 import lz4.frame
 import mcap.records as mr
@@ -45,7 +45,6 @@ import zstandard
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import EndOfFile
 
-from sanav_replay.config import PipelineConfig
 from sanav_replay.errors import (
     BadInputError,
     ConfigError,
@@ -59,6 +58,9 @@ from sanav_replay.log.checksum import crc32
 from sanav_replay.log.codec import TopicCodec
 from sanav_replay.log.remote import RangedSource, is_url, open_ranged
 from sanav_replay.log.writer import MAGIC, unflatten_config
+
+if TYPE_CHECKING:
+    from sanav_replay.config import PipelineConfig
 
 OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 1, 2, 3, 4, 5, 6
 OP_MESSAGE_INDEX, OP_CHUNK_INDEX, OP_ATTACHMENT, OP_ATTACHMENT_INDEX = 7, 8, 9, 10

@@ -34,7 +34,7 @@ import time
 from collections.abc import Mapping
 from pathlib import Path
 from types import TracebackType
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import lz4.frame
 import zstandard
@@ -56,13 +56,15 @@ from mcap.records import (
 )
 
 from sanav_replay import __version__
-from sanav_replay.config import PipelineConfig
 from sanav_replay.errors import MissingTopicError, RecorderError
 from sanav_replay.log import messages as m
 from sanav_replay.log import topics as t
 from sanav_replay.log.checksum import crc32
 from sanav_replay.log.codec import TopicCodec
 from sanav_replay.log.schemas import schema_text
+
+if TYPE_CHECKING:
+    from sanav_replay.config import PipelineConfig
 
 MAGIC = b"\x89MCAP0\r\n"
 Compression = Literal["lz4", "zstd", "none"]
@@ -87,7 +89,10 @@ def flatten_config(config: PipelineConfig) -> dict[str, str]:
 
 
 def unflatten_config(flat: Mapping[str, str]) -> PipelineConfig:
-    """Inverse of :func:`flatten_config` (values are coerced by PipelineConfig.from_dict)."""
+    """Inverse of :func:`flatten_config` (values are coerced by PipelineConfig.from_dict; imported
+    here: reading a log's summary, as `sanav info` does, never needs it, ~12 ms of import)."""
+    from sanav_replay.config import PipelineConfig
+
     nested: dict[str, dict[str, str]] = {}
     for key, value in flat.items():
         section, _, name = key.partition(".")
