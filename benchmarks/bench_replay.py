@@ -286,8 +286,8 @@ def _bytecode_state() -> str:
     sources = [p for d in ("sanav_replay", "recorder", "analysis") for p in (root / d).rglob("*.py")]
     cached = sum(1 for p in sources if (c := Path(importlib.util.cache_from_source(str(p)))).exists()
                  and c.stat().st_mtime >= p.stat().st_mtime)
-    unset = "set" if os.environ.get("PYTHONDONTWRITEBYTECODE") else "unset"
-    return f"bytecode cached for {cached} of {len(sources)} modules (PYTHONDONTWRITEBYTECODE {unset})"
+    env_state = "set" if os.environ.get("PYTHONDONTWRITEBYTECODE") else "unset"
+    return f"bytecode cached for {cached} of {len(sources)} modules (PYTHONDONTWRITEBYTECODE {env_state})"
 
 
 def startup(log: Path, repeat: int) -> None:
