@@ -34,7 +34,7 @@ $(JPEG): $(STAMP) sanav_replay/vision/jpeg_region.c
 NATIVE := $(KERNELS) $(JPEG)
 
 # Bytecode of our own modules, written once: an editable install writes none, and where
-# PYTHONDONTWRITEBYTECODE is set (many container images, this CI) every process would compile
+# PYTHONDONTWRITEBYTECODE is set (many container images do) every process would compile
 # them again (~0.1 s more to a replay's first frame; see benchmarks/bench_replay.py). Python
 # never runs a .pyc older than its source.
 PY_SRC := $(shell find sanav_replay recorder analysis -name '*.py')
