@@ -190,7 +190,8 @@ def floor_ms(path: Path) -> tuple[int, float, float, float, float, float, LkSpli
     from sanav_replay.config import RobotParams
     from sanav_replay.pipeline import StepResult
     from sanav_replay.tracking.kalman import CvKalman, UnicycleEkf
-    from sanav_replay.tracking.klt import _LK_CRITERIA, crop_for_next, track_points
+    from sanav_replay.tracking.klt import crop_for_next, lk_pass, track_points
+    from sanav_replay.vision.jpeg import pixels
     from sanav_replay.world import Pose2D
 
     steps: list[StepResult] = []
@@ -211,16 +212,14 @@ def floor_ms(path: Path) -> tuple[int, float, float, float, float, float, LkSpli
     for k, (points, centre) in pairs.items():
         crop = crop_for_next(grays[k - 1], centre, params)
         side = crop.pixels.shape[0]
-        b = grays[k][crop.y0:crop.y0 + side, crop.x0:crop.x0 + side]
+        b = pixels(grays[k], crop.x0, crop.y0, crop.x0 + side, crop.y0 + side)
         p0 = (points - np.array([crop.x0, crop.y0], dtype=np.float32)).reshape(-1, 1, 2)
         lk_args.append((crop.pixels, b, p0))
-    win, levels = (params.klt_window_px, params.klt_window_px), params.klt_pyramid_levels
 
     def lk_calls(n_points: int | None) -> None:
         for a, b, p0 in lk_args:
-            p1, _, _ = cv2.calcOpticalFlowPyrLK(a, b, p0[:n_points], None, winSize=win, maxLevel=levels,
-                                                criteria=_LK_CRITERIA)
-            cv2.calcOpticalFlowPyrLK(b, a, p1, None, winSize=win, maxLevel=levels, criteria=_LK_CRITERIA)
+            p1, _ = lk_pass(a, b, p0[:n_points], params)
+            lk_pass(b, a, p1, params)
 
     def filters() -> tuple[CvKalman, UnicycleEkf]:
         return CvKalman(params, np.zeros(2)), UnicycleEkf(params, RobotParams(), Pose2D(0.0, 0.0, 0.0), 0.3)

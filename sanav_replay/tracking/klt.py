@@ -132,6 +132,16 @@ def crop_for_next(gray: GrayImage, center_px: tuple[float, float], params: Track
     return PrevCrop(x0, y0, crop.copy() if copy else crop)
 
 
+def lk_pass(prev: np.ndarray, nxt: np.ndarray, points_px: np.ndarray,
+            params: TrackerParams) -> tuple[np.ndarray, np.ndarray]:
+    """One pyramidal LK pass of ``points_px`` (N, 1, 2) float32 from ``prev`` to ``nxt`` (crops of
+    the same size): the new positions (N, 1, 2) and OpenCV's status (N, 1), 1 where tracked."""
+    win = (params.klt_window_px, params.klt_window_px)
+    p1, status, _ = cv2.calcOpticalFlowPyrLK(prev, nxt, points_px, None, winSize=win,
+                                             maxLevel=params.klt_pyramid_levels, criteria=_LK_CRITERIA)
+    return np.asarray(p1), np.asarray(status)
+
+
 def track_points(prev_gray: np.ndarray, gray: np.ndarray, points_px: np.ndarray,
                  prev_center_px: tuple[float, float], params: TrackerParams) -> KltTrack:
     """Forward-backward LK of ``points_px`` (N, 2) from ``prev_gray`` to ``gray`` on a crop."""
@@ -151,13 +161,8 @@ def track_points_from_crop(prev: PrevCrop, gray: GrayImage, points_px: np.ndarra
     b = pixels(gray, x0, y0, x0 + side, y0 + side)
     offset = np.array([x0, y0], dtype=np.float32)
     p0 = (np.asarray(points_px, dtype=np.float32) - offset).reshape(-1, 1, 2)
-    win = (params.klt_window_px, params.klt_window_px)
-    crit = _LK_CRITERIA
-    p1, st1, _ = cv2.calcOpticalFlowPyrLK(a, b, p0, None, winSize=win, maxLevel=params.klt_pyramid_levels,
-                                          criteria=crit)
-    p0r, st0, _ = cv2.calcOpticalFlowPyrLK(b, a, p1, None, winSize=win, maxLevel=params.klt_pyramid_levels,
-                                           criteria=crit)
-    p1, p0r = np.asarray(p1), np.asarray(p0r)
+    p1, st1 = lk_pass(a, b, p0, params)
+    p0r, st0 = lk_pass(b, a, p1, params)
     fb = np.abs(p0 - p0r).reshape(-1, 2).max(axis=1)
     q = p1.reshape(-1, 2)
     inside = np.all((q >= 0) & (q <= side - 1), axis=1)
