@@ -73,9 +73,13 @@ def test_too_few_boards_is_an_error(board_images: list[np.ndarray]) -> None:
         calibrate_intrinsics([board_images[0], blank, board_images[1], blank], BOARD, SQUARE_M)
 
 
-def test_mixed_image_sizes_are_an_error(board_images: list[np.ndarray]) -> None:
-    with pytest.raises(ImageSizeError, match="calibration image 1 is 320x240"):
-        calibrate_intrinsics([board_images[0], board_images[1][:240, :320]], BOARD, SQUARE_M)
+def test_mixed_image_sizes_name_the_odd_file(board_images: list[np.ndarray]) -> None:
+    with pytest.raises(ImageSizeError, match=r"as many calibration images are 640x480 px \(a.png, ...\) as 320x240 px \(b.png"):
+        calibrate_intrinsics([board_images[0], board_images[1][:240, :320]], BOARD, SQUARE_M, names=["a.png", "b.png"])
+    # the majority size wins, whichever image comes first
+    small = board_images[1][:240, :320]
+    intr = calibrate_intrinsics([small, *board_images[:4]], BOARD, SQUARE_M, names=["odd.png", *"bcde"])
+    assert intr.odd_size == (0,) and intr.image_size_px == (640, 480) and len(intr.used) == 4
 
 
 _TRUE_CALIBRATION = OverheadCamera(load_scenario("case1"), seed=0).true_calibration()
@@ -150,9 +154,9 @@ def test_cli_writes_a_calibration(tmp_path: Path, camera: OverheadCamera, board_
     argv = [*map(str, paths), str(blank), "--board", "9x6", "--square", "0.025", "--out", str(out),
             "--floor-points", str(points)]
     assert _run_cli(argv) == 0
-    text = capsys.readouterr().out
-    assert f"skipped {blank}: 9x6 board not found" in text
-    assert "calibrated from 6 of 7 images" in text
+    stdout, stderr = capsys.readouterr()
+    assert f"skipped {blank}: 9x6 board not found" in stderr and "skipped" not in stdout
+    assert "calibrated from 6 of 7 images" in stdout
     calib = Calibration.from_json(out.read_text())
     grid = _floor_grid()
     assert np.abs(calib.floor_from_pixel(camera.project(grid)) - grid).max() < 0.01
