@@ -771,7 +771,7 @@ def fit_floor(
     a degenerate set (4 points with 3 collinear, or all/all but one on a line; in pixels or on
     the floor), a condition number above ``MAX_FLOOR_CONDITION``, or a point further than
     ``max_residual_m`` from where the fitted homography puts it (the message names the point
-    that fits the others worst, with its residual). ``names`` label the points in messages."""
+    without which the others fit best, with its residual). ``names`` label the points in messages."""
     uv = _as_points(uv_px, "uv_px")
     xy = _as_points(floor_xy_m, "floor_xy_m")
     if len(uv) != len(xy):
@@ -803,13 +803,17 @@ def fit_floor(
                                hint="use >= 4 points, no 3 collinear")
     residual = np.linalg.norm(_apply_h(H, und) - xy, axis=1)
     loo = np.full(len(uv), np.nan)
+    rest = np.full(len(uv), np.inf)  # worst residual of the other points once point i is left out
     if len(uv) >= 5:
         for i in range(len(uv)):
             keep = np.arange(len(uv)) != i
             Hi = _fit_h(und[keep], xy[keep])
-            loo[i] = np.inf if Hi is None else float(np.linalg.norm(_apply_h(Hi, und[i:i + 1])[0] - xy[i]))
+            if Hi is not None:
+                loo[i] = float(np.linalg.norm(_apply_h(Hi, und[i:i + 1])[0] - xy[i]))
+                rest[i] = float(np.linalg.norm(_apply_h(Hi, und[keep]) - xy[keep], axis=1).max())
     if residual.max() > max_residual_m:
-        worst = int(np.nanargmax(loo)) if np.any(np.isfinite(loo)) else int(np.argmax(residual))
+        # the culprit: the point without which the others fit best
+        worst = int(np.argmin(rest)) if np.any(np.isfinite(rest)) else int(np.argmax(residual))
         others = (f"; {1000 * loo[worst]:.0f} mm from where the other points put it"
                   if np.isfinite(loo[worst]) else "")
         raise CalibrationError(

@@ -184,9 +184,12 @@ CASES: dict[str, dict[str, Case]] = {
     },
     "calibrate": {
         "good": Case(lambda f: [*map(str, f.boards), "--out", f.out("calib.json"),
-                                "--floor-points", str(f.floor_points)], 0),
-        "usage": Case(lambda f: [str(f.boards[0]), "--out", f.out("c.json"), "--square", "-1"], 2),
-        "bad": Case(lambda f: [str(f.garbage), "--out", f.out("c.json"), "--floor-points", str(f.floor_points)], 3),
+                                "--floor-points", str(f.floor_points), "--json"], 0, "calibrate"),
+        "usage": Case(lambda f: [str(f.boards[0]), "--out", f.out("c.json"), "--square", "-1", "--json"], 2, "error"),
+        "usage-contradiction": Case(lambda f: [str(f.boards[0]), "--out", f.out("c.json"), "--floor-points",
+                                               str(f.floor_points), "--floor-origin", "0,0"], 2),
+        "bad": Case(lambda f: [str(f.garbage), "--out", f.out("c.json"), "--floor-points", str(f.floor_points),
+                               "--json"], 3, "error"),
     },
     "train-detector": {
         "good": Case(lambda f: ["--out", f.out("cascade.xml"), "--no-progress"], 0, slow=True),

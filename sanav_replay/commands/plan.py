@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from sanav_replay.commands.argtypes import positive_float
-from sanav_replay.errors import BadInputError, NoPathError
+from sanav_replay.errors import BadInputError, NoPathError, UsageError
 
 if TYPE_CHECKING:  # numpy and the planner (numba) are imported when the command runs (fast --help)
     import numpy as np
@@ -126,6 +126,8 @@ def run(args: argparse.Namespace) -> int:
     from sanav_replay.planning.smoothing import smooth_path
     from sanav_replay.world import ids_from_truth, load_scenario
 
+    if args.calib is not None and args.image is None:
+        raise UsageError("--calib is only used with --image", hint="add --image FRAME to detect the obstacles in it")
     scenario = load_scenario(args.scenario)
     config = PipelineConfig().with_overrides(args.set)
     if args.cell is not None:
