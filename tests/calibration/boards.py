@@ -15,24 +15,25 @@ OPENCV_VIEWS = sorted((DATA / "opencv").glob("left*.jpg"))
 """OpenCV's samples/data/left*.jpg (9x6 inner corners, 640x480); see data/opencv/README.md."""
 
 
-def recipe_rms(images: list[np.ndarray], board: tuple[int, int]) -> tuple[float, np.ndarray, int]:
+def recipe_rms(images: list[np.ndarray], board: tuple[int, int]) -> tuple[float, np.ndarray, tuple[int, ...]]:
     """OpenCV's calibration tutorial, as written there: findChessboardCorners (no flags),
     cornerSubPix((11, 11), criteria EPS + MAX_ITER 30, 0.001), calibrateCamera.
-    Returns (RMS px, K, views used)."""
+    Returns (RMS px, K, indices of the views used)."""
     criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 30, 0.001)
     objp = np.zeros((board[0] * board[1], 3), np.float32)
     objp[:, :2] = np.mgrid[0:board[0], 0:board[1]].T.reshape(-1, 2)
-    objpoints, imgpoints = [], []
+    objpoints, imgpoints, used = [], [], []
     gray = None
-    for img in images:
+    for i, img in enumerate(images):
         gray = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY) if img.ndim == 3 else img
         ret, corners = cv2.findChessboardCorners(gray, board, None)
         if ret:
             objpoints.append(objp)
             imgpoints.append(cv2.cornerSubPix(gray, corners, (11, 11), (-1, -1), criteria))
+            used.append(i)
     assert gray is not None and objpoints, "the recipe found no board"
     rms, K, _d, _r, _t = cv2.calibrateCamera(objpoints, imgpoints, gray.shape[::-1], None, None)
-    return float(rms), K, len(objpoints)
+    return float(rms), K, tuple(used)
 
 
 def barrel_copy(image: np.ndarray, k1: float = -0.6) -> np.ndarray:

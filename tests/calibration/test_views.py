@@ -20,7 +20,8 @@ def opencv_result(opencv_views: list[np.ndarray]):  # type: ignore[no-untyped-de
 
 def test_opencv_photos_are_no_worse_than_the_tutorial_recipe(opencv_views: list[np.ndarray], opencv_result) -> None:  # type: ignore[no-untyped-def]
     ours = opencv_result
-    rms, K, n = recipe_rms(opencv_views, BOARD)
+    rms, K, idx = recipe_rms(opencv_views, BOARD)
+    n = len(idx)
     assert len(ours.used) == n == len(opencv_views) == 10
     assert ours.rms_px <= rms  # 0.18 px against the recipe's 0.43 px
     assert ours.rms_px < 0.25
@@ -37,7 +38,8 @@ def test_opencv_photos_are_no_worse_than_the_tutorial_recipe(opencv_views: list[
 def test_rendered_strong_distortion_recovers_the_lens_and_beats_or_ties_the_recipe() -> None:
     images = [render_board_view(STRONG_BARREL, (7, 5), p)[0] for p in range(12)]
     ours = calibrate_intrinsics(images, (7, 5), 0.04)
-    rms, _K, n = recipe_rms(images, (7, 5))
+    rms, _K, idx = recipe_rms(images, (7, 5))
+    n = len(idx)
     assert len(ours.used) >= n
     assert ours.rms_px <= rms + 1e-3
     assert ours.camera_matrix[0, 0] == pytest.approx(STRONG_BARREL.K[0, 0], rel=0.005)
@@ -50,13 +52,13 @@ def test_rendered_large_blurred_squares() -> None:
     views = [render_board_view(STRONG_BARREL, (4, 3), p, square_m=0.08, blur_sigma=2.0, noise_sigma=6.0)
              for p in range(12)]
     images = [img for img, _ in views]
-    rms, _K, n = recipe_rms(images, (4, 3))
+    rms, _K, idx = recipe_rms(images, (4, 3))
+    n = len(idx)
     ours = calibrate_intrinsics(images, (4, 3), 0.08)
     # the sector-based detector finds views the classic one misses
     assert len(ours.used) > n and "sector" in {v.detector for v in ours.views}
     # on the views both find, no worse than the recipe
-    classic = [images[v.index] for v in ours.views if v.detector == "classic"]
-    same = calibrate_intrinsics(classic, (4, 3), 0.08)
+    same = calibrate_intrinsics([images[i] for i in idx], (4, 3), 0.08)
     assert len(same.used) == n
     assert same.rms_px <= rms + 1e-3
     assert max(v.square_px for v in ours.views) > 60  # large squares, refined with large windows
