@@ -23,7 +23,13 @@ import cv2
 import numpy as np
 
 from sanav_replay.calibration import calibrate_intrinsics, detect_board_size
-from tests.calibration.boards import OPENCV_VIEWS, STRONG_BARREL, barrel_copy, recipe_rms, render_board_view
+from tests.calibration.boards import (
+    OPENCV_VIEWS,
+    STRONG_BARREL,
+    barrel_copy,
+    recipe_rms,
+    render_board_view,
+)
 
 
 def _sets(extra: list[str]) -> list[tuple[str, list[np.ndarray], tuple[int, int] | None]]:

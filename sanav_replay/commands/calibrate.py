@@ -320,7 +320,8 @@ def run(args: argparse.Namespace) -> int:
     calib = Calibration(intr.camera_matrix, intr.dist_coeffs, fit.H, intr.image_size_px, intr.rms_px)
     warnings = list(intr.warnings)
     if fit.mirrored:
-        warnings.append("the floor comes out mirror-imaged (seen from above, x should run to the right of y): "
+        warnings.append("the floor comes out mirror-imaged (seen from above, +y should be 90 deg counter-clockwise "
+                        "of +x): "
                         "check for swapped x and y in the floor coordinates")
     for line in warnings:
         _say(f"warning: {line}")

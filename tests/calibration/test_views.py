@@ -101,3 +101,17 @@ def test_too_few_or_too_alike_views_warn_what_to_shoot(opencv_views: list[np.nda
     one = calibrate_intrinsics(opencv_views[:1], BOARD, 0.025, min_views=1)
     assert any("focal length is uncertain" in w or "image centre is uncertain" in w for w in one.warnings)
     assert not any(w.startswith("only") for w in calibrate_intrinsics(opencv_views, BOARD, 0.025).warnings)
+
+
+def test_the_sector_detector_finds_a_board_the_classic_one_misses() -> None:
+    import cv2
+
+    img, truth = render_board_view(STRONG_BARREL, (4, 3), 7, square_m=0.08, blur_sigma=2.0, noise_sigma=6.0)
+    gray = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+    assert not cv2.findChessboardCorners(gray, (4, 3), None)[0]
+    assert detect_board(img, (4, 3), sector_fallback=False) is None
+    found = detect_board(img, (4, 3))
+    assert found is not None and found.detector == "sector" and found.square_px > 60
+    err = min((np.linalg.norm(c - truth, axis=1) for c in (found.corners_px, found.corners_px[::-1])),
+              key=lambda e: float(np.median(e)))
+    assert np.median(err) < 0.3  # sub-pixel, but for a corner next to the image edge (the board is cut there)
