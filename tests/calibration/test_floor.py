@@ -8,7 +8,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sanav_replay.calibration import collinear_triple, fit_floor
+from sanav_replay.calibration import (
+    MAX_FLOOR_CONDITION,
+    collinear_triple,
+    dlt_condition,
+    fit_floor,
+    undistort_pixels,
+)
 from sanav_replay.errors import CalibrationError
 
 K = np.array([[520.0, 0.0, 320.0], [0.0, 520.0, 240.0], [0.0, 0.0, 1.0]])
@@ -96,11 +102,15 @@ def test_fewer_than_four_points_are_refused() -> None:
         fit_floor(_pixels(MARKS[:3]), MARKS[:3], K, D, image_size_px=SIZE)
 
 
-def test_nearly_degenerate_points_fail_on_the_condition_number() -> None:
-    # all but one within a hair of one line, the last far off: not collinear by the 2 % rule
-    # for five points, but the equations are near-singular
-    line = np.column_stack([np.linspace(0.2, 2.6, 6), np.full(6, 1.0)])
-    line[:, 1] += [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
-    pts = np.vstack([line, [[1.4, 1.0 + 1e-7]]])
-    with pytest.raises(CalibrationError, match="lie on one line|condition number"):
+def test_the_condition_number_grows_without_bound_towards_a_degenerate_set() -> None:
+    # four marks on a line and two off it, moved towards it: the equations become singular
+    base = np.column_stack([np.linspace(0.2, 2.6, 4), np.full(4, 1.0)])
+    conds = []
+    for off in (1.0, 1e-2, 1e-4, 1e-6):
+        pts = np.vstack([base, [[0.8, 1.0 + off], [2.0, 1.0 - off]]])
+        conds.append(dlt_condition(undistort_pixels(_pixels(pts), K, D), pts))
+    assert conds == sorted(conds) and conds[0] < 1000 < MAX_FLOOR_CONDITION < conds[-1]
+    # with 2 % of the spread off the line, fit_floor has already refused them as collinear
+    pts = np.vstack([base, [[0.8, 1.0 + 1e-2], [2.0, 1.0 - 1e-2]]])
+    with pytest.raises(CalibrationError, match="6 of the 6 floor points lie on one line"):
         fit_floor(_pixels(pts), pts, K, D, image_size_px=SIZE)
