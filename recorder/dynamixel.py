@@ -46,7 +46,7 @@ from recorder.dynamixel_tables import (
     speed_rpm,
 )
 from sanav_replay.config import SafetyParams
-from sanav_replay.errors import UsageError, WheelsError
+from sanav_replay.errors import BusWatchdogError, UsageError, WheelsError
 from sanav_replay.kinematics import RPM_TO_RAD_S
 
 SPEC_HINT = "write e.g. dynamixel:/dev/ttyUSB0?ids=1,2&protocol=1&baud=57600&signs=1,-1, or a robot .json file"
@@ -218,6 +218,11 @@ class ServoStatus:
     present_rpm: float
     """Shaft speed, counter-clockwise positive."""
     torque_on: bool
+    bus_watchdog: str = "none"
+    """Protocol 2.0 Bus Watchdog: 'off', 'armed', 'tripped' (it fired: the motor is stopped and
+    takes no Goal Velocity until the register is written 0); 'none' on Protocol 1.0."""
+    bus_watchdog_ms: int | None = None
+    """The armed period (ms), None unless armed."""
 
 
 @dataclass
@@ -229,7 +234,10 @@ class _WireState:
     last_tx_mono: float = field(default_factory=time.monotonic)
     last_write_ns: int = 0
     watchdog_stops: int = 0
-    fault: str | None = None
+    driving: bool = False
+    """The run's last command asked for motion (a host-watchdog stop does not change it)."""
+    fault: WheelsError | None = None
+    """What the watchdog thread found (raised by the next command)."""
 
 
 class DynamixelSink:
@@ -436,18 +444,23 @@ class DynamixelSink:
         """One SYNC_WRITE of both wheels (rad/s, positive = forward)."""
         fault = self._state.fault
         if fault is not None:
-            raise WheelsError(fault, hint="the run was stopped; check the servo with sanav wheels check")
+            raise type(fault)(fault.what, hint="the run was stopped; check the servo with sanav wheels check")
         lw, lrec, lsat = shaft_units(left_rad_s, self.cfg.left_sign, self.cfg, self._limit)
         rw, rrec, rsat = shaft_units(right_rad_s, self.cfg.right_sign, self.cfg, self._limit)
         with self._lock:
             st = self._state
             if self._bus_watchdog and (lw or rw) and not (st.left or st.right):
                 # standing -> moving: the watchdog is armed only once the robot moves (start-up planning
-                # may hold the host for longer than its period), and it may have fired while standing
+                # may hold the host for longer than its period), and it may have fired while standing;
+                # standing because the host watchdog stopped a driving robot, it fired while driving
                 period_s = self._bus_watchdog * BUS_WATCHDOG_UNIT_MS / 1000.0
-                if not self._armed or time.monotonic() - st.last_tx_mono > period_s / 2 or self._tripped():
+                tripped = self._tripped() if self._armed else []
+                if tripped and st.driving:
+                    raise self._fired_while_driving(tripped[0])
+                if tripped or not self._armed or time.monotonic() - st.last_tx_mono > period_s / 2:
                     self._arm()
             self._sync_write(lw, rw)
+            st.driving = bool(lw or rw)
             self._state.recorded = (lrec, rrec, lsat or rsat)
             self._state.last_command_mono = time.monotonic()
             self._health_if_due()  # after the command is on the wire: its latency does not pay for the read
@@ -464,6 +477,7 @@ class DynamixelSink:
     def stop(self) -> None:
         with self._lock:
             self._sync_write(0, 0)
+            self._state.driving = False
             self._state.recorded = (0, 0, False)
             self._state.last_command_mono = time.monotonic()
             self._health_if_due()
@@ -501,7 +515,7 @@ class DynamixelSink:
                     if now - st.last_command_mono > s.health_period_s:
                         self._health_if_due()  # no commands (a stall): the thread reads instead
             except Exception as err:  # noqa: BLE001 - whatever breaks, the next command must say so
-                self._state.fault = str(getattr(err, "what", err))
+                self._state.fault = err if isinstance(err, WheelsError) else WheelsError(str(err))
                 with contextlib.suppress(WheelsError):
                     self._sync_write(0, 0)
 
@@ -510,13 +524,16 @@ class DynamixelSink:
             assert self.table.bus_watchdog is not None
             if self._read(dxl_id, self.table.bus_watchdog) == BUS_WATCHDOG_TRIPPED:
                 with self._lock:
-                    if not (self._state.left or self._state.right):
+                    if not (self._state.left or self._state.right or self._state.driving):
                         self._arm()  # fired while standing: nothing was unsafe, re-arm
                         return
-                raise WheelsError(f"the bus watchdog of servo id {dxl_id} fired while driving (the host was "
-                                  f"silent for more than {self._bus_watchdog * BUS_WATCHDOG_UNIT_MS} ms)")
+                raise self._fired_while_driving(dxl_id)
         else:
             self._read(dxl_id, self.table.present_speed)
+
+    def _fired_while_driving(self, dxl_id: int) -> BusWatchdogError:
+        return BusWatchdogError(f"the bus watchdog of servo id {dxl_id} fired while driving (the host was "
+                                f"silent for more than {self._bus_watchdog * BUS_WATCHDOG_UNIT_MS} ms)")
 
     def status_speeds(self) -> tuple[float, float]:
         """Present Speed of (left, right) as shaft rpm, counter-clockwise positive."""
@@ -538,10 +555,15 @@ class DynamixelSink:
             model = self.models.get(dxl_id) or self._read(dxl_id, t.model_number)
             present = self._read(dxl_id, t.present_speed)
             rpm = self._rpm(present)
+            watchdog, period_ms = "none", None
+            if t.bus_watchdog is not None:
+                raw = self._read(dxl_id, t.bus_watchdog)
+                watchdog = "tripped" if raw == BUS_WATCHDOG_TRIPPED else "armed" if raw else "off"
+                period_ms = raw * BUS_WATCHDOG_UNIT_MS if watchdog == "armed" else None
             out.append(ServoStatus(
                 side, dxl_id, model, MODELS[self.cfg.protocol].get(model, "unknown"),
                 self._read(dxl_id, t.present_voltage) / 10.0, self._read(dxl_id, t.present_temperature),
-                present, rpm, self._read(dxl_id, t.torque_enable) == 1,
+                present, rpm, self._read(dxl_id, t.torque_enable) == 1, watchdog, period_ms,
             ))
         return out
 

@@ -19,7 +19,11 @@ opens the slave side like ``/dev/ttyUSB0``. It implements, independently of the 
 The motor is ideal: Present Speed follows Goal Speed at once while torque is on. Every
 instruction packet received is kept in :attr:`BusEmulator.received` with its arrival time.
 ``python -m recorder.dynamixel_emulator --protocol 2 --ids 1,2`` serves a bus from its own
-process (prints the port, then one JSON line per state change).
+process: it prints the port, then one JSON line per state change of a servo (``torque``
+on/off, ``goal`` speed, ``watchdog`` fired, ``watchdog_clear``, ``responsive``; each line
+carries the servo's whole state). It needs no stdin: run detached (``nohup ... </dev/null &``)
+it serves until SIGTERM or SIGINT; lines on stdin (``snapshot``, ``mute ID``, ``unmute ID``)
+are answered while stdin is open.
 """
 
 from __future__ import annotations
@@ -29,6 +33,7 @@ import contextlib
 import json
 import os
 import select
+import signal
 import sys
 import threading
 import time
@@ -299,7 +304,9 @@ class BusEmulator:
                        for i, model in servos.items()}
         self.received: list[Received] = []
         self.events: list[tuple[int, str, int]] = []
-        """(monotonic ns, what, id): 'watchdog' when a bus watchdog fired."""
+        """(monotonic ns, what, id) per state change: 'torque', 'goal', 'watchdog' (fired),
+        'watchdog_clear', 'responsive'."""
+        self._seen: dict[int, tuple[bool, int, bool, bool]] = {}
         self._master, self._slave = os.openpty()
         tty.setraw(self._slave)
         self.port = os.ttyname(self._slave)
@@ -319,6 +326,7 @@ class BusEmulator:
         now = time.monotonic_ns()
         for s in self.servos.values():
             s.last_packet_ns = now
+            self._seen[s.dxl_id] = self._state_of(s)
         self._thread.start()
         return self
 
@@ -348,9 +356,33 @@ class BusEmulator:
             now = time.monotonic_ns()
             with self._lock:
                 for s in self.servos.values():
-                    if s.tick(now):
-                        self.events.append((now, "watchdog", s.dxl_id))
-                        self._on_event("watchdog", s)
+                    s.tick(now)
+                self._note_changes(now)
+
+    @staticmethod
+    def _state_of(servo: EmulatedServo) -> tuple[bool, int, bool, bool]:
+        return servo.torque_on, servo.goal_speed, servo.watchdog_tripped_ns is not None, servo.responsive
+
+    def _note_changes(self, now_ns: int) -> None:
+        """Record (and report through :meth:`_on_event`) what changed since the last look (lock held)."""
+        for s in self.servos.values():
+            new = self._state_of(s)
+            old = self._seen.get(s.dxl_id, new)
+            if new == old:
+                continue
+            self._seen[s.dxl_id] = new
+            changes = []
+            if new[2] != old[2]:
+                changes.append("watchdog" if new[2] else "watchdog_clear")
+            if new[0] != old[0]:
+                changes.append("torque")
+            if new[1] != old[1]:
+                changes.append("goal")
+            if new[3] != old[3]:
+                changes.append("responsive")
+            for what in changes:
+                self.events.append((now_ns, what, s.dxl_id))
+                self._on_event(what, s)
 
     def _on_event(self, what: str, servo: EmulatedServo) -> None:
         """Hook for the command-line emulator (prints JSON lines)."""
@@ -499,12 +531,16 @@ class BusEmulator:
     def set_responsive(self, dxl_id: int, responsive: bool) -> None:
         with self._lock:
             self.servos[dxl_id].responsive = responsive
+            self._note_changes(time.monotonic_ns())
 
 
 class _PrintingBus(BusEmulator):
     def _on_event(self, what: str, servo: EmulatedServo) -> None:
-        print(json.dumps({"event": what, "id": servo.dxl_id, "mono_ns": time.monotonic_ns(),
-                          "goal": servo.goal_speed, "present": servo.present_speed}), flush=True)
+        with contextlib.suppress(OSError, ValueError):  # stdout gone (a closed pipe): keep serving
+            print(json.dumps({"event": what, "id": servo.dxl_id, "mono_ns": time.monotonic_ns(),
+                              "torque": servo.torque_on, "goal": servo.goal_speed, "present": servo.present_speed,
+                              "watchdog_tripped": servo.watchdog_tripped_ns is not None,
+                              "responsive": servo.responsive}), flush=True)
 
 
 class EmulatorProcess:
@@ -523,7 +559,8 @@ class EmulatorProcess:
         self._proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, bufsize=1)
         self._replies: queue.Queue[dict[str, object]] = queue.Queue()
         self.events: list[dict[str, object]] = []
-        """Watchdog firings as reported: {"event": "watchdog", "id", "mono_ns", ...}."""
+        """State changes as reported: {"event": "watchdog" | "watchdog_clear" | "torque" | "goal" |
+        "responsive", "id", "mono_ns", "torque", "goal", "present", "watchdog_tripped", "responsive"}."""
         first = self._proc.stdout.readline() if self._proc.stdout else ""
         if not first:
             raise RuntimeError("the bus emulator did not start")
@@ -565,6 +602,7 @@ class EmulatorProcess:
             assert self._proc.stdin is not None
             with contextlib.suppress(OSError):
                 self._proc.stdin.close()
+            self._proc.terminate()  # stdin's end no longer ends it (it runs detached as well)
             try:
                 self._proc.wait(timeout=5.0)
             except Exception:  # noqa: BLE001 - a hung emulator is killed
@@ -573,31 +611,47 @@ class EmulatorProcess:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description="serve an emulated Dynamixel bus on a pty")
+    parser = argparse.ArgumentParser(
+        description="serve an emulated Dynamixel bus on a pty: prints the port, then one JSON line per state "
+                    "change; runs until SIGTERM/SIGINT (stdin is optional: snapshot, mute ID, unmute ID)")
     parser.add_argument("--protocol", type=int, choices=(1, 2), default=1)
     parser.add_argument("--ids", default="1,2")
     parser.add_argument("--model", type=int, default=None, help="model number (default EX-106+ / XM430-W350)")
     args = parser.parse_args(argv)
     model = args.model if args.model is not None else (107 if args.protocol == 1 else 1020)
+    stop = threading.Event()
+
+    def on_signal(_signum: int, _frame: object) -> None:
+        stop.set()
+
+    for signum in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(signum, on_signal)
     bus = _PrintingBus(args.protocol, {int(i): model for i in args.ids.split(",")})
     bus.start()
     print(json.dumps({"port": bus.port}), flush=True)
+    commands = threading.Thread(target=_serve_commands, args=(bus,), name="emulator-stdin", daemon=True)
+    commands.start()
     try:
-        while True:
-            line = sys.stdin.readline()
-            if not line:
-                break
+        while not stop.wait(0.5):
+            pass
+    finally:
+        bus.close()
+    return 0
+
+
+def _serve_commands(bus: BusEmulator) -> None:
+    """Answer command lines on stdin while it is open; its end (``</dev/null``, a closed pipe)
+    leaves the bus serving."""
+    try:
+        for line in sys.stdin:
             word, _, arg = line.strip().partition(" ")
             if word == "snapshot":
                 print(json.dumps({"snapshot": bus.snapshot()}), flush=True)
             elif word in ("mute", "unmute"):
                 bus.set_responsive(int(arg), word == "unmute")
                 print(json.dumps({"ok": word}), flush=True)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        bus.close()
-    return 0
+    except (OSError, ValueError):
+        return
 
 
 if __name__ == "__main__":

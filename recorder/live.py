@@ -23,13 +23,15 @@ import cv2
 from recorder.safety import RunMonitor, safe_call, with_wire_units
 from recorder.sources import FrameSource, NullWheelSink, SimulatorSource, WheelSink, WireSink
 from recorder.writer import BackgroundRecorder
+from sanav_replay import run_end
 from sanav_replay.calibration import Calibration
 from sanav_replay.config import PipelineConfig, SafetyParams
-from sanav_replay.errors import BadInputError, RecorderError, WheelsError
+from sanav_replay.errors import BadInputError, BusWatchdogError, WheelsError
 from sanav_replay.log import messages as m
 from sanav_replay.log import topics as t
 from sanav_replay.log.convert import messages_from_step
 from sanav_replay.pipeline import Pipeline, Task
+from sanav_replay.tracking.detector import RobotDetector
 from sanav_replay.vision.jpeg import CompressedGray
 
 if TYPE_CHECKING:
@@ -60,9 +62,23 @@ class LiveSummary:
     state: str
     """Pipeline state at the end: done, no_path, following, waiting."""
     stopped_by: str
-    """'end' (source exhausted / duration), 'goal', 'signal', 'io_error'; with real wheels also
-    'track_lost', 'camera_lost', 'wheels_error', 'error' (an exception in a stage)."""
+    """Why the run ended, one of :data:`sanav_replay.run_end.STOP_REASONS` (goal, duration, end,
+    no_path, camera_lost, wheels_error, bus_watchdog, track_lost, io_error, signal)."""
     error: str | None = None
+    """The fault's one-line message (wheels_error, bus_watchdog, io_error)."""
+
+    @property
+    def exit_code(self) -> int:
+        """The process exit code of this end (:func:`sanav_replay.run_end.exit_code`)."""
+        return run_end.exit_code(self.stopped_by)
+
+    def to_dict(self) -> dict[str, object]:
+        """The run's part of ``sanav record --json`` / ``sanav simulate --json`` (schemas record.json,
+        simulate.json); sizes in bytes, duration in seconds."""
+        return {"log": str(self.path), "frames": self.frames, "duration_s": self.duration_s,
+                "dropped": sum(self.dropped.values()), "bytes": self.bytes_written, "end_state": self.state,
+                "stopped_by": self.stopped_by, "ended": run_end.meaning(self.stopped_by),
+                "error": self.error, "exit_code": self.exit_code}
 
 
 class _StopFlag:
@@ -157,16 +173,21 @@ def record_run(
     safety: SafetyParams | None = None,
     extra_metadata: dict[str, dict[str, str]] | None = None,
     viewer: LiveViewers | None = None,
+    detector: RobotDetector | None = None,
 ) -> LiveSummary:
-    """Run the live loop until the source ends, the duration passes, the goal is reached
-    (plus :data:`GOAL_LINGER_S`), a signal arrives or writing fails. ``viewer`` (``--view``,
-    ``--foxglove``) is handed every frame without ever blocking the loop."""
+    """Run the live loop until the source ends, the duration passes, the goal is reached or
+    planning gave up (plus :data:`GOAL_LINGER_S`), a signal arrives, a safety rule or the wheels
+    stop it, or writing fails; every such end returns the summary (``stopped_by`` says which,
+    ``error`` the fault's message). An exception in a stage is re-raised (``stopped_by=error``
+    in the log). ``viewer`` (``--view``, ``--foxglove``) is handed every frame without ever
+    blocking the loop. ``detector``: the loaded cascade (default: ``config.tracker.cascade``,
+    loaded before the log is opened, so a bad cascade leaves no file)."""
     if sink is None:
         sink = source if isinstance(source, WheelSink) else NullWheelSink()
     simulated = run.clock == t.CLOCK_SIMULATED
-    rec = recorder if recorder is not None else BackgroundRecorder(out_path, deterministic=simulated)
-    pipeline = Pipeline(config, calibration, task,
+    pipeline = Pipeline(config, calibration, task, detector=detector,
                         truth_obstacles=source.scenario.obstacles if isinstance(source, SimulatorSource) else None)
+    rec = recorder if recorder is not None else BackgroundRecorder(out_path, deterministic=simulated)
     quality = [int(cv2.IMWRITE_JPEG_QUALITY), config.camera.jpeg_quality]
     flag = _StopFlag()
     frames = 0
@@ -174,6 +195,7 @@ def record_run(
     last_stamp = 0
     finished_at: int | None = None
     state_written = False
+    fault: str | None = None
     monitor = RunMonitor(safety, measure=not simulated)
     with _signals(flag):
         try:
@@ -213,27 +235,31 @@ def record_run(
                 if progress is not None:
                     progress.update(frames, rec.stats.dropped_total, rec.stats.bytes_written)
                 if rec.error is not None:
-                    flag.set("io_error")
+                    flag.set(run_end.IO_ERROR)
                 if pipeline.finished and finished_at is None:
                     finished_at = frame.stamp_ns
                 if finished_at is not None and frame.stamp_ns - finished_at >= GOAL_LINGER_S * 1e9:
-                    flag.set("goal")
+                    flag.set(_finished(pipeline))
                 if duration_s is not None and frame.stamp_ns - first_stamp >= duration_s * 1e9:
-                    flag.set("end")
+                    flag.set(_finished(pipeline) if pipeline.finished else run_end.DURATION)
                 if stop_check is not None and stop_check():
-                    flag.set("signal")
+                    flag.set(run_end.SIGNAL)
                 lost = monitor.check_track(step.track.status, frame.stamp_ns)
                 if lost is not None:
                     flag.set(lost)
                 if flag.reason is not None:
                     break
             if getattr(source, "lost", False):
-                flag.set("camera_lost")
-        except WheelsError:
-            flag.set("wheels_error")
-            raise
+                flag.set(run_end.CAMERA_LOST)
+            if pipeline.finished:  # the frames ended while lingering after the goal or no path
+                flag.set(_finished(pipeline))
+            # the simulator's frames end at its duration (--duration or the scenario's)
+            flag.set(run_end.DURATION if isinstance(source, SimulatorSource) else run_end.SOURCE_END)
+        except WheelsError as err:
+            flag.set(run_end.BUS_WATCHDOG if isinstance(err, BusWatchdogError) else run_end.WHEELS_ERROR)
+            fault = str(err)
         except BaseException:
-            flag.set("error")
+            flag.set(run_end.ERROR)
             raise
         finally:
             stop_error = safe_call(sink.stop)
@@ -244,7 +270,7 @@ def record_run(
                     "frames": str(frames),
                     "dropped_total": str(stats.dropped_total),
                     **{f"dropped.{k}": str(v) for k, v in sorted(stats.dropped.items())},
-                    "stopped_by": flag.reason or "end",
+                    "stopped_by": flag.reason or run_end.SOURCE_END,
                     "end_state": pipeline.state,
                     **monitor.metadata(),
                     **({"wheels_stop_error": stop_error} if stop_error else {}),
@@ -258,12 +284,17 @@ def record_run(
     if progress is not None:
         progress.update(frames, rec.stats.dropped_total, rec.stats.bytes_written, final=True)
     duration = (last_stamp - first_stamp) / 1e9 if first_stamp is not None else 0.0
-    summary = LiveSummary(Path(out_path), frames, duration, dict(rec.stats.dropped), rec.stats.bytes_written,
-                          pipeline.state, flag.reason or "end", rec.error)
     if rec.error is not None:
-        raise RecorderError(f"{rec.error}; stopped after {frames} frames",
-                            hint=f"{out_path} is readable up to the failure (sanav info / sanav recover)")
-    return summary
+        flag.reason = run_end.IO_ERROR  # also when writing failed only while closing
+        fault = (f"{rec.error}; stopped after {frames} frames; {out_path} is readable up to the failure "
+                 "(sanav info / sanav recover)")
+    return LiveSummary(Path(out_path), frames, duration, dict(rec.stats.dropped), rec.stats.bytes_written,
+                       pipeline.state, flag.reason or run_end.SOURCE_END, fault)
+
+
+def _finished(pipeline: Pipeline) -> str:
+    """The stop reason of a pipeline that is done: the goal, or no path."""
+    return run_end.NO_PATH if pipeline.state == "no_path" else run_end.GOAL
 
 
 def _write_header(rec: BackgroundRecorder, config: PipelineConfig, calibration: Calibration, task: Task,

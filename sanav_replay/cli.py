@@ -1,7 +1,8 @@
 # PYTHON_ARGCOMPLETE_OK
 """The ``sanav`` command line: one parser over the subcommand modules in sanav_replay/commands/.
 
-Exit codes: 0 ok, 1 a check failed or no path, 2 usage error, 3 bad or damaged input.
+Exit codes: 0 ok, 1 a check failed or no path, 2 usage error, 3 bad or damaged input, 130
+interrupted; a run's end (record, simulate) maps to its code in :mod:`sanav_replay.run_end`.
 Every :class:`~sanav_replay.errors.SanavError` becomes one line on stderr and its exit code;
 with ``--json`` it is also the JSON error object on stdout (see :mod:`sanav_replay.json_output`).
 """
@@ -16,7 +17,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from sanav_replay import __version__
-from sanav_replay.errors import SanavError, UsageError
+from sanav_replay.errors import EXIT_INTERRUPTED, SanavError, UsageError
 
 DESCRIPTION = """\
 Record differential-drive robot runs under an overhead camera to MCAP logs, replay them
@@ -33,7 +34,8 @@ examples:
   sanav params planner                           parameters with defaults, units and ranges
 
 Every reporting command takes --json (schemas in sanav_replay/schemas/).
-exit codes: 0 ok, 1 check failed or no path, 2 usage error, 3 bad or damaged input.
+exit codes: 0 ok, 1 check failed or no path, 2 usage error, 3 bad or damaged input, 130 interrupted;
+  record/simulate: 4 camera lost, 5 wheels error, 6 bus watchdog, 7 track lost, 8 log write failed.
 environment: SANAV_KERNELS=auto|jit|aot (planner kernels), SANAV_JPEG=auto|opencv (frame
 decoding); `sanav --version` says how both run here.
 shell completion: eval "$(register-python-argcomplete sanav)"   (bash, zsh)
@@ -181,7 +183,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return err.exit_code
     except KeyboardInterrupt:
         print(f"sanav {command}: interrupted", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
     except BrokenPipeError:
         return 0
 

@@ -13,7 +13,7 @@ import json
 import math
 import types
 import typing
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, fields, is_dataclass, replace
 from typing import Any, Literal, TypeVar
 
@@ -479,22 +479,43 @@ def _check_range(name: str, value: Any) -> None:
                               hint=f"allowed: {info.range_text} (default {info.default})")
 
 
+def parameter_value(cfg: PipelineConfig, name: str) -> Any:
+    """The value of the dotted parameter ``name`` (``detection.threshold``) in ``cfg``."""
+    group, _, field_name = name.partition(".")
+    return getattr(getattr(cfg, group), field_name)
+
+
 def override_values(assignments: Iterable[str]) -> dict[str, Any]:
     """``{"detection.threshold": 180}``: the typed values of valid ``--set`` assignments."""
     cfg = PipelineConfig().with_overrides(assignments)
     names = [a.partition("=")[0].strip() for a in assignments]
-    return {n: getattr(getattr(cfg, n.partition(".")[0]), n.partition(".")[2]) for n in names}
+    return {n: parameter_value(cfg, n) for n in names}
 
 
-def describe_overrides(assignments: Iterable[str]) -> str:
-    """``detection.threshold=180 (default 200), ...`` for the applied ``--set`` assignments."""
+def _shown(value: Any) -> str:
+    return repr(value) if value == "" else str(value)
+
+
+def describe_overrides(assignments: Iterable[str], base_values: Sequence[Mapping[str, Any]] | None = None) -> str:
+    """``detection.threshold=180 (default 200), ...`` for the applied ``--set`` assignments.
+
+    ``base_values``: what each replayed log ran with (its parameter values by name); the
+    banner then names the log's own value, ``(log 190)``, or every distinct value of several
+    logs, ``(logs 190, 200)``. An empty string shows as ``''``."""
     info = {p.name: p for p in parameter_info()}
     parts = []
     for assignment in assignments:
         name, _, raw = assignment.partition("=")
-        p = info.get(name.strip())
-        default = "" if p is None else f" (default {p.default})"
-        parts.append(f"{name.strip()}={raw.strip()}{default}")
+        name = name.strip()
+        p = info.get(name)
+        was = ""
+        if base_values:
+            seen = list(dict.fromkeys(_shown(v[name]) for v in base_values if name in v))
+            if seen:
+                was = f" (log{'s' if len(seen) > 1 else ''} {', '.join(seen)})"
+        elif p is not None:
+            was = f" (default {_shown(p.default)})"
+        parts.append(f"{name}={raw.strip() or repr('')}{was}")
     return ", ".join(parts)
 
 

@@ -1,7 +1,8 @@
 """The project's exceptions: one root, subclasses that say what is wrong and what to do.
 
 Every error carries the process exit code the CLI uses for it:
-0 ok, 1 a check failed, 2 usage error, 3 bad or damaged input.
+0 ok, 1 a check failed, 2 usage error, 3 bad or damaged input, 130 interrupted. How a run
+ended (goal, a fault, Ctrl-C) has its own codes: :mod:`sanav_replay.run_end`.
 """
 
 from __future__ import annotations
@@ -10,6 +11,8 @@ EXIT_OK = 0
 EXIT_CHECK_FAILED = 1
 EXIT_USAGE = 2
 EXIT_BAD_INPUT = 3
+EXIT_INTERRUPTED = 130
+"""Ctrl-C (SIGINT) or SIGTERM, as a shell reports a process killed by SIGINT (128 + 2)."""
 
 
 class SanavError(Exception):
@@ -101,3 +104,7 @@ class WheelsError(SanavError):
     """The wheel motors cannot be reached or refused a command (missing servo, wrong model)."""
 
     exit_code = EXIT_BAD_INPUT
+
+
+class BusWatchdogError(WheelsError):
+    """A servo's Protocol 2.0 Bus Watchdog fired while the robot was driving."""

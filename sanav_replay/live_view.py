@@ -41,6 +41,7 @@ from typing import IO, TYPE_CHECKING, Any
 from urllib.parse import urlparse
 
 from sanav_replay.errors import UsageError
+from sanav_replay.rerun_stream import is_frame_batch
 from sanav_replay.view_args import DEFAULT_FOXGLOVE_PORT as DEFAULT_FOXGLOVE_PORT
 from sanav_replay.view_args import DEFAULT_RERUN_PORT
 
@@ -78,18 +79,26 @@ class ViewerStats:
     frames: int
     dropped: int
     error: str = ""
+    shown: int | None = None
+    """Frames a viewer actually got (Foxglove: while a client was subscribed); None: all not dropped."""
 
     def line(self) -> str:
-        text = f"{self.viewer} {self.target}: {self.frames - self.dropped}/{self.frames} frames shown, " \
-               f"{self.dropped} dropped"
-        return text + (f" ({self.error})" if self.error else "")
+        shown = self.frames - self.dropped if self.shown is None else self.shown
+        text = f"{self.viewer} {self.target}: {shown}/{self.frames} frames shown, {self.dropped} dropped"
+        unseen = self.frames - self.dropped - shown
+        notes = [self.error] if self.error else []
+        if unseen > 0:
+            notes.append("no client connected" if shown == 0 else f"no client subscribed for {unseen} of them")
+        return text + (f" ({'; '.join(notes)})" if notes else "")
 
 
 class BoundedFeed:
     """A bounded queue drained by one daemon thread calling ``handler(item)``.
 
     :meth:`offer` never blocks (unless ``essential``, then at most ``essential_wait_s``); a
-    full queue, or a handler that failed once, drops the item and counts it.
+    full queue, or a handler that failed once, drops the item and counts it. Items that are
+    frames (one pipeline step) are also counted on their own (``frames_offered``,
+    ``frames_dropped``): a run's header or a replay's end-of-run series are updates, not frames.
     """
 
     def __init__(self, name: str, handler: Callable[[Any], None], *, maxsize: int = VIEW_QUEUE_FRAMES,
@@ -100,38 +109,50 @@ class BoundedFeed:
         self.offered = 0
         self.dropped = 0
         self.handled = 0
+        self.frames_offered = 0
+        self.frames_dropped = 0
         self.error = ""
+        self._in_handler: bool | None = None
+        """The frame flag of the item the handler is working on (None: idle)."""
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
         self._thread.start()
 
-    def offer(self, item: Any, *, essential: bool = False) -> bool:
+    def offer(self, item: Any, *, essential: bool = False, frame: bool = True) -> bool:
         self.offered += 1
+        self.frames_offered += frame
         if self.error:
-            self.dropped += 1
+            self._drop(frame)
             return False
         try:
             if essential:
-                self._queue.put(item, timeout=self._essential_wait_s)
+                self._queue.put((item, frame), timeout=self._essential_wait_s)
             else:
-                self._queue.put_nowait(item)
+                self._queue.put_nowait((item, frame))
         except queue.Full:
-            self.dropped += 1
+            self._drop(frame)
             return False
         return True
 
+    def _drop(self, frame: bool) -> None:
+        self.dropped += 1
+        self.frames_dropped += frame
+
     def _run(self) -> None:
         while True:
-            item = self._queue.get()
-            if item is _STOP:
+            entry = self._queue.get()
+            if entry is _STOP:
                 return
+            item, frame = entry
             if self.error:
-                self.dropped += 1
+                self._drop(frame)
                 continue
+            self._in_handler = frame
             try:
                 self._handler(item)
             except Exception as err:  # noqa: BLE001 - a viewer failure must never reach the run
                 self.error = self.error or f"{type(err).__name__}: {err}"
-                self.dropped += 1
+                self._drop(frame)
+            self._in_handler = None
             self.handled += 1
 
     def close(self, timeout_s: float = DRAIN_TIMEOUT_S, *, stall_s: float = DRAIN_STALL_S,
@@ -158,7 +179,13 @@ class BoundedFeed:
                     continue
             self._thread.join(0.05)
         if self._thread.is_alive():
-            self.dropped += self._queue.qsize()
+            with self._queue.mutex:
+                left = [frame for e in self._queue.queue if e is not _STOP for _, frame in (e,)]
+            stuck = self._in_handler
+            if stuck is not None:  # the handler never finished it
+                left.append(stuck)
+            self.dropped += len(left)
+            self.frames_dropped += sum(left)
             return False
         return True
 
@@ -227,6 +254,11 @@ class RerunStream:
         """Updates the viewer has received so far (as the stream process last reported)."""
         return int(self._child.get("confirmed", 0))
 
+    @property
+    def frames_confirmed(self) -> int:
+        """Frames (updates with an image) the viewer has received so far."""
+        return int(self._child.get("frames_confirmed", 0))
+
     def _send(self, batch: list[Any]) -> None:
         data = pickle.dumps(batch, protocol=pickle.HIGHEST_PROTOCOL)
         self._pipe.write(_FRAME.pack(len(data)))
@@ -248,7 +280,8 @@ class RerunStream:
 
     def end_frame(self, *, essential: bool = False) -> None:
         if self._batch:
-            self._feed.offer(self._batch, essential=essential or self._batch[0][0] == "__open__")
+            self._feed.offer(self._batch, essential=essential or self._batch[0][0] == "__open__",
+                             frame=is_frame_batch(self._batch))
         self._batch, self._has_image = [], False
 
     def close(self) -> ViewerStats:
@@ -273,9 +306,9 @@ class RerunStream:
             err_lines = [ln for ln in self._stderr.read().decode(errors="replace").splitlines() if ln.strip()]
             error = error or f"the Rerun stream process failed: {err_lines[-1] if err_lines else 'no output'}"
         self._stderr.close()
-        confirmed = min(self.confirmed, self._feed.offered)
+        frames = self._feed.frames_offered
         error = error or str(self._child.get("error", ""))
-        self._stats = ViewerStats("rerun", self.target, self._feed.offered, self._feed.offered - confirmed, error)
+        self._stats = ViewerStats("rerun", self.target, frames, frames - min(self.frames_confirmed, frames), error)
         return self._stats
 
 
@@ -331,6 +364,9 @@ class FoxgloveServer:
         self._latched_topics = {s.name for s in t.TOPICS if s.cadence != "per_frame"}
         self._latest: dict[str, tuple[bytes, int]] = {}
         self._lock = threading.Lock()
+        self._image_topic = t.CAMERA_IMAGE
+        self.frames_sent = 0
+        """Frames published while a client was subscribed to the camera image."""
         for spec in t.TOPICS:
             schema = foxglove.Schema(name=spec.msgtype, encoding=t.SCHEMA_ENCODING,
                                      data=schema_text(spec.msgtype).encode())
@@ -344,7 +380,7 @@ class FoxgloveServer:
             def on_subscribe(self, client: Any, channel: Any) -> None:
                 topic = by_id.get(channel.id)
                 if topic in server._latched_topics:
-                    server._feed.offer(("__latched__", topic))
+                    server._feed.offer(("__latched__", topic), frame=False)
 
         try:
             self._server = foxglove.start_server(name="sanav-replay", host=host, port=port, context=self._ctx,
@@ -367,6 +403,8 @@ class FoxgloveServer:
                 self._channels[item[1]].log(latest[0], log_time=latest[1])
             return
         log_time_ns, messages = item
+        if any(topic == self._image_topic for topic, _ in messages) and self._channels[self._image_topic].has_sinks():
+            self.frames_sent += 1
         for topic, msg in messages:
             channel = self._channels[topic]
             latched = topic in self._latched_topics
@@ -378,13 +416,15 @@ class FoxgloveServer:
                     self._latest[topic] = (data, log_time_ns)
             channel.log(data, log_time=log_time_ns)
 
-    def publish(self, log_time_ns: int, messages: Sequence[Message], *, essential: bool = False) -> None:
-        self._feed.offer((int(log_time_ns), list(messages)), essential=essential)
+    def publish(self, log_time_ns: int, messages: Sequence[Message], *, essential: bool = False,
+                frame: bool = True) -> None:
+        self._feed.offer((int(log_time_ns), list(messages)), essential=essential, frame=frame)
 
     def close(self) -> ViewerStats:
         self._feed.close()
         self._server.stop()
-        return ViewerStats("foxglove", self.target, self._feed.offered, self._feed.dropped, self._feed.error)
+        return ViewerStats("foxglove", self.target, self._feed.frames_offered, self._feed.frames_dropped,
+                           self._feed.error, shown=self.frames_sent)
 
 
 # --- the observer the run calls ---------------------------------------------------------------
@@ -418,7 +458,7 @@ class LiveViewers:
                     self.rerun.call("log_truth_obstacles", msg.to_obstacles())  # type: ignore[attr-defined]
             self.rerun.end_frame(essential=True)
         if self.foxglove is not None:
-            self.foxglove.publish(log_time_ns, header, essential=True)
+            self.foxglove.publish(log_time_ns, header, essential=True, frame=False)
 
     def frame(self, index: int, log_time_ns: int, jpeg: bytes, step: StepResult, truth: Pose2D | None,
               messages: Sequence[Message]) -> None:

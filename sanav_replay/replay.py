@@ -30,7 +30,7 @@ from sanav_replay.compare import (
     compare_paths,
     compare_series,
 )
-from sanav_replay.config import PipelineConfig
+from sanav_replay.config import PipelineConfig, parameter_value
 from sanav_replay.errors import MissingTopicError, UndecodableFrame, UsageError
 from sanav_replay.log import messages as m
 from sanav_replay.log import topics as t
@@ -190,6 +190,8 @@ class _LogHead:
     config: PipelineConfig
     calibration: Calibration
     task: Task
+    stopped_by: str = ""
+    """How the recorded run ended (``sanav.recorder`` ``stopped_by``; '' when the log does not say)."""
 
 
 def _read_head(reader: LogReader, path: str | Path) -> _LogHead:
@@ -204,7 +206,8 @@ def _read_head(reader: LogReader, path: str | Path) -> _LogHead:
         raise MissingTopicError(f"{path} has no calibration attachment",
                                 hint="record with --calib or re-record the run")
     return _LogHead(dict(meta[t.METADATA_RUN]), config, Calibration.from_json(calib_bytes.decode()),
-                    Task.from_metadata(meta[t.METADATA_TASK]))
+                    Task.from_metadata(meta[t.METADATA_TASK]),
+                    meta.get(t.METADATA_RECORDER, {}).get("stopped_by", ""))
 
 
 def _no_frames_error(path: str | Path, damage: str) -> MissingTopicError:
@@ -318,6 +321,11 @@ class ReplayReport:
     seeded_frames: int = 0
     """Frames before ``--from`` run through the pipeline (not compared) so that the window starts
     from the recorded obstacles, plan and tracker state; 0 with ``replan`` or without a window."""
+    recorded_values: dict[str, Any] = field(default_factory=dict)
+    """The log's own values of the ``--set`` parameters (what the overrides replaced)."""
+    recorded_stopped_by: str = ""
+    """How the recorded run ended (``sanav.recorder`` ``stopped_by``, see :mod:`sanav_replay.run_end`;
+    '' when the log does not say, e.g. an imported bag)."""
 
     def to_dict(self, *, with_timing: bool = True) -> dict[str, Any]:
         data = asdict(self)
@@ -640,12 +648,13 @@ def _replay(log: str | Path, path: str | Path, t0: float, *, overrides: Sequence
     with LogReader(log) as reader:
         head = _read_head(reader, path)
         truth_obstacles = _first_truth_obstacles(reader)
-        sink = _open_sink(rrd_path, viewers, path, head, truth_obstacles)
+        # the pipeline (and so the cascade) before the .rrd is created: a bad input leaves no file
+        replayer = _Replayer(head, overrides=overrides, from_s=from_s, to_s=to_s, sink=None, realtime=realtime,
+                             on_frame=on_frame, on_step=on_step, replan=replan,
+                             expected_frames=reader.counts().get(t.CAMERA_IMAGE),
+                             truth_obstacles=truth_obstacles, viewers=viewers, recorded=rec)
+        sink = replayer.sink = _open_sink(rrd_path, viewers, path, head, truth_obstacles)
         with _closed_on_error(sink):
-            replayer = _Replayer(head, overrides=overrides, from_s=from_s, to_s=to_s, sink=sink, realtime=realtime,
-                                 on_frame=on_frame, on_step=on_step, replan=replan,
-                                 expected_frames=reader.counts().get(t.CAMERA_IMAGE),
-                                 truth_obstacles=truth_obstacles, viewers=viewers, recorded=rec)
             if in_memory:
                 frames, frame_times, _, replayer.recorded = _read_all(reader, keep_truth=publish)
                 rec = replayer.recorded
@@ -745,6 +754,9 @@ def _finish(replayer: _Replayer, sink: Any, *, rec: _Recorded, head: _LogHead, p
         overrides=tuple(overrides), obstacles=obstacles_cmp, plans=plans, series=series, node_errors=node_errors,
         replayed_plans={k: v.round(9).tolist() for k, v in collector.plans.items() if k != "smoothed"},
         complete_log=complete, damage=damage, timing=timing, seeded_frames=replayer.seeded,
+        recorded_values={name: parameter_value(head.config, name)
+                         for name in (a.partition("=")[0].strip() for a in overrides)},
+        recorded_stopped_by=head.stopped_by,
     )
 
 

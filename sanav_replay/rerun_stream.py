@@ -9,8 +9,9 @@ recording) and streams them to the viewer.
 Backpressure: after every batch the stream is flushed with a timeout
 (:data:`FLUSH_TIMEOUT_S`). A flush that does not finish marks the viewer stalled; while it
 is, batches are dropped unlogged (so the SDK's own backlog stays bounded), with one retry
-per :data:`RETRY_PERIOD_S`. Progress goes to stdout as JSON lines ``{"confirmed", "dropped",
-"error"}`` (confirmed = batches that reached the viewer; the last line is final). The process
+per :data:`RETRY_PERIOD_S`. Progress goes to stdout as JSON lines ``{"confirmed", "frames_confirmed",
+"dropped", "error"}`` (confirmed = batches that reached the viewer, frames_confirmed = those
+of them holding a camera frame; the last line is final). The process
 ends with ``os._exit``: a stalled gRPC stream must not hold the exit.
 """
 
@@ -22,6 +23,7 @@ import pickle
 import struct
 import sys
 import time
+from collections.abc import Sequence
 from typing import IO, Any
 
 FLUSH_TIMEOUT_S = 2.0
@@ -35,6 +37,13 @@ FINAL_FLUSH_S = 3.0
 REPORT_PERIOD_S = 0.2
 _FRAME = struct.Struct("<Q")
 
+FRAME_CALLS = frozenset({"log_image", "log_live_frame"})
+"""Sink calls that carry a camera frame: a batch holding one is a frame (the rest are updates)."""
+
+
+def is_frame_batch(batch: Sequence[tuple[str, Any, Any]]) -> bool:
+    return any(name in FRAME_CALLS for name, _, _ in batch)
+
 
 class _Streamer:
     def __init__(self, target: str, out: IO[str]) -> None:
@@ -43,6 +52,8 @@ class _Streamer:
         self.sink: Any = None
         self.applied = 0
         self.confirmed = 0
+        self.frames_applied = 0
+        self.frames_confirmed = 0
         self.dropped = 0
         self.error = ""
         self.stalled = False
@@ -60,8 +71,11 @@ class _Streamer:
 
     def _close_sink(self) -> None:
         if self.sink is not None and not self.stalled and self.sink.close(timeout_s=FINAL_FLUSH_S):
-            self.confirmed = self.applied
+            self._confirm()
         self.sink = None
+
+    def _confirm(self) -> None:
+        self.confirmed, self.frames_confirmed = self.applied, self.frames_applied
 
     def handle(self, batch: list[tuple[str, tuple[Any, ...], dict[str, Any]]]) -> None:
         now = time.monotonic()
@@ -77,7 +91,7 @@ class _Streamer:
                 self.dropped += 1
                 return
             self.stalled = False
-            self.confirmed = self.applied
+            self._confirm()
         try:
             for name, args, kwargs in batch:
                 if name == "__open__":
@@ -89,8 +103,9 @@ class _Streamer:
             self.dropped += 1
             return
         self.applied += 1
+        self.frames_applied += is_frame_batch(batch)
         if self.sink is None or self.sink.flush(FLUSH_TIMEOUT_S):
-            self.confirmed = self.applied
+            self._confirm()
         else:
             self.stalled = True
             self._last_try = time.monotonic()
@@ -102,7 +117,8 @@ class _Streamer:
         now = time.monotonic()
         if final or now - self._last_report >= REPORT_PERIOD_S:
             self._last_report = now
-            self.out.write(json.dumps({"confirmed": self.confirmed, "dropped": self.dropped,
+            self.out.write(json.dumps({"confirmed": self.confirmed, "frames_confirmed": self.frames_confirmed,
+                                       "dropped": self.dropped,
                                        "error": self.error or ("the viewer stalled" if self.stalled else "")}) + "\n")
             self.out.flush()
 

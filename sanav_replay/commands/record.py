@@ -28,6 +28,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="NAME=VALUE",
                         help="override a parameter")
     parser.add_argument("--quiet", action="store_true", help="no live progress line")
+    parser.add_argument("--json", action="store_true",
+                        help="print how the run ended as JSON (schema record.json); the exit code says it too")
     parser.add_argument("--wheels", default=None, metavar="SPEC",
                         help="drive Dynamixel wheels: dynamixel:/dev/ttyUSB0?ids=1,2&protocol=1&baud=57600&signs=1,-1 "
                              "or a robot .json file")
@@ -38,32 +40,51 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    import sys
     from pathlib import Path
 
     from recorder.live import Progress
-    from recorder.runs import record_live
+    from recorder.runs import open_live, run_live
+    from sanav_replay import run_end
     from sanav_replay.config import PipelineConfig, SafetyParams, describe_overrides
     from sanav_replay.errors import UsageError
-    from sanav_replay.log.output import claim_output, file_size_text, timestamped_path
+    from sanav_replay.log.output import (
+        claim_output,
+        file_size_text,
+        refuse_existing,
+        timestamped_path,
+    )
 
     out = Path(args.out) if args.out is not None else timestamped_path()
     if out.exists() and out.is_dir():
         raise UsageError(f"--out {out} is a directory", hint="give a file name such as run.mcap")
     config = PipelineConfig().with_overrides(args.overrides)
     safety = SafetyParams().with_overrides(args.safety)
-    if args.overrides:
-        print(f"with --set {describe_overrides(args.overrides)}")
-    viewers = view_args.open_viewers(args.view, args.foxglove)
-    try:
-        with claim_output(out, force=args.force):  # created exclusively, locked for the whole run
-            summary = record_live(args.source, out, config=config, duration_s=args.duration,
-                                  calib_path=args.calib, trial=args.trial, seed=args.seed,
-                                  scenario_for_task=args.scenario, progress=Progress(enabled=not args.quiet),
-                                  wheels=args.wheels, safety=safety, viewer=viewers)
-    finally:
-        if viewers is not None:
-            viewers.report()
-    dropped = sum(summary.dropped.values())
-    print(f"{out}: {summary.frames} frames over {summary.duration_s:.1f} s, {dropped} dropped, "
-          f"{file_size_text(out)}, stopped by {summary.stopped_by}, end state {summary.state}")
-    return 0
+    refuse_existing(out, force=args.force)  # before the camera and the wheels are opened
+    # every input (robot file, calibration, scenario, cascade, source, wheels) before the output is claimed
+    setup = open_live(args.source, config=config, duration_s=args.duration, calib_path=args.calib, seed=args.seed,
+                      scenario_for_task=args.scenario, wheels=args.wheels, safety=safety)
+    with setup:
+        if args.overrides and not args.json:
+            print(f"with --set {describe_overrides(args.overrides)}")
+        viewers = view_args.open_viewers(args.view, args.foxglove)
+        try:
+            with claim_output(out, force=args.force):  # created exclusively, locked for the whole run
+                summary = run_live(setup, out, config=config, duration_s=args.duration, trial=args.trial,
+                                   seed=args.seed, progress=Progress(enabled=not args.quiet), safety=safety,
+                                   viewer=viewers)
+        finally:
+            if viewers is not None:
+                viewers.report()
+    if args.json:
+        from sanav_replay.json_output import print_json
+
+        print_json(summary.to_dict())
+    else:
+        dropped = sum(summary.dropped.values())
+        print(f"{out}: {summary.frames} frames over {summary.duration_s:.1f} s, {dropped} dropped, "
+              f"{file_size_text(out)}, stopped by {summary.stopped_by}, end state {summary.state}")
+    if summary.exit_code:
+        print(f"sanav record: stopped by {summary.stopped_by}: {summary.error or run_end.meaning(summary.stopped_by)}",
+              file=sys.stderr)
+    return summary.exit_code

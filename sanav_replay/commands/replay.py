@@ -72,6 +72,26 @@ def _fmt(x: float | None, digits: int = 3) -> str:
     return "-" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.{digits}f}"
 
 
+def _nodes_reached(ne: Any) -> str:
+    """A whole run: nodes reached of all (``3/4``, the start counted). A window (``--from``): the
+    nodes it scored, by index: ``#1-3/4``, ``#2/4`` for one, ``-`` when it reached no new node."""
+    if ne is None:
+        return "-"
+    if not ne.first_node:
+        return f"{ne.nodes_reached}/{ne.nodes_total}"
+    last = ne.nodes_reached - 1
+    if last < ne.first_node:
+        return "-"
+    return f"#{ne.first_node}/{ne.nodes_total}" if last == ne.first_node else f"#{ne.first_node}-{last}/{ne.nodes_total}"
+
+
+def _plans_same(report: Any) -> str:
+    """yes / no; '-' when the log recorded no plan to compare with (an imported bag) but one was replayed."""
+    if not any(p.recorded_nodes for p in report.plans) and any(p.replayed_nodes for p in report.plans):
+        return "-"
+    return "yes" if report.plans_identical else "no"
+
+
 def summary_table(reports: list[Any], failures: list[tuple[Any, Any]] | None = None) -> str:
     """The results table; ``failures`` ((log, SanavError) pairs) add one row each with the reason."""
     from sanav_replay.batch import log_name
@@ -84,10 +104,9 @@ def summary_table(reports: list[Any], failures: list[tuple[Any, Any]] | None = N
         ne = r.node_errors
         rows.append([
             log_name(r.log), str(r.frames), r.state,
-            (f"{ne.first_node}-{ne.nodes_reached - 1}/{ne.nodes_total}" if ne.first_node
-             else f"{ne.nodes_reached}/{ne.nodes_total}") if ne else "-",
+            _nodes_reached(ne),
             f"{obst.recorded_count}/{obst.replayed_count} {_fmt(obst.mean_iou, 3)}" if obst else "-",
-            "yes" if r.plans_identical else "no",
+            _plans_same(r),
             _fmt(max((p.hausdorff_m for p in r.plans if math.isfinite(p.hausdorff_m)), default=float("nan"))),
             _fmt(series["wheel_commands"].max_abs_diff, 4),
             _fmt(series["kf_track"].rms_diff, 6),
@@ -109,12 +128,17 @@ def summary_table(reports: list[Any], failures: list[tuple[Any, Any]] | None = N
 def run(args: argparse.Namespace) -> int:
     from sanav_replay.batch import find_logs, run_batch
     from sanav_replay.config import PipelineConfig, describe_overrides, override_values
-    from sanav_replay.errors import EXIT_BAD_INPUT, SanavError, UsageError
+    from sanav_replay.errors import SanavError, UsageError
     from sanav_replay.json_output import error_object, print_json
     from sanav_replay.log.output import file_size_text, refuse_existing
+    from sanav_replay.run_end import batch_exit_code
     from sanav_replay.text_table import fit_text
 
-    PipelineConfig().with_overrides(args.overrides)  # validate names, types and ranges before any work
+    config = PipelineConfig().with_overrides(args.overrides)  # names, types and ranges before any work
+    if config.tracker.cascade:  # a --set cascade is read before any log or .rrd is touched
+        from sanav_replay.tracking.detector import RobotDetector
+
+        RobotDetector.from_params(config.tracker)
     if args.from_s is not None and args.to_s is not None and args.to_s <= args.from_s:
         raise UsageError(f"--to {args.to_s:g} is not after --from {args.from_s:g}",
                          hint="give a time window with --from T1 --to T2, T1 < T2 seconds")
@@ -151,7 +175,7 @@ def run(args: argparse.Namespace) -> int:
                     "failed": [{"log": str(p), **error_object(e)} for p, e in failures]})
     else:
         if args.overrides:
-            print(f"with --set {describe_overrides(args.overrides)}")
+            print(f"with --set {describe_overrides(args.overrides, [r.recorded_values for r in reports])}")
         if reports or failures:
             print(summary_table(reports, failures))
         for r in reports:
@@ -165,7 +189,5 @@ def run(args: argparse.Namespace) -> int:
                 print(f"rerun file: {rr_}{size}")
         for p, e in failures:
             print(f"sanav replay: error: {p}: {e}", file=sys.stderr)
-    if failures:
-        return max(e.exit_code for _, e in failures) if not reports else EXIT_BAD_INPUT
-    return 0
+    return batch_exit_code(r.exit_code if isinstance(r, SanavError) else 0 for r in results)
 

@@ -39,14 +39,28 @@ def check_report(cfg: WheelsConfig, statuses: list[ServoStatus]) -> dict[str, An
 
     A servo is ``ok`` when it answered, is a known wheel model for the protocol and every read
     succeeded (a servo that does not answer or reports an error fails the whole check, exit 3).
-    Voltage in V, temperature in degrees C, present speed in register units and shaft rpm.
+    Voltage in V, temperature in degrees C, present speed in register units and shaft rpm;
+    ``bus_watchdog`` (Protocol 2.0) is ``tripped`` when it fired: the wheel is stopped whatever
+    ``torque_on`` says, until :data:`WATCHDOG_CLEARS` happens.
     """
     servos = [{"side": s.side, "id": s.dxl_id, "model_number": s.model_number, "model": s.model,
                "voltage_v": s.voltage_v, "temperature_c": s.temperature_c, "present_speed_units": s.present_units,
-               "present_speed_rpm": s.present_rpm, "torque_on": s.torque_on, "ok": s.model != "unknown"}
+               "present_speed_rpm": s.present_rpm, "torque_on": s.torque_on, "bus_watchdog": s.bus_watchdog,
+               "bus_watchdog_ms": s.bus_watchdog_ms, "ok": s.model != "unknown"}
               for s in statuses]
     return {"port": cfg.port, "protocol": cfg.protocol, "baud": cfg.baud, "servos": servos,
             "ok": all(s["ok"] for s in servos)}
+
+
+WATCHDOG_CLEARS = ("writing 0 to its Bus Watchdog register, which `sanav wheels jog` and `sanav record --wheels` "
+                   "do when they start (or power-cycle the servo)")
+"""What clears a tripped Protocol 2.0 bus watchdog (stated by ``wheels check``)."""
+
+
+def _torque_text(s: ServoStatus) -> str:
+    if s.bus_watchdog == "tripped":
+        return "stopped (bus watchdog tripped)"
+    return "on" if s.torque_on else "off"
 
 
 def run(args: argparse.Namespace) -> int:
@@ -73,7 +87,11 @@ def run(args: argparse.Namespace) -> int:
         print(f"{'side':<6} {'id':>3} {'model':<14} {'volt V':>7} {'temp C':>7} {'speed':>7} {'rpm':>8} torque")
         for s in statuses:
             print(f"{s.side:<6} {s.dxl_id:>3} {s.model_number:>4} {s.model:<9} {s.voltage_v:>7.1f} "
-                  f"{s.temperature_c:>7d} {s.present_units:>7d} {s.present_rpm:>8.2f} {'on' if s.torque_on else 'off'}")
+                  f"{s.temperature_c:>7d} {s.present_units:>7d} {s.present_rpm:>8.2f} {_torque_text(s)}")
+        for s in statuses:
+            if s.bus_watchdog == "tripped":
+                print(f"servo id {s.dxl_id}: its bus watchdog fired (the host went silent while driving); the wheel "
+                      f"is stopped and takes no speed until cleared by {WATCHDOG_CLEARS}")
         return 0
     if not 0 < args.seconds <= 10:
         raise UsageError(f"--seconds {args.seconds} must be in (0, 10]", hint="jog for a second or two")

@@ -139,7 +139,7 @@ def load_cv_cascade(text: str) -> cv2.CascadeClassifier:
         storage = cv2.FileStorage(text, cv2.FILE_STORAGE_READ | cv2.FILE_STORAGE_MEMORY)
         ok = classifier.read(storage.getFirstTopLevelNode())
         storage.release()
-    except cv2.error:
+    except (cv2.error, SystemError):  # text that is not XML/YAML at all: SystemError from the binding
         ok = False
     if not ok or classifier.empty():
         raise BadInputError("OpenCV could not load the cascade XML",

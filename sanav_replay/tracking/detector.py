@@ -24,6 +24,7 @@ from sanav_replay.vision.jpeg import GrayImage, pixels, whole
 
 SHIPPED_CASCADE = "robot_cascade.xml"
 SHIPPED_RECIPE = "robot_cascade_recipe.json"
+CASCADE_HINT = "train one with `sanav train-detector` or leave tracker.cascade empty (the shipped cascade)"
 
 
 def shipped_cascade_text() -> str:
@@ -57,9 +58,15 @@ class RobotDetector:
         if params.cascade:
             path = Path(params.cascade)
             if not path.is_file():
-                raise BadInputError(f"cascade {path} does not exist",
-                                    hint="train one with `sanav train-detector` or leave tracker.cascade empty")
-            return cls(path.read_text(), params)
+                raise BadInputError(f"cascade {path} does not exist", hint=CASCADE_HINT)
+            try:
+                return cls(path.read_text(), params)
+            except UnicodeDecodeError:
+                raise BadInputError(f"cascade {path} is not a text (XML) file", hint=CASCADE_HINT) from None
+            except OSError as err:
+                raise BadInputError(f"cascade {path} cannot be read: {err.strerror}", hint=CASCADE_HINT) from None
+            except BadInputError as err:
+                raise BadInputError(f"cascade {path}: {err.what}", hint=CASCADE_HINT) from None
         return cls(shipped_cascade_text(), params)
 
     def window_range_px(self, marker_diameter_px: float) -> tuple[int, int]:

@@ -27,7 +27,7 @@ from recorder.runs import task_from_scenario
 from recorder.sources import CapturedFrame, SimulatorSource
 from recorder.writer import BackgroundRecorder
 from sanav_replay.config import PipelineConfig, SafetyParams
-from sanav_replay.errors import EXIT_BAD_INPUT, RecorderError, UsageError, WheelsError
+from sanav_replay.errors import EXIT_BAD_INPUT, UsageError, WheelsError
 from sanav_replay.kinematics import RPM_TO_RAD_S
 from sanav_replay.log import topics as t
 from sanav_replay.log.reader import LogReader
@@ -159,7 +159,7 @@ def test_closed_loop_reaches_the_goal_and_the_log_holds_the_wire_values(bus: Emu
 
 def test_no_path_leaves_the_wheels_at_zero(bus: EmulatorProcess, tmp_path: Path) -> None:
     summary = _run(bus, tmp_path / "nopath.mcap", scenario="nopath")
-    assert summary.state == "no_path"
+    assert (summary.state, summary.stopped_by, summary.exit_code) == ("no_path", "no_path", 1)
     assert _stopped(bus)
 
 
@@ -170,7 +170,7 @@ def test_a_lost_track_ends_the_run(bus: EmulatorProcess, tmp_path: Path) -> None
         return CapturedFrame(frame.index, frame.stamp_ns, np.zeros_like(frame.image_bgr), frame.truth)
 
     summary = _run(bus, tmp_path / "lost.mcap", frames_hook=blank_after_60)
-    assert summary.stopped_by == "track_lost"
+    assert (summary.stopped_by, summary.exit_code) == ("track_lost", 7)
     assert _recorder_meta(tmp_path / "lost.mcap")["stopped_by"] == "track_lost"
     assert _stopped(bus)
 
@@ -195,8 +195,9 @@ def test_exception_in_a_stage_and_a_failing_writer_stop_the_wheels(bus: Emulator
     path = tmp_path / "full.mcap"
     rec = BackgroundRecorder(path, deterministic=True, writer=SmallDisk(path, flush_interval_s=0.25,
                                                                          flush_clock="log_time"))
-    with pytest.raises(RecorderError, match="No space left"):
-        _run(bus, path, recorder=rec)
+    summary = _run(bus, path, recorder=rec)
+    assert (summary.stopped_by, summary.exit_code) == ("io_error", 8)
+    assert summary.error is not None and "No space left" in summary.error and "\n" not in summary.error
     assert _stopped(bus)
 
 
@@ -208,9 +209,9 @@ def test_a_servo_that_stops_answering_ends_the_run_with_one_line(bus: EmulatorPr
             time.sleep(0.01)  # real time passes so the health check sees the silence
         return frame
 
-    with pytest.raises(WheelsError, match="servo id 2 does not answer") as info:
-        _run(bus, tmp_path / "gone.mcap", frames_hook=mute_at_40)
-    assert "\n" not in str(info.value)
+    summary = _run(bus, tmp_path / "gone.mcap", frames_hook=mute_at_40)
+    assert (summary.stopped_by, summary.exit_code) == ("wheels_error", 5)
+    assert summary.error is not None and "servo id 2 does not answer" in summary.error and "\n" not in summary.error
     assert _recorder_meta(tmp_path / "gone.mcap")["stopped_by"] == "wheels_error"
     snap = bus.snapshot()
     assert snap[1]["goal"] == 0 and snap[1]["present"] == 0  # the servo that still listens was stopped
@@ -307,7 +308,7 @@ def test_sanav_record_killed_stops_the_wheels(signum: int, tmp_path: Path) -> No
             # + 100 ms: the emulator process itself may wait for a CPU before it notices
             assert 0 < delay_ms <= KILL_WATCHDOG_MS + 100, f"bus watchdog fired {delay_ms:.0f} ms after SIGKILL"
         else:
-            assert proc.returncode == 0
+            assert proc.returncode == 130  # Ctrl-C and SIGTERM alike
             assert _recorder_meta(out)["stopped_by"] == "signal"
             with LogReader(out) as reader:
                 assert t.METADATA_WHEELS in reader.metadata()

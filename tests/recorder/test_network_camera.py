@@ -21,6 +21,7 @@ import pytest
 
 from recorder.dynamixel_emulator import EmulatorProcess
 from recorder.runs import record_live
+from sanav_replay import run_end
 from sanav_replay.config import PipelineConfig, SafetyParams
 from sanav_replay.log import topics as t
 from sanav_replay.log.reader import LogReader
@@ -153,6 +154,7 @@ def test_opencv_warnings_do_not_reach_the_terminal(jpegs: list[bytes], calib: Pa
                                "--calib", str(calib), "--scenario", SCENARIO, "--out", str(out), "--quiet",
                                "--safety", "camera_stall_s=0.5"],
                               capture_output=True, text=True, timeout=60)
-    assert proc.returncode == 0, proc.stderr
-    assert proc.stderr == ""  # no "[ WARN:0@...] ... Stream timeout triggered"
+    assert proc.returncode == run_end.exit_code("camera_lost") == 4, proc.stderr  # a camera lost mid-run: exit 4
+    # one line saying why, and no "[ WARN:0@...] ... Stream timeout triggered"
+    assert proc.stderr.splitlines() == [f"sanav record: stopped by camera_lost: {run_end.meaning('camera_lost')}"]
     assert "stopped by camera_lost" in proc.stdout

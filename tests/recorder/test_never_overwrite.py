@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from sanav_replay.errors import EXIT_USAGE
+from sanav_replay.errors import EXIT_INTERRUPTED, EXIT_USAGE
 from sanav_replay.log.reader import LogReader
 from tests.log.conftest import run_cli, subprocess_env, write_sample_log
 
@@ -79,7 +79,7 @@ def test_two_recorders_on_one_path_and_a_kept_file(tmp_path: Path) -> None:
     finally:
         if first.poll() is None:
             first.kill()
-    assert first.returncode == 0, stderr
+    assert first.returncode == EXIT_INTERRUPTED, stderr  # Ctrl-C: 130, the log complete
     with LogReader(out, verify=True) as reader:
         assert reader.status.intact and reader.counts()["/camera/image/compressed"] > 0
         assert reader.metadata()["sanav.recorder"]["stopped_by"] == "signal"

@@ -3,6 +3,7 @@ run and decodes image, path and pose messages with the advertised ROS 2 schemas.
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -64,3 +65,17 @@ def test_foxglove_client_decodes_image_path_and_pose_during_a_run(tmp_path: Path
                     .decode(cap.messages[t.PLAN_SMOOTHED][0][1]))
     assert len(path.xy_m) >= 2 and np.all(path.xy_m >= 0.0)
     assert "0/0 frames shown" not in stderr and "foxglove" in stderr
+    frames = int(re.search(r"(\d+) frames over", stdout).group(1))  # type: ignore[union-attr]
+    view = re.search(r"view: foxglove \S+: (\d+)/(\d+) frames shown, (\d+) dropped", stderr)
+    assert view, stderr
+    shown, offered, _ = (int(g) for g in view.groups())
+    assert offered == frames and WANT[t.CAMERA_IMAGE] <= shown <= offered  # the client got them while it listened
+
+
+def test_foxglove_without_a_client_says_no_frame_was_shown(tmp_path: Path) -> None:
+    proc = subprocess.run([sys.executable, "-m", "sanav_replay.cli", "record", "--source", "sim:case1",
+                           "--duration", "1", "--out", str(tmp_path / "run.mcap"), "--quiet",
+                           "--foxglove", str(free_port())], capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    frames = int(re.search(r"(\d+) frames over", proc.stdout).group(1))  # type: ignore[union-attr]
+    assert f": 0/{frames} frames shown, 0 dropped (no client connected)" in proc.stderr

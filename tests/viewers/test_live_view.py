@@ -36,7 +36,7 @@ def test_a_handler_that_blocks_forever_never_blocks_the_producer() -> None:
     t0 = time.perf_counter()
     assert not feed.close(timeout_s=5.0, stall_s=0.3)  # the handler is still stuck: close gives up in time
     assert time.perf_counter() - t0 < 5.0
-    assert feed.dropped == 1000 - accepted + 8 and offer_s < 5.0
+    assert feed.dropped == feed.frames_dropped == 1000 and offer_s < 5.0  # queued and stuck ones included
     release.set()
 
 

@@ -47,7 +47,7 @@ def test_simulate_view_streams_the_entities_and_rows_of_the_rrd(rerun_server: Re
     assert replayed.returncode == 0, replayed.stderr
     expected = rrd_rows(rrd)
     frames = expected["/camera/image"]
-    assert frames == offered - 1  # one update opens the recording (map, goal, true obstacles)
+    assert frames == offered  # the update that opens the recording (map, goal, true obstacles) is not a frame
     for path in ("/camera/image", "/world/ground_truth", "/world/map", "/world/goal", "/world/obstacles_truth"):
         assert arrived[path] == expected[path] > 0, path
     for entity in STEP_ENTITIES:
@@ -82,7 +82,7 @@ def test_a_viewer_that_stops_reading_costs_the_recorder_nothing(deaf_server: Dea
     frames, recorder_dropped = int(match.group(1)), int(match.group(2))
     assert recorder_dropped == 0 and frames >= 110
     shown, offered, dropped = (int(g) for g in _view_line(proc.stderr).groups())
-    assert offered == frames + 1 and dropped > 0 and shown + dropped == offered
+    assert offered == frames and dropped > 0 and shown + dropped == offered
     assert deaf_server.accepted, "the stream never tried to reach the viewer"
     with LogReader(out) as reader:
         n = sum(1 for _ in reader.messages(topics=["/camera/image/compressed"]))
@@ -125,4 +125,4 @@ def test_a_rerun_server_frozen_mid_run_costs_the_recorder_nothing(rerun_server: 
         assert sum(1 for _ in reader.messages(topics=["/camera/image/compressed"])) == int(match.group(1))
         assert reader.status.intact
     shown, offered, dropped = (int(g) for g in _view_line(stderr).groups())
-    assert offered == int(match.group(1)) + 1 and shown + dropped == offered
+    assert offered == int(match.group(1)) and shown + dropped == offered
