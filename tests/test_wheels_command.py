@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
+import time
 
 import jsonschema
 import pytest
@@ -57,3 +60,41 @@ def test_check_json_error_object(capsys: pytest.CaptureFixture[str]) -> None:
     data = json.loads(capsys.readouterr().out)
     jsonschema.validate(data, schema("error"))
     assert data["exit_code"] == EXIT_BAD_INPUT and "right wheel servo id 5 does not answer" in data["error"]
+
+
+@pytest.mark.realtime  # a kill and the watchdog's firing
+def test_check_shows_a_tripped_bus_watchdog_and_what_clears_it(capsys: pytest.CaptureFixture[str]) -> None:
+    """A jog killed mid-drive: the servos' bus watchdog stops them with torque still on; `wheels check`
+    says the wheel is stopped by the tripped watchdog (not torque "on") and what clears it."""
+    with EmulatorProcess(2) as bus:
+        spec = f"dynamixel:{bus.port}?ids=1,2&protocol=2"
+        jog = subprocess.Popen([sys.executable, "-m", "sanav_replay.cli", "wheels", "jog", "--wheels", spec,
+                                "--left", "50", "--right", "50", "--seconds", "10"],
+                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        try:
+            deadline = time.monotonic() + 60
+            while not any(s["present"] for s in bus.snapshot().values()):
+                assert time.monotonic() < deadline and jog.poll() is None, "the jog never drove"
+                time.sleep(0.02)
+            jog.kill()
+            jog.wait()
+            while not all(s["watchdog_tripped"] for s in bus.snapshot().values()):
+                assert time.monotonic() < deadline, "the bus watchdog never fired"
+                time.sleep(0.02)
+        finally:
+            if jog.poll() is None:
+                jog.kill()
+        assert all(s["torque"] and s["present"] == 0 for s in bus.snapshot().values())
+        assert main(["wheels", "check", "--wheels", spec]) == 0
+        out = capsys.readouterr().out
+        assert out.count("stopped (bus watchdog tripped)") == 2 and " on\n" not in out
+        assert out.count("its bus watchdog fired") == 2 and "`sanav wheels jog`" in out
+        assert main(["wheels", "check", "--wheels", spec, "--json"]) == 0
+        data = json.loads(capsys.readouterr().out)
+        jsonschema.validate(data, schema("wheels check"))
+        assert [(s["bus_watchdog"], s["torque_on"]) for s in data["servos"]] == [("tripped", True)] * 2
+        # what the check says clears it: a jog (it writes 0 to Bus Watchdog when it starts)
+        assert main(["wheels", "jog", "--wheels", spec, "--left", "20", "--right", "20", "--seconds", "0.2"]) == 0
+        assert main(["wheels", "check", "--wheels", spec, "--json"]) == 0
+        data = json.loads(capsys.readouterr().out.split("\n", 1)[1])  # after the jog's line
+        assert [(s["bus_watchdog"], s["torque_on"]) for s in data["servos"]] == [("off", False)] * 2

@@ -4,18 +4,25 @@ and the Protocol 2.0 Bus Watchdog."""
 
 from __future__ import annotations
 
+import json
 import os
 import select
+import signal
+import subprocess
+import sys
 import time
 from collections.abc import Iterator
+from pathlib import Path
 
 import dynamixel_sdk as sdk
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from recorder.dynamixel import DynamixelSink, parse_wheels
 from recorder.dynamixel_emulator import BusEmulator, crc16, p1_packet, p2_packet, stuff, unstuff
 from recorder.dynamixel_tables import BUS_WATCHDOG_TRIPPED, P1_TABLE, P2_TABLE
+from sanav_replay.config import SafetyParams
 
 pytestmark = pytest.mark.realtime  # timing-sensitive: run serially, see Makefile
 
@@ -155,3 +162,61 @@ def test_sync_write_reaches_both_servos_without_a_status(p1_bus: BusEmulator) ->
         assert p1_bus.received[-1].raw == p1_packet(0xFE, 0x83, bytes([32, 2, 1, 0x2C, 0x01, 2, 0x2C, 0x05]))
     finally:
         port.closePort()
+
+
+def _json_lines(path: Path) -> list[dict[str, object]]:
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+
+
+def test_the_emulator_runs_detached_and_prints_every_state_change(tmp_path: Path) -> None:
+    """`nohup python -m recorder.dynamixel_emulator ... </dev/null &` keeps serving (stdin closed
+    at once), prints one JSON line per state change, and ends on SIGTERM."""
+    log = tmp_path / "bus.jsonl"
+    root = Path(__file__).resolve().parents[2]
+    shell = subprocess.run(
+        ["sh", "-c", f"nohup {sys.executable} -m recorder.dynamixel_emulator --protocol 2 </dev/null "
+                     f">{log} 2>{tmp_path / 'err.txt'} & echo $!"],
+        capture_output=True, text=True, cwd=root, timeout=30, check=True)
+    pid = int(shell.stdout.strip())
+    try:
+        deadline = time.monotonic() + 30
+        while not log.exists() or not log.read_text().strip():
+            assert time.monotonic() < deadline, "the emulator printed no port"
+            time.sleep(0.05)
+        port = str(_json_lines(log)[0]["port"])
+        time.sleep(0.5)
+        os.kill(pid, 0)  # still running with its stdin at EOF
+        safety = SafetyParams(bus_watchdog_ms=100)
+        motors = DynamixelSink(parse_wheels(f"dynamixel:{port}?protocol=2"), safety=safety)
+        motors.open()  # the vendor's dynamixel-sdk as the host: wheel mode, torque on
+        motors.send_wheel_rates(1.0, 1.0)
+        time.sleep(0.1)
+        motors._stop_thread.set()  # the host goes silent (as if killed) while driving
+        time.sleep(0.5)
+        motors.open()  # a new host clears the tripped watchdog
+        motors.close()  # speed 0, watchdog off, torque off
+        time.sleep(0.2)
+        events = [(e["event"], e["id"]) for e in _json_lines(log)[1:]]
+        for dxl_id in (1, 2):
+            mine = [what for what, i in events if i == dxl_id]
+            assert mine[0] == "torque" and "goal" in mine, mine  # torque on, then a goal speed
+            fired, cleared = mine.index("watchdog"), mine.index("watchdog_clear")
+            assert mine.index("goal") < fired < cleared and mine[-1] == "torque", mine  # ... torque off at the end
+        states = [e for e in _json_lines(log)[1:] if e["event"] == "watchdog"]
+        assert all(e["torque"] and e["watchdog_tripped"] and e["present"] == 0 for e in states)
+    finally:
+        os.kill(pid, signal.SIGTERM)
+    deadline = time.monotonic() + 10
+    while _alive(pid):
+        assert time.monotonic() < deadline, "SIGTERM did not end the emulator"
+        time.sleep(0.05)
+    assert (tmp_path / "err.txt").read_text() == ""
+
+
+def _alive(pid: int) -> bool:
+    """The detached emulator (nohup's shell started it, so it is not our child) still runs."""
+    try:
+        os.kill(pid, 0)
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[-1].split()[0] != "Z"
+    except (ProcessLookupError, FileNotFoundError):
+        return False
