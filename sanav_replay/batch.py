@@ -10,7 +10,10 @@ log's results and the executor is the only thing that changes:
 
 A log that fails with a :class:`SanavError` yields that error in its slot instead of stopping
 the batch. Logs are local paths or fsspec URLs (``s3://bucket/run.mcap``, ``file://...``);
-on a cluster every worker must be able to open them (use URLs or a shared filesystem).
+on a cluster every worker must be able to open them (use URLs or a shared filesystem). Before
+tasks go to a cluster every local path in them (``Path`` objects: logs, ``.rrd`` outputs) is
+made absolute on the client, since a worker runs in its own directory; a scheduler that does
+not answer is one line within :data:`CONNECT_TIMEOUT_S`.
 """
 
 from __future__ import annotations
@@ -34,6 +37,24 @@ LogRef = Path | str
 
 TASK_RETRIES = 2
 """Reruns of a cluster task whose function raised (a lost worker is rerun by the scheduler)."""
+
+CONNECT_TIMEOUT_S = 1.5
+"""How long the client waits for the scheduler's port to accept a connection (then for its
+handshake) before it says the scheduler cannot be reached."""
+
+
+def absolute_paths(obj: Any) -> Any:
+    """``obj`` with every :class:`~pathlib.Path` in it (nested in tuples, lists, dicts) made
+    absolute against this process's directory; URLs (strings) and other values unchanged."""
+    if isinstance(obj, Path):
+        return obj if obj.is_absolute() else Path.cwd() / obj
+    if isinstance(obj, tuple):
+        return tuple(absolute_paths(v) for v in obj)
+    if isinstance(obj, list):
+        return [absolute_paths(v) for v in obj]
+    if isinstance(obj, dict):
+        return {k: absolute_paths(v) for k, v in obj.items()}
+    return obj
 
 
 def log_name(log: LogRef) -> str:
@@ -205,12 +226,12 @@ class _Dask:
         except ImportError:
             raise UsageError("--scheduler needs dask.distributed",
                              hint="pip install 'sanav-replay[dask]'") from None
+        _check_scheduler_reachable(self.address)
         try:
-            client = Client(self.address, timeout="10s", set_as_default=False)
+            client = Client(self.address, timeout=f"{CONNECT_TIMEOUT_S * 2:g}s", set_as_default=False)
         except (OSError, TimeoutError, ValueError) as err:
-            raise UsageError(f"cannot connect to the dask scheduler at {self.address} ({err})",
-                             hint="start it with `dask scheduler` / `dask worker ADDRESS`, or drop --scheduler"
-                             ) from None
+            raise _unreachable(self.address, " ".join(str(err).split())[:160]) from None
+        items, kwargs = absolute_paths(list(items)), absolute_paths(kwargs)  # a worker runs elsewhere
         try:
             futures = [client.submit(_guard, fn, item, kwargs, pure=False, retries=self.retries,
                                      key=f"sanav-{i}-{_token()}") for i, item in enumerate(items)]
@@ -229,6 +250,35 @@ class _Dask:
                     fut.release()
         finally:
             client.close()
+
+
+def _unreachable(address: str, why: str) -> UsageError:
+    return UsageError(f"cannot connect to the dask scheduler at {address} ({why})",
+                      hint="start it with `dask scheduler` / `dask worker ADDRESS`, or drop --scheduler")
+
+
+def _check_scheduler_reachable(address: str) -> None:
+    """Fail within :data:`CONNECT_TIMEOUT_S` when nothing accepts connections at a ``tcp://`` /
+    ``tls://`` / ``HOST:PORT`` address (distributed's own connect retries for its whole timeout)."""
+    import socket
+    from urllib.parse import urlsplit
+
+    scheme, sep, _ = address.partition("://")
+    if sep and scheme not in ("tcp", "tls"):
+        return  # inproc://, ucx://, ws://: distributed checks those itself
+    parts = urlsplit(address if sep else f"tcp://{address}")
+    try:
+        host, port = parts.hostname, parts.port
+    except ValueError:
+        host, port = None, None
+    if not host or port is None:
+        raise UsageError(f"--scheduler {address} is not HOST:PORT", hint="give e.g. tcp://127.0.0.1:8786")
+    try:
+        socket.create_connection((host, port), timeout=CONNECT_TIMEOUT_S).close()
+    except TimeoutError:
+        raise _unreachable(address, f"no answer within {CONNECT_TIMEOUT_S:g} s") from None
+    except OSError as err:
+        raise _unreachable(address, err.strerror or type(err).__name__) from None
 
 
 def _token() -> str:

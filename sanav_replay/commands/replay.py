@@ -47,7 +47,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                          cut=False)
 
 
-def rrd_paths(logs: list[Any], rrd: str | None) -> list[str | None]:
+def rrd_paths(logs: list[Any], rrd: str | None) -> list[Path | None]:
     from sanav_replay.batch import log_stem
     from sanav_replay.errors import UsageError
 
@@ -55,13 +55,33 @@ def rrd_paths(logs: list[Any], rrd: str | None) -> list[str | None]:
         return [None] * len(logs)
     target = Path(rrd)
     if len(logs) == 1 and target.suffix == ".rrd":
-        return [str(target)]
+        return [target]
     if target.suffix == ".rrd":
         raise UsageError(f"--rrd {rrd} is one file but {len(logs)} logs are replayed", hint="give a directory")
-    return [str(target / f"{log_stem(p)}.rrd") for p in logs]
+    return [target / f"{log_stem(p)}.rrd" for p in logs]
 
 
-def replay_item(item: tuple[Path | str, str | None], **kwargs: Any) -> Any:
+def _for_cluster(overrides: list[str], import_options: Any) -> tuple[list[str], Any]:
+    """The input files named in ``--set tracker.cascade=`` and the import options, absolute: a
+    worker opens them from its own directory."""
+    import dataclasses
+
+    def absolute(path: str) -> str:
+        return path if not path or Path(path).is_absolute() else str(Path.cwd() / path)
+
+    out = []
+    for assignment in overrides:
+        name, eq, value = assignment.partition("=")
+        out.append(f"{name}={absolute(value.strip())}" if eq and name.strip() == "tracker.cascade" else assignment)
+    if import_options is not None:
+        scenario = import_options.scenario
+        import_options = dataclasses.replace(
+            import_options, calib=absolute(import_options.calib),
+            scenario=absolute(scenario) if Path(scenario).suffix == ".json" else scenario)
+    return out, import_options
+
+
+def replay_item(item: tuple[Path | str, Path | None], **kwargs: Any) -> Any:
     """One log of a batch: (log path or URL, rrd path or None)."""
     from sanav_replay.replay import replay_log
 
@@ -155,6 +175,12 @@ def run(args: argparse.Namespace) -> int:
     else:
         logs = find_logs(args.logs)
     rrds = rrd_paths(logs, args.rrd)
+    if args.scheduler is not None:  # written where the client says, reported where it is
+        rrds = [Path.cwd() / r if r is not None and not r.is_absolute() else r for r in rrds]
+        kwargs["overrides"], options = _for_cluster(list(args.overrides), kwargs.get("import_options"))
+        kwargs["overrides"] = tuple(kwargs["overrides"])
+        if options is not None:
+            kwargs["import_options"] = options
     for rrd in rrds:  # before any replay runs
         if rrd is not None:
             refuse_existing(rrd, force=args.force)
@@ -184,8 +210,9 @@ def run(args: argparse.Namespace) -> int:
             if r.damage:
                 print(fit_text(f"{Path(r.log).name}: damaged log, replayed what is readable: {r.damage}"))
         for rr_ in rrds:
-            if rr_ is not None and any(Path(rp.log).stem == Path(rr_).stem or len(rrds) == 1 for rp in reports):
-                size = f" ({file_size_text(rr_)})" if Path(rr_).is_file() else ""
+            if rr_ is not None and any(Path(rp.log).stem == rr_.stem or len(rrds) == 1 for rp in reports):
+                size = (f" ({file_size_text(rr_)})" if rr_.is_file()
+                        else " (written by a worker; not on this machine's file system)")
                 print(f"rerun file: {rr_}{size}")
         for p, e in failures:
             print(f"sanav replay: error: {p}: {e}", file=sys.stderr)

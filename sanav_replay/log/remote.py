@@ -59,14 +59,25 @@ def url_filesystem(url: str) -> tuple[Any, str]:
 
 
 def storage_error(url: str, err: BaseException) -> BadInputError:
-    """One-line BadInputError for a failure of the storage (missing key, denied, unreachable)."""
+    """One-line BadInputError for a failure of the storage (missing key, denied, unreachable),
+    its hint in the terms of the URL's scheme (a path for ``file://``, bucket and key for ``s3://``)."""
+    scheme = url.split("://", 1)[0].lower() if is_url(url) else "file"
+    local = scheme in ("file", "local")
+    bucket = scheme in ("s3", "s3a", "gs", "gcs", "az", "abfs")
     if isinstance(err, FileNotFoundError):
-        return BadInputError(f"cannot open {url}: no such object", hint="check the bucket and key")
+        what = "no such file" if local else "no such object"
+        hint = ("check the path (file:// URLs are absolute: file:///home/me/run.mcap)" if local
+                else "check the bucket and key" if bucket else "check the URL")
+        return BadInputError(f"cannot open {url}: {what}", hint=hint)
     if isinstance(err, PermissionError):
-        return BadInputError(f"cannot open {url}: access denied ({_one_line(err)})",
-                             hint="check the credentials (AWS_* environment or ~/.aws)")
-    return BadInputError(f"cannot read {url}: {type(err).__name__}: {_one_line(err)}",
-                         hint="check the endpoint (FSSPEC_S3_ENDPOINT_URL / AWS_ENDPOINT_URL) and the network")
+        hint = ("check the file's permissions" if local
+                else "check the credentials (AWS_* environment or ~/.aws)" if scheme in ("s3", "s3a")
+                else f"check the credentials for {scheme}://")
+        return BadInputError(f"cannot open {url}: access denied ({_one_line(err)})", hint=hint)
+    hint = ("check the file system (a network mount?)" if local
+            else "check the endpoint (FSSPEC_S3_ENDPOINT_URL / AWS_ENDPOINT_URL) and the network"
+            if scheme in ("s3", "s3a") else "check the URL and the network")
+    return BadInputError(f"cannot read {url}: {type(err).__name__}: {_one_line(err)}", hint=hint)
 
 
 class RangedSource:
