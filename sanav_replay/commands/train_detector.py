@@ -43,7 +43,11 @@ def run(args: argparse.Namespace) -> int:
     from sanav_replay.log.output import refuse_existing
     from sanav_replay.tracking.cascade_xml import write_cascade_xml
     from sanav_replay.tracking.detector import SHIPPED_RECIPE
-    from sanav_replay.tracking.training_data import TrainingRecipe, train_from_recipe
+    from sanav_replay.tracking.training_data import (
+        TrainingRecipe,
+        check_given_data,
+        train_from_recipe,
+    )
 
     if args.recipe is not None:
         if not args.recipe.is_file():
@@ -57,12 +61,6 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--out {args.out} must end in .xml", hint="OpenCV reads cascades as XML")
     for path in (args.out, args.out.with_name(args.out.stem + "_recipe.json")):
         refuse_existing(path, force=args.force)
-    bar = tqdm(total=recipe.boost.num_stages, unit="stage", disable=args.no_progress)
-
-    def progress(report: object) -> None:
-        bar.set_postfix_str(f"weak={report.weak_count} fa={report.false_alarm:.3f}")  # type: ignore[attr-defined]
-        bar.update(1)
-
     start = time.perf_counter()
     window_side = args.window_side
     if window_side is None and args.only and args.positives is not None:
@@ -71,6 +69,14 @@ def run(args: argparse.Namespace) -> int:
         info = read_label_info(args.positives)
         if info is not None and isinstance(info.get("window_side_px"), int | float):
             window_side = float(info["window_side_px"])  # type: ignore[arg-type]
+    if args.only:  # what is missing is said before any progress bar is drawn
+        check_given_data(args.positives, args.negatives, args.negative_crops, window_side)
+    bar = tqdm(total=recipe.boost.num_stages, unit="stage", disable=args.no_progress)
+
+    def progress(report: object) -> None:
+        bar.set_postfix_str(f"weak={report.weak_count} fa={report.false_alarm:.3f}")  # type: ignore[attr-defined]
+        bar.update(1)
+
     cascade, reports = train_from_recipe(recipe, positives_dir=args.positives, negatives_dir=args.negatives,
                                          negative_crops_dir=args.negative_crops, only_given=args.only,
                                          window_side_px=window_side, progress=progress)

@@ -389,6 +389,17 @@ class FixedAndMined:
         return windows, scanned + m_scanned, accepted + m_accepted
 
 
+def check_given_data(positives_dir: str | Path | None, negatives_dir: str | Path | None,
+                     negative_crops_dir: str | Path | None, window_side_px: float | None) -> None:
+    """What training on given data only (``train-detector --only``) needs, checked before any work."""
+    if positives_dir is None or (negatives_dir is None and negative_crops_dir is None):
+        raise BadInputError("training on given data only needs positives and negatives",
+                            hint="give --positives and --negatives or --negative-crops (e.g. from sanav label)")
+    if negatives_dir is not None and not (window_side_px and window_side_px > 0):
+        raise BadInputError("training on given data only needs the robot's window side in pixels",
+                            hint="give --window-side PX (sanav label writes it to label.json)")
+
+
 def train_from_recipe(
     recipe: TrainingRecipe,
     *,
@@ -414,12 +425,7 @@ def train_from_recipe(
     rng = np.random.default_rng(recipe.seed)
     window = recipe.boost.window_px
     if only_given:
-        if positives_dir is None or (negatives_dir is None and negative_crops_dir is None):
-            raise BadInputError("training on given data only needs positives and negatives",
-                                hint="give --positives and --negatives or --negative-crops (e.g. from sanav label)")
-        if negatives_dir is not None and not (window_side_px and window_side_px > 0):
-            raise BadInputError("training on given data only needs the robot's window side in pixels",
-                                hint="give --window-side PX (sanav label writes it to label.json)")
+        check_given_data(positives_dir, negatives_dir, negative_crops_dir, window_side_px)
         samples = RenderedSamples(np.zeros((0, window[1], window[0]), np.uint8), [], [], float(window_side_px or 0))
     else:
         samples = render_training_samples(recipe, rng)

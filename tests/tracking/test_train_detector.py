@@ -89,3 +89,15 @@ def test_only_given_data_needs_both_folders(tmp_path) -> None:
     with pytest.raises(BadInputError, match="window side"):
         _run(["--out", str(tmp_path / "c.xml"), "--recipe", str(recipe), "--only", "--positives", str(pos),
               "--negatives", str(pos), "--no-progress"])
+
+
+def test_a_missing_negative_folder_is_said_before_a_progress_bar(tmp_path, capsys) -> None:
+    from sanav_replay.cli import main
+
+    pos = tmp_path / "pos"
+    pos.mkdir()
+    assert main(["train-detector", "--out", str(tmp_path / "c.xml"), "--only", "--positives", str(pos)]) == 3
+    err = capsys.readouterr().err
+    assert err.splitlines() == [
+        "sanav train-detector: error: training on given data only needs positives and negatives: "
+        "give --positives and --negatives or --negative-crops (e.g. from sanav label)"], err  # no bar drawn first
