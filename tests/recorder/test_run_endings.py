@@ -223,3 +223,20 @@ def test_a_host_stalled_past_the_bus_watchdog_exits_6(tmp_path: Path) -> None:
     assert len(lines) == 1 and "stopped by bus_watchdog: the bus watchdog of servo id" in lines[0], stderr
     with LogReader(out) as reader:
         assert reader.status.intact and reader.metadata()["sanav.recorder"]["stopped_by"] == "bus_watchdog"
+
+
+@pytest.mark.realtime
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["sigint", "sigterm"])
+@pytest.mark.parametrize("jobs", ["1", "2"])
+def test_ctrl_c_and_sigterm_end_a_replay_with_130(signum: int, jobs: str, tmp_path: Path) -> None:
+    proc = subprocess.Popen([*SANAV, "replay", str(ROOT / "sample_logs"), "--jobs", jobs, "--rrd", str(tmp_path)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    try:
+        assert _wait(lambda: any(tmp_path.glob("*.rrd")), 120), "the replay never got going"
+        proc.send_signal(signum)
+        _, stderr = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == EXIT_INTERRUPTED, stderr
+    assert stderr.strip().splitlines()[-1] == "sanav replay: interrupted" and "Traceback" not in stderr
