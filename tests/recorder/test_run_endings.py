@@ -13,7 +13,6 @@ import json
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import jsonschema
@@ -25,6 +24,7 @@ from sanav_replay.cli import main
 from sanav_replay.errors import EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_USAGE
 from sanav_replay.json_output import schema
 from sanav_replay.log.reader import LogReader
+from tests.recorder.test_dynamixel_sink import _wait
 
 ROOT = Path(__file__).resolve().parents[2]
 SAMPLE = ROOT / "sample_logs" / "case1_trial1.mcap"
@@ -124,15 +124,6 @@ def test_a_duration_end_and_a_no_path_end(tmp_path: Path, capsys: pytest.Capture
     captured = capsys.readouterr()
     assert captured.out.count("stopped by no_path, end state no_path") == 2
     assert captured.err.count("stopped by no_path: the planner found no path") == 2
-
-
-def _wait(predicate: object, timeout_s: float) -> bool:
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        if predicate():  # type: ignore[operator]
-            return True
-        time.sleep(0.02)
-    return False
 
 
 @pytest.mark.realtime
