@@ -27,8 +27,11 @@ RUNS = [
 ]
 
 
-def sanav(*args: str) -> None:
-    subprocess.run([sys.executable, "-m", "sanav_replay.cli", *args], check=True, cwd=ROOT)
+def sanav(*args: str, ok: tuple[int, ...] = (0,)) -> None:
+    """Run a sanav command; an exit code outside ``ok`` stops the script."""
+    proc = subprocess.run([sys.executable, "-m", "sanav_replay.cli", *args], cwd=ROOT)
+    if proc.returncode not in ok:
+        raise SystemExit(f"sanav {' '.join(args)}: exit {proc.returncode}")
 
 
 def main() -> int:
@@ -38,7 +41,9 @@ def main() -> int:
     for old in OUT.glob("*.golden.json"):
         old.unlink()
     for scenario, trials, extra in RUNS:
-        sanav("simulate", "--scenario", scenario, "--trials", str(trials), "--out", str(OUT), *COMMON, *extra)
+        # a no-path run ends with exit 1 by design (README, Exit codes)
+        sanav("simulate", "--scenario", scenario, "--trials", str(trials), "--out", str(OUT), *COMMON, *extra,
+              ok=(0, 1) if scenario == "nopath" else (0,))
     sanav("check", str(OUT), "--update-golden")
     total = sum(p.stat().st_size for p in OUT.glob("*.mcap"))
     print(f"sample_logs: {total / 1e6:.2f} MB in {len(list(OUT.glob('*.mcap')))} logs")
