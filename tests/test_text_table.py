@@ -108,5 +108,5 @@ def test_no_default_output_line_is_over_80_columns(command: str, logs: dict[str,
     too_long = [line for line in out.splitlines() if len(line) > 80 and not _ends_in_a_long_path(line)]
     assert not too_long, "\n".join(too_long)
     if command == "replay":
-        assert "with --set detection.threshold=190 (default 200)" in out
+        assert "with --set detection.threshold=190 (log 200)" in out  # the log's own value
         assert "FAILED" in out and "is not an MCAP file" in out  # the error text, under its row
