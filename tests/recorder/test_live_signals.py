@@ -18,6 +18,7 @@ from __future__ import annotations
 import contextlib
 import errno
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -32,9 +33,10 @@ from recorder.live import RunInfo, record_run
 from recorder.runs import task_from_scenario
 from recorder.sources import SimulatorSource
 from recorder.writer import BackgroundRecorder
+from sanav_replay import run_end
 from sanav_replay.cli import main as cli_main
 from sanav_replay.config import PipelineConfig
-from sanav_replay.errors import EXIT_BAD_INPUT, RecorderError
+from sanav_replay.errors import EXIT_INTERRUPTED
 from sanav_replay.log import topics as t
 from sanav_replay.log.reader import LogReader
 from sanav_replay.log.writer import LogWriter
@@ -206,7 +208,7 @@ def _check_kill(r: _Run, after_s: float, fixed: Path, capsys: pytest.CaptureFixt
 
 def _check_signal_stop(r: _Run) -> None:
     assert r.signal_mono is not None and r.exit_mono is not None, r.stderr
-    assert r.proc.returncode == 0, r.stderr
+    assert r.proc.returncode == EXIT_INTERRUPTED, r.stderr  # Ctrl-C and SIGTERM alike
     assert r.exit_mono - r.signal_mono < 2.0  # stops at the next frame, then closes
     with LogReader(r.out) as reader:
         assert reader.status.intact
@@ -219,11 +221,11 @@ def _check_signal_stop(r: _Run) -> None:
 
 
 def _check_disk_full(r: _Run) -> None:
-    assert r.proc.returncode == EXIT_BAD_INPUT, r.stderr
+    assert r.proc.returncode == run_end.exit_code("io_error") == 8, r.stderr
     err = r.stderr
     assert "Traceback" not in err and "\r" not in err
     errors = [line for line in err.splitlines() if "error" in line]
-    assert len(errors) == 1 and errors[0].startswith("sanav record: error: writing ")
+    assert len(errors) == 1 and errors[0].startswith("sanav record: stopped by io_error: writing ")
     assert "No space left on device" in errors[0]
     with LogReader(r.out) as reader:
         assert not reader.status.problems, reader.status.problems  # a clean prefix: nothing damaged
@@ -242,19 +244,19 @@ class _SmallDisk(LogWriter):
         super()._write_parts(parts)
 
 
-def test_disk_full_through_record_run_is_one_recorder_error(tmp_path: Path) -> None:
+def test_disk_full_through_record_run_ends_it_with_one_io_error_line(tmp_path: Path) -> None:
     path = tmp_path / "full.mcap"
     scenario = load_scenario("case1")
     config = PipelineConfig()
     source = SimulatorSource(scenario, config.robot, seed=0, realtime=False, duration_s=4.0)
     rec = BackgroundRecorder(path, deterministic=True,
                              writer=_SmallDisk(path, flush_interval_s=0.25, flush_clock="log_time"))
-    with pytest.raises(RecorderError, match=r"No space left on device; stopped after \d+ frames") as info:
-        record_run(source, path, config=config, calibration=source.camera.true_calibration(),
-                   task=task_from_scenario(scenario),
-                   run=RunInfo("case1", 1, 0, source.name, source.clock), recorder=rec)
-    assert info.value.exit_code == EXIT_BAD_INPUT
-    assert "\n" not in str(info.value)
+    summary = record_run(source, path, config=config, calibration=source.camera.true_calibration(),
+                         task=task_from_scenario(scenario),
+                         run=RunInfo("case1", 1, 0, source.name, source.clock), recorder=rec)
+    assert (summary.stopped_by, summary.exit_code) == ("io_error", 8)
+    assert summary.error is not None and "\n" not in summary.error
+    assert re.search(r"No space left on device; stopped after \d+ frames", summary.error)
     with LogReader(path) as reader:
         assert not reader.status.problems
         frames = reader.counts()[t.CAMERA_IMAGE]
