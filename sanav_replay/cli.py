@@ -1,7 +1,8 @@
 # PYTHON_ARGCOMPLETE_OK
 """The ``sanav`` command line: one parser over the subcommand modules in sanav_replay/commands/.
 
-Exit codes: 0 ok, 1 a check failed or no path, 2 usage error, 3 bad or damaged input.
+Exit codes: 0 ok, 1 a check failed or no path, 2 usage error, 3 bad or damaged input, 130
+interrupted; a run's end (record, simulate) maps to its code in :mod:`sanav_replay.run_end`.
 Every :class:`~sanav_replay.errors.SanavError` becomes one line on stderr and its exit code;
 with ``--json`` it is also the JSON error object on stdout (see :mod:`sanav_replay.json_output`).
 """
@@ -9,14 +10,15 @@ with ``--json`` it is also the JSON error object on stdout (see :mod:`sanav_repl
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import os
 import sys
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from typing import Any
 
 from sanav_replay import __version__
-from sanav_replay.errors import SanavError, UsageError
+from sanav_replay.errors import EXIT_INTERRUPTED, SanavError, UsageError
 
 DESCRIPTION = """\
 Record differential-drive robot runs under an overhead camera to MCAP logs, replay them
@@ -33,7 +35,8 @@ examples:
   sanav params planner                           parameters with defaults, units and ranges
 
 Every reporting command takes --json (schemas in sanav_replay/schemas/).
-exit codes: 0 ok, 1 check failed or no path, 2 usage error, 3 bad or damaged input.
+exit codes: 0 ok, 1 check failed or no path, 2 usage error, 3 bad or damaged input, 130 interrupted;
+  record/simulate: 4 camera lost, 5 wheels error, 6 bus watchdog, 7 track lost, 8 log write failed.
 environment: SANAV_KERNELS=auto|jit|aot (planner kernels), SANAV_JPEG=auto|opencv (frame
 decoding); `sanav --version` says how both run here.
 shell completion: eval "$(register-python-argcomplete sanav)"   (bash, zsh)
@@ -161,8 +164,40 @@ def _say_if_kernels_compile(command: str) -> None:
               file=sys.stderr)
 
 
+@contextlib.contextmanager
+def _sigterm_interrupts() -> Iterator[None]:
+    """SIGTERM ends a command as Ctrl-C does (exit 130, outputs closed), in this process only: a
+    forked worker that inherits the handler dies of the signal as it would have. The previous
+    handler is back afterwards (``main`` called from a test)."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    pid = os.getpid()
+
+    def handler(signum: int, _frame: Any) -> None:
+        if os.getpid() != pid:
+            signal.signal(signum, signal.SIG_DFL)
+            os.kill(os.getpid(), signum)
+            return
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     os.environ.setdefault("OPENCV_LOG_LEVEL", "OFF")  # our own errors say what failed; no C++ log lines
+    with _sigterm_interrupts():
+        return _main(argv)
+
+
+def _main(argv: Sequence[str] | None) -> int:
     args_list = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
     if "_ARGCOMPLETE" in os.environ:
@@ -181,7 +216,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return err.exit_code
     except KeyboardInterrupt:
         print(f"sanav {command}: interrupted", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
     except BrokenPipeError:
         return 0
 

@@ -47,7 +47,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                          cut=False)
 
 
-def rrd_paths(logs: list[Any], rrd: str | None) -> list[str | None]:
+def rrd_paths(logs: list[Any], rrd: str | None) -> list[Path | None]:
     from sanav_replay.batch import log_stem
     from sanav_replay.errors import UsageError
 
@@ -55,13 +55,33 @@ def rrd_paths(logs: list[Any], rrd: str | None) -> list[str | None]:
         return [None] * len(logs)
     target = Path(rrd)
     if len(logs) == 1 and target.suffix == ".rrd":
-        return [str(target)]
+        return [target]
     if target.suffix == ".rrd":
         raise UsageError(f"--rrd {rrd} is one file but {len(logs)} logs are replayed", hint="give a directory")
-    return [str(target / f"{log_stem(p)}.rrd") for p in logs]
+    return [target / f"{log_stem(p)}.rrd" for p in logs]
 
 
-def replay_item(item: tuple[Path | str, str | None], **kwargs: Any) -> Any:
+def _for_cluster(overrides: list[str], import_options: Any) -> tuple[list[str], Any]:
+    """The input files named in ``--set tracker.cascade=`` and the import options, absolute: a
+    worker opens them from its own directory."""
+    import dataclasses
+
+    def absolute(path: str) -> str:
+        return path if not path or Path(path).is_absolute() else str(Path.cwd() / path)
+
+    out = []
+    for assignment in overrides:
+        name, eq, value = assignment.partition("=")
+        out.append(f"{name}={absolute(value.strip())}" if eq and name.strip() == "tracker.cascade" else assignment)
+    if import_options is not None:
+        scenario = import_options.scenario
+        import_options = dataclasses.replace(
+            import_options, calib=absolute(import_options.calib),
+            scenario=absolute(scenario) if Path(scenario).suffix == ".json" else scenario)
+    return out, import_options
+
+
+def replay_item(item: tuple[Path | str, Path | None], **kwargs: Any) -> Any:
     """One log of a batch: (log path or URL, rrd path or None)."""
     from sanav_replay.replay import replay_log
 
@@ -70,6 +90,26 @@ def replay_item(item: tuple[Path | str, str | None], **kwargs: Any) -> Any:
 
 def _fmt(x: float | None, digits: int = 3) -> str:
     return "-" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.{digits}f}"
+
+
+def _nodes_reached(ne: Any) -> str:
+    """A whole run: nodes reached of all (``3/4``, the start counted). A window (``--from``): the
+    nodes it scored, by index: ``#1-3/4``, ``#2/4`` for one, ``-`` when it reached no new node."""
+    if ne is None:
+        return "-"
+    if not ne.first_node:
+        return f"{ne.nodes_reached}/{ne.nodes_total}"
+    last = ne.nodes_reached - 1
+    if last < ne.first_node:
+        return "-"
+    return f"#{ne.first_node}/{ne.nodes_total}" if last == ne.first_node else f"#{ne.first_node}-{last}/{ne.nodes_total}"
+
+
+def _plans_same(report: Any) -> str:
+    """yes / no; '-' when the log recorded no plan to compare with (an imported bag) but one was replayed."""
+    if not any(p.recorded_nodes for p in report.plans) and any(p.replayed_nodes for p in report.plans):
+        return "-"
+    return "yes" if report.plans_identical else "no"
 
 
 def summary_table(reports: list[Any], failures: list[tuple[Any, Any]] | None = None) -> str:
@@ -84,10 +124,9 @@ def summary_table(reports: list[Any], failures: list[tuple[Any, Any]] | None = N
         ne = r.node_errors
         rows.append([
             log_name(r.log), str(r.frames), r.state,
-            (f"{ne.first_node}-{ne.nodes_reached - 1}/{ne.nodes_total}" if ne.first_node
-             else f"{ne.nodes_reached}/{ne.nodes_total}") if ne else "-",
+            _nodes_reached(ne),
             f"{obst.recorded_count}/{obst.replayed_count} {_fmt(obst.mean_iou, 3)}" if obst else "-",
-            "yes" if r.plans_identical else "no",
+            _plans_same(r),
             _fmt(max((p.hausdorff_m for p in r.plans if math.isfinite(p.hausdorff_m)), default=float("nan"))),
             _fmt(series["wheel_commands"].max_abs_diff, 4),
             _fmt(series["kf_track"].rms_diff, 6),
@@ -109,12 +148,17 @@ def summary_table(reports: list[Any], failures: list[tuple[Any, Any]] | None = N
 def run(args: argparse.Namespace) -> int:
     from sanav_replay.batch import find_logs, run_batch
     from sanav_replay.config import PipelineConfig, describe_overrides, override_values
-    from sanav_replay.errors import EXIT_BAD_INPUT, SanavError, UsageError
+    from sanav_replay.errors import SanavError, UsageError
     from sanav_replay.json_output import error_object, print_json
     from sanav_replay.log.output import file_size_text, refuse_existing
+    from sanav_replay.run_end import batch_exit_code
     from sanav_replay.text_table import fit_text
 
-    PipelineConfig().with_overrides(args.overrides)  # validate names, types and ranges before any work
+    config = PipelineConfig().with_overrides(args.overrides)  # names, types and ranges before any work
+    if config.tracker.cascade:  # a --set cascade is read before any log or .rrd is touched
+        from sanav_replay.tracking.detector import RobotDetector
+
+        RobotDetector.from_params(config.tracker)
     if args.from_s is not None and args.to_s is not None and args.to_s <= args.from_s:
         raise UsageError(f"--to {args.to_s:g} is not after --from {args.from_s:g}",
                          hint="give a time window with --from T1 --to T2, T1 < T2 seconds")
@@ -131,6 +175,12 @@ def run(args: argparse.Namespace) -> int:
     else:
         logs = find_logs(args.logs)
     rrds = rrd_paths(logs, args.rrd)
+    if args.scheduler is not None:  # written where the client says, reported where it is
+        rrds = [Path.cwd() / r if r is not None and not r.is_absolute() else r for r in rrds]
+        kwargs["overrides"], options = _for_cluster(list(args.overrides), kwargs.get("import_options"))
+        kwargs["overrides"] = tuple(kwargs["overrides"])
+        if options is not None:
+            kwargs["import_options"] = options
     for rrd in rrds:  # before any replay runs
         if rrd is not None:
             refuse_existing(rrd, force=args.force)
@@ -151,7 +201,7 @@ def run(args: argparse.Namespace) -> int:
                     "failed": [{"log": str(p), **error_object(e)} for p, e in failures]})
     else:
         if args.overrides:
-            print(f"with --set {describe_overrides(args.overrides)}")
+            print(f"with --set {describe_overrides(args.overrides, [r.recorded_values for r in reports])}")
         if reports or failures:
             print(summary_table(reports, failures))
         for r in reports:
@@ -160,12 +210,11 @@ def run(args: argparse.Namespace) -> int:
             if r.damage:
                 print(fit_text(f"{Path(r.log).name}: damaged log, replayed what is readable: {r.damage}"))
         for rr_ in rrds:
-            if rr_ is not None and any(Path(rp.log).stem == Path(rr_).stem or len(rrds) == 1 for rp in reports):
-                size = f" ({file_size_text(rr_)})" if Path(rr_).is_file() else ""
+            if rr_ is not None and any(Path(rp.log).stem == rr_.stem or len(rrds) == 1 for rp in reports):
+                size = (f" ({file_size_text(rr_)})" if rr_.is_file()
+                        else " (written by a worker; not on this machine's file system)")
                 print(f"rerun file: {rr_}{size}")
         for p, e in failures:
             print(f"sanav replay: error: {p}: {e}", file=sys.stderr)
-    if failures:
-        return max(e.exit_code for _, e in failures) if not reports else EXIT_BAD_INPUT
-    return 0
+    return batch_exit_code(r.exit_code if isinstance(r, SanavError) else 0 for r in results)
 
