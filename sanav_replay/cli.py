@@ -163,6 +163,7 @@ def _say_if_kernels_compile(command: str) -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     os.environ.setdefault("OPENCV_LOG_LEVEL", "OFF")  # our own errors say what failed; no C++ log lines
+    os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")  # nor FFmpeg's (AV_LOG_QUIET, read when it starts)
     args_list = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
     if "_ARGCOMPLETE" in os.environ:

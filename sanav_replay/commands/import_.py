@@ -40,6 +40,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, metavar="RUN.mcap", help="the sanav log to write")
     parser.add_argument("--force", action="store_true", help="replace --out if it exists")
     parser.add_argument("--json", action="store_true", help="print what was imported as JSON")
+    parser.add_argument("--strict", action="store_true",
+                        help="refuse a source that lost anything (cut, damaged, dropped frames): exit 3, nothing written")
     add_source_arguments(parser)
 
 
@@ -55,7 +57,7 @@ def options_from_args(args: argparse.Namespace) -> ImportOptions:
         raise UsageError(f"--quality {args.quality} is not in 1..100")
     return ImportOptions(args.calib, args.scenario, image_topic=args.image_topic, cmd_topic=args.cmd_topic,
                          start_s=getattr(args, "start_s", None), end_s=getattr(args, "end_s", None),
-                         lossless=args.lossless, jpeg_quality=args.quality)
+                         lossless=args.lossless, jpeg_quality=args.quality, strict=bool(getattr(args, "strict", False)))
 
 
 def import_report(result: ImportResult) -> dict[str, Any]:
@@ -78,7 +80,19 @@ def import_report(result: ImportResult) -> dict[str, Any]:
         "first_stamp_ns": result.first_stamp_ns,
         "last_stamp_ns": result.last_stamp_ns,
         "interrupted": result.interrupted,
+        "lost": result.lost,
+        "stamp_problems": result.stamp_problems,
+        "nominal_fps": _nominal_fps(result.path),
     }
+
+
+def _nominal_fps(path: Any) -> float | None:
+    from sanav_replay.log import topics as t
+    from sanav_replay.log.reader import LogReader
+
+    with LogReader(path) as reader:
+        text = reader.metadata().get(t.METADATA_CONFIG, {}).get("camera.fps_nominal")
+    return float(text) if text else None
 
 
 def run(args: argparse.Namespace) -> int:
@@ -102,6 +116,9 @@ def run(args: argparse.Namespace) -> int:
 
         with stop.catch_sigint():
             result = import_recording(args.sources, out, options, progress=progress, stop=stop, force=args.force)
+    for line in (result.lost, result.stamp_problems):
+        if line:
+            print(f"sanav import: {args.sources[0] if len(args.sources) == 1 else 'the bags'}: {line}", file=sys.stderr)
     if args.json:
         from sanav_replay.json_output import print_json
 

@@ -37,10 +37,35 @@ _COLOR = {
     "yuv422_yuy2": (2, cv2.COLOR_YUV2BGR_YUY2),
     "yuyv": (2, cv2.COLOR_YUV2BGR_YUY2),
 }
-RAW_ENCODINGS: tuple[str, ...] = ("mono8", "mono16", *_COLOR, *_BAYER)
+_GENERIC = {"8uc1": "mono8", "8uc3": "bgr8", "8uc4": "bgra8"}
+"""OpenCV's generic types (what ``cv_bridge.cv2_to_imgmsg`` writes without an encoding) read
+in OpenCV's channel order, as Foxglove (8UC1 = mono8) and Kalibr (8UC3 = BGR) read them."""
+RAW_ENCODINGS: tuple[str, ...] = ("mono8", "mono16", *_COLOR, *_BAYER, "8UC1", "8UC3", "8UC4")
 """Every ``sensor_msgs/Image`` encoding the importer reads."""
+DEPTH_ENCODINGS = frozenset({"16uc1", "32fc1", "16sc1", "32sc1", "64fc1", "16uc2", "32fc2"})
+"""Single-channel 16/32/64-bit encodings: depth images (or other measurements), not camera frames."""
 
 COMPRESSED_FORMATS = ("jpeg", "png")
+
+
+class DepthImageError(BadInputError):
+    """The image topic holds depth images, not camera frames."""
+
+
+def encoding_note(encoding: str) -> str:
+    """How an encoding is read, for ``sanav info`` (``8UC3 read as bgr8``; '' when as named)."""
+    enc = encoding.strip().lower()
+    if enc in _GENERIC:
+        return f"{encoding} read as {_GENERIC[enc]} (OpenCV's channel order)"
+    if enc in DEPTH_ENCODINGS or "compresseddepth" in enc:
+        return f"{encoding} is depth: not imported"
+    return ""
+
+
+def is_depth(encoding_or_format: str) -> bool:
+    """A depth encoding (``16UC1``, ``32FC1``, ...) or a ``compressedDepth`` CompressedImage format."""
+    text = encoding_or_format.strip().lower()
+    return text in DEPTH_ENCODINGS or "compresseddepth" in text
 
 
 @dataclass(frozen=True)
@@ -61,6 +86,10 @@ def pixels_from_image(encoding: str, width: int, height: int, step: int, data: n
     Raises BadInputError for an unknown encoding or data shorter than ``step * height``.
     """
     enc = encoding.strip().lower()
+    enc = _GENERIC.get(enc, enc)
+    if enc in DEPTH_ENCODINGS:
+        raise DepthImageError(f"image encoding {encoding!r} is a depth image, not a camera frame",
+                              hint="pick the camera's image topic with --image-topic")
     buf = np.frombuffer(data, dtype=np.uint8) if isinstance(data, bytes | bytearray | memoryview) else np.asarray(data, np.uint8).ravel()
     if enc == "mono8" or enc in _BAYER:
         rows = _rows(buf, width, height, step, 1, encoding)
@@ -88,13 +117,33 @@ def _rows(buf: np.ndarray, width: int, height: int, step: int, bytes_per_px: int
     return buf[: step * height].reshape(height, step)[:, :row]
 
 
-def compressed_format(fmt: str) -> str:
-    """``jpeg`` or ``png`` from a CompressedImage ``format`` ("jpeg", "rgb8; jpeg compressed bgr8")."""
+def data_signature(data: bytes | memoryview | np.ndarray) -> str | None:
+    """``jpeg`` or ``png`` by the data's own magic bytes, None for anything else."""
+    head = bytes(memoryview(data)[:8]) if not isinstance(data, np.ndarray) else data[:8].tobytes()
+    if head.startswith(b"\xff\xd8\xff"):
+        return "jpeg"
+    if head.startswith(b"\x89PNG\r\n\x1a\n"):
+        return "png"
+    return None
+
+
+def compressed_format(fmt: str, data: bytes | memoryview | np.ndarray | None = None) -> str:
+    """``jpeg`` or ``png`` of a CompressedImage: the data's signature when there is data (a
+    ``format`` field that is empty or nonstandard does not matter then), else from ``format``
+    ("jpeg", "rgb8; jpeg compressed bgr8"). A ``compressedDepth`` format is refused as depth."""
+    if is_depth(fmt):
+        raise DepthImageError(f"compressed image format {fmt!r} is a depth image, not a camera frame",
+                              hint="pick the camera's image topic with --image-topic")
+    if data is not None:
+        found = data_signature(data)
+        if found is not None:
+            return found
     text = fmt.lower()
     for name, keys in (("jpeg", ("jpeg", "jpg")), ("png", ("png",))):
         if any(k in text for k in keys):
             return name
-    raise BadInputError(f"compressed image format {fmt!r} is not supported", hint="supported: jpeg, png")
+    raise BadInputError(f"compressed image format {fmt!r} is not supported and the data is neither JPEG nor PNG",
+                        hint="supported: jpeg, png")
 
 
 def decode_compressed(data: bytes | np.ndarray) -> np.ndarray:

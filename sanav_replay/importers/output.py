@@ -44,6 +44,10 @@ class ImportResult:
     """True when Ctrl-C ended the import early (the log is complete up to there)."""
     source: str = ""
     """``bag:<paths>`` or ``video:<path>``, as stored in the log's run info."""
+    lost: str = ""
+    """One line: what of the source could not be read (empty: nothing was lost)."""
+    stamp_problems: str = ""
+    """One line: frames dropped for a duplicated or out-of-order capture stamp (empty: none)."""
     details: tuple[tuple[str, str], ...] = ()
     """The run-info fields the import stored (image_topic, cmd_topic, bag_format, frame_storage, ...)."""
 
@@ -99,6 +103,13 @@ class ImportLog:
         self.commands = 0
         self.first_stamp_ns: int | None = None
         self.last_stamp_ns: int | None = None
+        self.first_log_ns: int | None = None
+        self.last_log_ns: int | None = None
+        self.lost = ""
+        self.duplicate_stamps = 0
+        self.out_of_order_stamps = 0
+        self._fps: float | None = None
+        self._intervals_ns: list[int] = []
         self._writer: LogWriter | None = None
 
     def __enter__(self) -> ImportLog:
@@ -110,6 +121,7 @@ class ImportLog:
         writer = self._writer
         assert writer is not None
         if exc_type is None and self.frames:
+            self._trailer()
             writer.close()
             os.replace(self.partial, self.out)
             return
@@ -118,18 +130,67 @@ class ImportLog:
             self.partial.unlink()
 
     def set_frame_rate(self, fps: float) -> None:
-        """The source's frame rate (frames/s), stored as ``camera.fps_nominal`` (``sanav info``
-        counts dropped frames against it); only before the first frame."""
-        if self.first_stamp_ns is None and math.isfinite(fps) and fps > 0:
+        """The rate the source's container announces (frames/s), stored as
+        ``camera.fps_nominal`` (``sanav info`` counts dropped frames against it). Without it the
+        rate is the frames' own: 1 / the median interval of their capture stamps, which a late
+        start or a gap does not bend."""
+        if math.isfinite(fps) and fps > 0:
+            self._fps = float(fps)
+
+    @property
+    def frame_rate(self) -> float | None:
+        """The nominal frame rate (frames/s) the log stores, None until two frames."""
+        if self._fps is not None:
+            return self._fps
+        if not self._intervals_ns:
+            return None
+        median = sorted(self._intervals_ns)[len(self._intervals_ns) // 2]
+        return 1e9 / median if median > 0 else None
+
+    @property
+    def stamp_problems(self) -> str:
+        """One line naming the frames dropped for their stamps ('' when none was)."""
+        parts = []
+        if self.duplicate_stamps:
+            parts.append(f"{self.duplicate_stamps} with a duplicated capture stamp")
+        if self.out_of_order_stamps:
+            parts.append(f"{self.out_of_order_stamps} with a capture stamp earlier than the frame before")
+        if not parts:
+            return ""
+        return f"{self.duplicate_stamps + self.out_of_order_stamps} frame(s) dropped: " + ", ".join(parts)
+
+    def accepts(self, stamp_ns: int) -> bool:
+        """False (and counted) for a frame whose capture stamp is not later than the last
+        frame's: the pipeline needs strictly increasing stamps."""
+        last = self.last_stamp_ns
+        if last is None or stamp_ns > last:
+            return True
+        if stamp_ns == last:
+            self.duplicate_stamps += 1
+        else:
+            self.out_of_order_stamps += 1
+        return False
+
+    def _trailer(self) -> None:
+        """Run info and parameters, written when every frame is in (the rate is the frames')."""
+        w = self._writer
+        assert w is not None and self.first_stamp_ns is not None
+        fps = self.frame_rate
+        if fps is not None:
             camera = replace(self.config.camera, fps_nominal=round(float(fps), 3))
             self.config = replace(self.config, camera=camera)
+        extra = dict(self.run_extra)
+        if self.lost:
+            extra["import_lost"] = self.lost
+        if self.stamp_problems:
+            extra["import_stamps"] = self.stamp_problems
+        w.write_run_info(scenario=self.scenario, trial=1, seed=0, start_time_ns=self.first_stamp_ns,
+                         clock=t.CLOCK_WALL, source=self.source, **extra)
+        w.write_config(self.config)
 
     def _header(self, stamp_ns: int) -> None:
         w = self._writer
         assert w is not None
-        w.write_run_info(scenario=self.scenario, trial=1, seed=0, start_time_ns=stamp_ns, clock=t.CLOCK_WALL,
-                         source=self.source, **self.run_extra)
-        w.write_config(self.config)
         w.add_metadata(t.METADATA_TASK, self.task.to_metadata())
         w.write_calibration(self.calibration.to_json(), stamp_ns)
         w.write(t.CAMERA_INFO, m.CameraInfoMsg.from_calibration(stamp_ns, self.calibration), stamp_ns)
@@ -143,11 +204,15 @@ class ImportLog:
                                  hint="give the calibration of the camera that recorded the bag")
         if self.first_stamp_ns is None:
             self.first_stamp_ns = stamp_ns
+            self.first_log_ns = log_time_ns
             self._header(stamp_ns)
+        elif self.last_stamp_ns is not None:
+            self._intervals_ns.append(stamp_ns - self.last_stamp_ns)
         assert self._writer is not None
         self._writer.write_frame(m.CompressedFrame(stamp_ns, data, fmt), log_time_ns)
         self.frames += 1
         self.last_stamp_ns = stamp_ns
+        self.last_log_ns = log_time_ns
 
     def command(self, frame_stamp_ns: int, v_m_s: float, omega_rad_s: float, log_time_ns: int) -> None:
         """The body velocity in effect after the frame stamped ``frame_stamp_ns`` (base_link,
@@ -167,5 +232,6 @@ class ImportLog:
 
     def result(self, *, messages_read: int, interrupted: bool) -> ImportResult:
         return ImportResult(self.out, self.frames, self.commands, messages_read, self.first_stamp_ns,
-                            self.last_stamp_ns, interrupted, source=self.source,
+                            self.last_stamp_ns, interrupted, source=self.source, lost=self.lost,
+                            stamp_problems=self.stamp_problems,
                             details=tuple(sorted(self.run_extra.items())))

@@ -1,8 +1,12 @@
-"""What is in a log: the facts behind ``sanav info`` (works on any MCAP file).
+"""What is in a log: the facts behind ``sanav info`` (works on any MCAP file; ROS bags, SQLite
+and videos are summarised into the same :class:`LogSummary` by
+:mod:`sanav_replay.importers.summary`).
 
-Frame intervals are measured on the image topics (sensor_msgs CompressedImage / Image)
-from the message publish time — the capture stamp in sanav logs — or the log time when a
-file has no publish times. Dropped frames are estimated against the nominal frame interval
+Frame intervals are measured on the image topics (sensor_msgs CompressedImage / Image,
+foxglove.CompressedImage / RawImage) from the capture stamp: the message publish time in
+sanav logs, the header stamp (Foxglove: ``timestamp``) in other files, or the log time when
+a file has neither. Duplicated and out-of-order capture stamps are counted (in arrival order);
+the intervals are those of the sorted distinct stamps. Dropped frames are estimated against the nominal frame interval
 1 / fps (``camera.fps_nominal`` of ``sanav.config``, else the median interval): an interval
 of k nominal periods (rounded) means k - 1 frames were lost.
 """
@@ -22,6 +26,7 @@ from sanav_replay.log.reader import AttachmentInfo, LogReader, open_log
 IMAGE_TYPES = frozenset({
     "sensor_msgs/msg/CompressedImage", "sensor_msgs/msg/Image",
     "sensor_msgs/CompressedImage", "sensor_msgs/Image",
+    "foxglove.CompressedImage", "foxglove.RawImage",
 })
 
 
@@ -50,7 +55,17 @@ class FrameStats:
     """"metadata" (camera.fps_nominal) or "median" (of the intervals)."""
     dropped_frames_est: int
     time_basis: str
-    """"publish" (capture stamps) or "log"."""
+    """"publish" (capture stamps of a sanav log), "header" (the messages' own stamps) or "log"."""
+    encoding: str = ""
+    """The first frame's encoding (Image) or format (CompressedImage; its data's signature
+    when the format is empty or unknown)."""
+    encoding_note: str = ""
+    """How the encoding is read when not as named (8UC3 as bgr8) or why not at all (depth)."""
+    duplicate_stamps: int = 0
+    out_of_order_stamps: int = 0
+    """Frames whose capture stamp equals / precedes the one before (arrival order)."""
+    announced_frames: int | None = None
+    """Frames the file's index, metadata or container announced (None: it does not say)."""
 
 
 @dataclass(frozen=True)
@@ -71,6 +86,8 @@ class LogSummary:
     frames: tuple[FrameStats, ...]
     metadata: dict[str, dict[str, str]]
     attachments: tuple[AttachmentInfo, ...]
+    format: str = "mcap"
+    """"mcap", "rosbag2 (mcap)", "rosbag2 (sqlite3)", "ros1" or "video"."""
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -116,17 +133,43 @@ def summarize_reader(reader: LogReader) -> LogSummary:
 
 
 def _frame_stats(reader: LogReader, topic: str, fps_meta: float | None) -> FrameStats:
+    info = next((i for i in reader.topics() if i.name == topic), None)
+    if info is not None and not info.known and info.message_encoding in ("cdr", "protobuf", "json"):
+        return _foreign_frame_stats(reader, topic)
     pub, log = [], []
     for raw in reader.raw_messages([topic]):
         pub.append(raw.publish_time_ns)
         log.append(raw.log_time_ns)
     use_pub = any(pub) and pub != log
-    times = np.sort(np.asarray(pub if use_pub else log, dtype=np.int64))
-    basis = "publish" if use_pub else "log"
+    return frame_stats(topic, pub if use_pub else log, "publish" if use_pub else "log", fps_meta)
+
+
+def _foreign_frame_stats(reader: LogReader, topic: str) -> FrameStats:
+    """Frame statistics of a ROS 2 / Foxglove image topic in an MCAP from its messages' own stamps."""
+    from sanav_replay.importers.recording import SourceTopic
+    from sanav_replay.importers.summary import ImageStamps
+
+    schema = reader.schema_of(topic)
+    name, s_enc, s_data, m_enc = schema if schema else ("", "", b"", "")
+    stamps = ImageStamps(SourceTopic(topic, name, m_enc, s_enc, s_data))
+    for raw in reader.raw_messages([topic]):
+        stamps.add(raw.data, raw.log_time_ns)
+    return stamps.stats(None)
+
+
+def frame_stats(topic: str, stamps_ns: list[int] | np.ndarray, basis: str, fps_meta: float | None, *,
+                encoding: str = "", encoding_note: str = "", announced: int | None = None) -> FrameStats:
+    """Frame statistics of capture stamps in arrival order (ns); ``basis`` names their clock."""
+    arrival = np.asarray(stamps_ns, dtype=np.int64)
+    steps = np.diff(arrival)
+    duplicates, backwards = int((steps == 0).sum()), int((steps < 0).sum())
+    times = np.unique(arrival)
+    extra: dict[str, Any] = {"encoding": encoding, "encoding_note": encoding_note, "duplicate_stamps": duplicates,
+                             "out_of_order_stamps": backwards, "announced_frames": announced}
     intervals_s = np.diff(times) / 1e9
     if len(intervals_s) == 0:
-        return FrameStats(topic, len(times), None, None, None, fps_meta,
-                          "metadata" if fps_meta else "median", 0, basis)
+        return FrameStats(topic, len(arrival), None, None, None, fps_meta,
+                          "metadata" if fps_meta else "median", 0, basis, **extra)
     median = float(np.median(intervals_s))
     nominal: float | None
     if fps_meta:
@@ -137,8 +180,18 @@ def _frame_stats(reader: LogReader, topic: str, fps_meta: float | None) -> Frame
     if nominal:
         periods = np.rint(intervals_s * nominal)
         dropped = int(np.clip(periods - 1, 0, None).sum())
-    return FrameStats(topic, len(times), float(intervals_s.mean()), float(intervals_s.min()),
-                      float(intervals_s.max()), nominal, source, dropped, basis)
+    return FrameStats(topic, len(arrival), float(intervals_s.mean()), float(intervals_s.min()),
+                      float(intervals_s.max()), nominal, source, dropped, basis, **extra)
+
+
+def stamp_line(f: FrameStats) -> str:
+    """One line naming duplicated and out-of-order capture stamps ('' when there are none)."""
+    parts = []
+    if f.duplicate_stamps:
+        parts.append(f"{f.duplicate_stamps} duplicated")
+    if f.out_of_order_stamps:
+        parts.append(f"{f.out_of_order_stamps} out of order")
+    return f"{f.topic}: capture stamps {' and '.join(parts)} (import drops those frames)" if parts else ""
 
 
 def _when(ns: int | None) -> str:
@@ -161,16 +214,23 @@ def status_line(s: LogSummary) -> str:
     if s.intact:
         return "complete"
     pct = 100.0 * s.bytes_readable / s.file_size if s.file_size else 0.0
-    state = "complete but DAMAGED" if s.complete else "TRUNCATED (no summary: killed recording?)"
+    if s.format == "video":
+        return f"CUT SHORT or damaged; {s.problems[0] if s.problems else 'fewer frames than announced'}"
+    missing = "summary" if "mcap" in s.format else "index"
+    state = "complete but DAMAGED" if s.complete else f"TRUNCATED (no {missing}: killed recording?)"
     last = f"{s.end_ns / 1e9:.3f} s" if s.end_ns is not None else "-"
-    return (f"{state}; {s.message_count} messages readable, last at log time {last}; "
+    line = (f"{state}; {s.message_count} messages readable, last at log time {last}; "
             f"{_size(s.bytes_readable)} of {_size(s.file_size)} readable ({pct:.1f} %)")
+    if s.format != "mcap" and s.problems:
+        line += f"; {s.problems[0]}"
+    return line
 
 
 def format_summary(s: LogSummary) -> str:
     """The human table of ``sanav info``."""
     lines = [
-        f"log         {s.path}  ({_size(s.file_size)})",
+        f"log         {s.path}  ({_size(s.file_size)})" if s.format == "mcap" else
+        f"recording   {s.path}  ({_size(s.file_size)}, {s.format})",
         f"status      {status_line(s)}",
         f"writer      {s.library or '-'}  profile {s.profile or '-'}",
         f"start       {_when(s.start_ns)}",
@@ -189,7 +249,9 @@ def format_summary(s: LogSummary) -> str:
     for f in s.frames:
         lines.append("")
         if f.mean_interval_s is None:
-            lines.append(f"frames {f.topic}: {f.frames} frame(s), no intervals")
+            lines.append(f"frames {f.topic}: {f.frames} frame(s), no intervals"
+                         + (f"; encoding {f.encoding}" if f.encoding else "")
+                         + (f": {f.encoding_note}" if f.encoding_note else ""))
             continue
         assert f.min_interval_s is not None and f.max_interval_s is not None
         nominal = f"{f.nominal_fps:.2f} fps ({f.nominal_from})" if f.nominal_fps else "-"
@@ -197,6 +259,12 @@ def format_summary(s: LogSummary) -> str:
             f"frames {f.topic}: {f.frames} frames; interval mean {1e3 * f.mean_interval_s:.1f} ms "
             f"(min {1e3 * f.min_interval_s:.1f}, max {1e3 * f.max_interval_s:.1f}) on {f.time_basis} "
             f"time; nominal {nominal}; ~{f.dropped_frames_est} dropped")
+        if f.encoding:
+            lines.append(f"  encoding {f.encoding}" + (f": {f.encoding_note}" if f.encoding_note else ""))
+        if stamp_line(f):
+            lines.append(f"  {stamp_line(f)}")
+        if f.announced_frames is not None and f.announced_frames > f.frames:
+            lines.append(f"  {f.announced_frames - f.frames} of the {f.announced_frames} frames announced are missing")
     if s.metadata:
         lines += ["", "metadata"]
         for name, values in s.metadata.items():

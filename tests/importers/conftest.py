@@ -215,3 +215,121 @@ def replayer():  # type: ignore[no-untyped-def]
 @pytest.fixture(scope="session")
 def native_replay(native_run: NativeRun) -> Replayed:
     return replay_frames(native_run.log)
+
+
+# --- small recordings of any kind, by the other tools' own writers --------------------------
+T0_NS = 1_700_000_000_000_000_000
+"""Receive time of a small recording's first message."""
+
+
+@dataclass(frozen=True)
+class SmallBag:
+    """A small recording and what was written into it."""
+
+    paths: list[Path]
+    counts: dict[str, int]
+    types: dict[str, str]
+    times_ns: dict[str, list[int]]
+    """Receive times per topic, in write order."""
+    frame_stamps_ns: list[int]
+    """The image topic's header stamps, in write order."""
+
+
+def gray_frame(k: int, w: int = 32, h: int = 24) -> np.ndarray:
+    """A small gray frame that differs per k (a bright square moving right)."""
+    img = np.full((h, w), 40, np.uint8)
+    x = (2 * k) % (w - 6)
+    img[8:14, x:x + 6] = 220
+    return img
+
+
+def write_small_bag(path: Path, storage: str, *, frames: int = 20, fps: float = 10.0, camera_start_s: float = 0.0,
+                    duration_s: float | None = None, cmd_hz: float = 20.0, encoding: str = "mono8",
+                    compression: str = "", split: int = 1, stamps_ns: list[int] | None = None,
+                    width: int = 32, height: int = 24) -> SmallBag:
+    """A bag with an image topic (``frames`` at ``fps``, starting ``camera_start_s`` into the bag),
+    ``/cmd_vel`` Twist at ``cmd_hz`` over ``duration_s`` and ``/chatter`` strings, written with
+    rosbags' own writers: ``storage`` 'mcap' / 'sqlite3' (rosbag2 directory ``path``) or 'ros1'
+    (``split`` .bag files). ``compression``: 'file' / 'message' (rosbag2 zstd), 'bz2' / 'lz4' (ROS 1).
+    ``encoding``: an Image encoding, or 'jpeg' / 'png' for CompressedImage (format 'jpeg'/'png')."""
+    from rosbags.typesys import Stores, get_typestore
+
+    ros1 = storage == "ros1"
+    ts = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
+    T, H = ts.types["builtin_interfaces/msg/Time"], ts.types["std_msgs/msg/Header"]
+    V3, Twist, String = (ts.types[n] for n in ("geometry_msgs/msg/Vector3", "geometry_msgs/msg/Twist", "std_msgs/msg/String"))
+    compressed = encoding in ("jpeg", "png")
+    img_type = "sensor_msgs/msg/CompressedImage" if compressed else "sensor_msgs/msg/Image"
+    img_topic = "/camera/image_raw" + ("/compressed" if compressed else "")
+    types = {img_topic: img_type, "/cmd_vel": "geometry_msgs/msg/Twist", "/chatter": "std_msgs/msg/String"}
+    ser = ts.serialize_ros1 if ros1 else ts.serialize_cdr
+
+    def header(ns: int) -> Any:
+        stamp = T(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+        return H(seq=0, stamp=stamp, frame_id="cam") if ros1 else H(stamp=stamp, frame_id="cam")
+
+    period = int(round(1e9 / fps))
+    span = duration_s if duration_s is not None else camera_start_s + frames / fps
+    msgs: list[tuple[int, str, Any, int | None]] = []
+    for k in range(frames):
+        recv = T0_NS + int(camera_start_s * 1e9) + k * period + 2_000_000
+        stamp = stamps_ns[k] if stamps_ns is not None else recv - 2_000_000
+        gray = gray_frame(k, width, height)
+        if compressed:
+            data = cv2.imencode(".jpg" if encoding == "jpeg" else ".png", gray)[1].ravel()
+            msg = ts.types[img_type](header=header(stamp), format=encoding, data=data)
+        else:
+            data_b, step, _ = image_fields(gray, encoding) if encoding in ("mono8", "bgr8", "rgb8", "mono16") \
+                else (gray.ravel(), width, encoding)
+            msg = ts.types[img_type](header=header(stamp), height=height, width=width, encoding=encoding,
+                                     is_bigendian=0, step=step, data=np.frombuffer(bytes(data_b), np.uint8))
+        msgs.append((recv, img_topic, msg, stamp))
+    n_cmd = int(span * cmd_hz)
+    for k in range(n_cmd):
+        twist = Twist(linear=V3(x=0.01 * k, y=0.0, z=0.0), angular=V3(x=0.0, y=0.0, z=0.1))
+        msgs.append((T0_NS + int(k * 1e9 / cmd_hz), "/cmd_vel", twist, None))
+    for k in range(int(span) + 1):
+        msgs.append((T0_NS + k * 1_000_000_000 + 500, "/chatter", String(data=f"hello {k}"), None))
+    msgs.sort(key=lambda m: m[0])
+    counts: dict[str, int] = {}
+    times: dict[str, list[int]] = {}
+    for recv, topic, _msg, _stamp in msgs:
+        counts[topic] = counts.get(topic, 0) + 1
+        times.setdefault(topic, []).append(recv)
+    frame_stamps = [s for _r, tp, _m, s in msgs if tp == img_topic and s is not None]
+    paths: list[Path] = []
+    if ros1:
+        from rosbags.rosbag1 import Writer as Writer1
+
+        parts = [msgs[i::split] for i in range(split)] if split > 1 else [msgs]
+        for i, part in enumerate(parts):
+            target = path.with_name(f"{path.name}_{i}.bag") if split > 1 else path.with_suffix(".bag")
+            w1 = Writer1(target)
+            if compression:
+                w1.set_compression(Writer1.CompressionFormat[compression.upper()])
+            w1.chunk_threshold = 4096  # several chunks even in a small bag (cut tests)
+            w1.open()
+            conns = {name: w1.add_connection(name, typ, typestore=ts) for name, typ in types.items()}
+            for recv, topic, msg, _ in part:
+                w1.write(conns[topic], recv, ser(msg, types[topic]))
+            w1.close()
+            paths.append(target)
+    else:
+        from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
+
+        w2 = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3)
+        if compression:
+            w2.set_compression(CompressionMode[compression.upper()], CompressionFormat.ZSTD)
+        w2.open()
+        conns = {name: w2.add_connection(name, typ, typestore=ts) for name, typ in types.items()}
+        for recv, topic, msg, _ in msgs:
+            w2.write(conns[topic], recv, ser(msg, types[topic]))
+        w2.close()
+        paths.append(path)
+    return SmallBag(paths, counts, types, times, frame_stamps)
+
+
+@pytest.fixture(scope="session")
+def small_bag():  # type: ignore[no-untyped-def]
+    """:func:`write_small_bag`."""
+    return write_small_bag

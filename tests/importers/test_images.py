@@ -65,8 +65,12 @@ def test_bayer_pattern_colours() -> None:
 
 
 def test_bad_images() -> None:
-    with pytest.raises(BadInputError, match="'32FC1' is not supported"):
+    with pytest.raises(BadInputError, match="'32FC1' is a depth image, not a camera frame"):
         pixels_from_image("32FC1", 2, 2, 8, bytes(16))
+    with pytest.raises(BadInputError, match="'16UC1' is a depth image"):
+        pixels_from_image("16UC1", 2, 2, 4, bytes(8))
+    with pytest.raises(BadInputError, match="'8UC2' is not supported"):
+        pixels_from_image("8UC2", 2, 2, 4, bytes(8))
     with pytest.raises(BadInputError, match="holds only 10 bytes"):
         pixels_from_image("rgb8", 4, 4, 12, bytes(10))
     with pytest.raises(BadInputError, match="cannot be decoded"):
@@ -77,9 +81,33 @@ def test_bad_images() -> None:
     huge[sof + 5:sof + 9] = (40000).to_bytes(2, "big") * 2  # 1.6 Gpx: OpenCV raises instead of returning None
     with pytest.raises(BadInputError, match="cannot be decoded"):
         decode_compressed(bytes(huge))
-    with pytest.raises(BadInputError, match="not supported"):
+    with pytest.raises(BadInputError, match="not supported and the data is neither JPEG nor PNG"):
         compressed_format("theora")
+    with pytest.raises(BadInputError, match="'16UC1; compressedDepth png' is a depth image"):
+        compressed_format("16UC1; compressedDepth png", b"\x89PNG\r\n\x1a\n")
     assert compressed_format("rgb8; jpeg compressed bgr8") == "jpeg"
+
+
+@pytest.mark.parametrize("fmt", ["", "raw", "theora", "bgr8; png compressed"])
+def test_compressed_format_by_signature(fmt: str) -> None:
+    """An empty or nonstandard format: the data's own signature decides (real JPEG/PNG bytes)."""
+    img = np.full((8, 8), 77, np.uint8)
+    jpeg = cv2.imencode(".jpg", img)[1].tobytes()
+    png = cv2.imencode(".png", img)[1].tobytes()
+    assert compressed_format(fmt, jpeg) == "jpeg"
+    assert compressed_format(fmt, png) == "png"
+
+
+@pytest.mark.parametrize(("generic", "named", "channels"), [("8UC1", "mono8", 1), ("8UC3", "bgr8", 3), ("8UC4", "bgra8", 4)])
+def test_generic_opencv_encodings(generic: str, named: str, channels: int) -> None:
+    """OpenCV's generic types read as cv_bridge's cv2_to_imgmsg wrote them: OpenCV's channel order."""
+    rng = np.random.default_rng(3)
+    img = rng.integers(0, 255, (6, 5, channels) if channels > 1 else (6, 5), dtype=np.uint8)
+    got = pixels_from_image(generic, 5, 6, 5 * channels, img.tobytes())
+    want = pixels_from_image(named, 5, 6, 5 * channels, img.tobytes())
+    np.testing.assert_array_equal(got, want)
+    if channels == 3:
+        np.testing.assert_array_equal(got, img)  # BGR as is
 
 
 @settings(max_examples=30, deadline=None)

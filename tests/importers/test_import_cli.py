@@ -118,21 +118,38 @@ def test_bag_without_image_topic_lists_its_topics(tmp_path: Path, native_run: An
     no_leftovers(tmp_path, "o.mcap")
 
 
-def test_unknown_encoding(tmp_path: Path, native_run: Any) -> None:
+def _ros1_image_bag(path: Path, topics: dict[str, tuple[str, int]]) -> Path:
+    """A ROS 1 bag (rosbags' writer) with one 2x2 Image per topic: {topic: (encoding, bytes per px)}."""
     from rosbags.rosbag1 import Writer
     from rosbags.typesys import Stores, get_typestore
 
     ts = get_typestore(Stores.ROS1_NOETIC)
-    bag = tmp_path / "odd.bag"
-    with Writer(bag) as w:
-        conn = w.add_connection("/cam", "sensor_msgs/msg/Image", typestore=ts)
+    with Writer(path) as w:
         H, T = ts.types["std_msgs/msg/Header"], ts.types["builtin_interfaces/msg/Time"]
-        img = ts.types["sensor_msgs/msg/Image"](header=H(seq=0, stamp=T(sec=1, nanosec=0), frame_id="c"), height=2,
-                                                width=2, encoding="32FC1", is_bigendian=0, step=8,
-                                                data=np.zeros(16, np.uint8))
-        w.write(conn, 1000, ts.serialize_ros1(img, "sensor_msgs/msg/Image"))
+        for name, (encoding, bpp) in topics.items():
+            conn = w.add_connection(name, "sensor_msgs/msg/Image", typestore=ts)
+            img = ts.types["sensor_msgs/msg/Image"](header=H(seq=0, stamp=T(sec=1, nanosec=0), frame_id="c"), height=2,
+                                                    width=2, encoding=encoding, is_bigendian=0, step=2 * bpp,
+                                                    data=np.zeros(4 * bpp, np.uint8))
+            w.write(conn, 1000, ts.serialize_ros1(img, "sensor_msgs/msg/Image"))
+    return path
+
+
+def test_unknown_encoding(tmp_path: Path, native_run: Any) -> None:
+    bag = _ros1_image_bag(tmp_path / "odd.bag", {"/cam": ("8UC2", 2)})
     proc = sanav("import", bag, "--calib", native_run.calib, "--scenario", "case1", "--out", tmp_path / "o.mcap")
-    one_line_error(proc, 3, "'32FC1' is not supported", "bayer_rggb8")
+    one_line_error(proc, 3, "'8UC2' is not supported", "bayer_rggb8", "8UC3")
+    no_leftovers(tmp_path, "o.mcap")
+
+
+@pytest.mark.parametrize("encoding", ["32FC1", "16UC1"])
+def test_depth_topic_is_refused_naming_the_camera_topics(tmp_path: Path, native_run: Any, encoding: str) -> None:
+    bag = _ros1_image_bag(tmp_path / "rgbd.bag", {"/camera/depth/image_raw": (encoding, 4 if encoding == "32FC1" else 2),
+                                                  "/camera/color/image_raw": ("bgr8", 3)})
+    proc = sanav("import", bag, "--image-topic", "/camera/depth/image_raw", "--calib", native_run.calib,
+                 "--scenario", "case1", "--out", tmp_path / "o.mcap")
+    one_line_error(proc, 3, f"/camera/depth/image_raw holds depth images ({encoding}), not camera frames",
+                   "--image-topic: /camera/color/image_raw")
     no_leftovers(tmp_path, "o.mcap")
 
 
@@ -172,9 +189,20 @@ def test_bag_damaged_in_the_middle(tmp_path: Path, native_run: Any, bag_writer: 
             fh.write(b"\xff" * 4096)
     out_dir = tmp_path / "out"
     out_dir.mkdir()
-    proc = sanav("import", bag, "--calib", native_run.calib, "--scenario", "case1", "--out", out_dir / "o.mcap")
-    one_line_error(proc, 3, "damaged", "nothing was written")
+    args = ("import", bag, "--calib", native_run.calib, "--scenario", "case1", "--out", out_dir / "o.mcap")
+    strict = sanav(*args, "--strict")
+    one_line_error(strict, 3, "lost messages", "damaged", "nothing was written (--strict)")
     no_leftovers(out_dir, "o.mcap")
+    proc = sanav(*args)  # the readable part, and one line saying what was lost
+    assert proc.returncode == 0, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "damaged" in lines[0] and "Traceback" not in proc.stderr, proc.stderr
+    with LogReader(out_dir / "o.mcap") as reader:
+        assert reader.status.intact
+        got = [m.msg.stamp_ns for m in reader.messages(topics=[t.CAMERA_IMAGE])]
+        assert "damaged" in reader.run_info()["import_lost"]
+    assert 0 < len(got) < len(native_run.stamps_ns)
+    assert set(got) <= set(native_run.stamps_ns) and got == sorted(got)  # nothing invented, in order
 
 
 def test_several_image_topics_are_listed(tmp_path: Path, native_run: Any) -> None:
