@@ -225,8 +225,9 @@ class SqliteRecording(Recording):
         self._topic_ids: list[dict[int, str]] = []
         self._ordered: list[bool] = []
         for f in files:
+            source = self._cut_sqlite(f)
             try:
-                conn = sqlite3.connect(f"file:{f}?mode=ro&immutable=1", uri=True)
+                conn = sqlite3.connect(f"file:{source}?mode=ro&immutable=1", uri=True)
                 rows = conn.execute("SELECT id, name, type, serialization_format FROM topics").fetchall()
             except sqlite3.DatabaseError as err:
                 if len(files) == 1:
@@ -256,6 +257,33 @@ class SqliteRecording(Recording):
 
     def _files(self) -> int:
         return len(self._conns)
+
+    def _cut_sqlite(self, f: Path) -> Path:
+        """``f``, or for a file shorter than its header's page count (cut: killed while writing,
+        or copied short) a temp copy whose header page count is cleared: SQLite then takes the
+        file's own size and answers for the pages that are there, instead of refusing it all."""
+        with open(f, "rb") as fh:
+            head = fh.read(100)
+        size = f.stat().st_size
+        if len(head) < 100:
+            return f
+        page = int.from_bytes(head[16:18], "big")
+        page = 65536 if page == 1 else page
+        pages = int.from_bytes(head[28:32], "big")
+        if not page or pages * page <= size:
+            return f
+        self.complete = False
+        self.problems.append(f"{f.name} is cut: {size} of the {pages * page} bytes its header says "
+                             "(killed recording?); read as far as SQLite answers")
+        fd, name = tempfile.mkstemp(prefix="sanav-db3-", suffix=".db3")
+        out = Path(name)
+        self._cleanup.append(lambda: out.unlink(missing_ok=True))
+        with os.fdopen(fd, "wb") as dst, open(f, "rb") as src:
+            dst.write(head[:28] + b"\0\0\0\0" + head[32:])
+            src.seek(100)
+            while block := src.read(1 << 24):
+                dst.write(block)
+        return out
 
     def _file_messages(self, index: int, topics: set[str] | None, start_ns: int | None,
                        end_ns: int | None) -> Iterator[SourceMessage]:

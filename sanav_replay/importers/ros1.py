@@ -156,7 +156,8 @@ class Ros1Reader:
         self._data_start = nxt
         if not len(MAGIC) < index_pos < bag.size:
             if index_pos:
-                bag.problems.append(f"the index position {index_pos} is outside the file: the index was ignored")
+                bag.problems.append(f"the bag is cut: its index at byte {index_pos} is past the end ({bag.size} bytes); "
+                                    "the chunks were read without it")
             return
         # the index: connection records, then chunk-info records
         try:
