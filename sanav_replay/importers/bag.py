@@ -138,7 +138,7 @@ def loss_line(rec: Recording, read: dict[str, int], names: set[str], last_read_n
     if rec.problems:
         parts.append("; ".join(rec.problems[:2]) + (f" (+{len(rec.problems) - 2} more)" if len(rec.problems) > 2 else ""))
     elif not rec.complete:
-        parts.append("the recording was not closed (no index: killed recording?)")
+        parts.append("the recording was not closed (no summary or index: killed recording?)")
     if rec.announced is not None and end_ns is None and (rec.problems or not rec.complete):
         missing = {n: rec.announced[n] - read.get(n, 0) for n in sorted(names)
                    if n in rec.announced and rec.announced[n] > read.get(n, 0)}

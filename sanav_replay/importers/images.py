@@ -19,6 +19,7 @@ import cv2
 import numpy as np
 
 from sanav_replay.errors import BadInputError
+from sanav_replay.importers.encodings import _GENERIC, DEPTH_ENCODINGS, data_signature, is_depth
 
 # encoding -> (bytes per pixel, cv2 conversion code to BGR or None for mono8/bgr8 as is)
 _BAYER = {
@@ -37,35 +38,10 @@ _COLOR = {
     "yuv422_yuy2": (2, cv2.COLOR_YUV2BGR_YUY2),
     "yuyv": (2, cv2.COLOR_YUV2BGR_YUY2),
 }
-_GENERIC = {"8uc1": "mono8", "8uc3": "bgr8", "8uc4": "bgra8"}
-"""OpenCV's generic types (what ``cv_bridge.cv2_to_imgmsg`` writes without an encoding) read
-in OpenCV's channel order, as Foxglove (8UC1 = mono8) and Kalibr (8UC3 = BGR) read them."""
 RAW_ENCODINGS: tuple[str, ...] = ("mono8", "mono16", *_COLOR, *_BAYER, "8UC1", "8UC3", "8UC4")
 """Every ``sensor_msgs/Image`` encoding the importer reads."""
-DEPTH_ENCODINGS = frozenset({"16uc1", "32fc1", "16sc1", "32sc1", "64fc1", "16uc2", "32fc2"})
-"""Single-channel 16/32/64-bit encodings: depth images (or other measurements), not camera frames."""
 
 COMPRESSED_FORMATS = ("jpeg", "png")
-
-
-class DepthImageError(BadInputError):
-    """The image topic holds depth images, not camera frames."""
-
-
-def encoding_note(encoding: str) -> str:
-    """How an encoding is read, for ``sanav info`` (``8UC3 read as bgr8``; '' when as named)."""
-    enc = encoding.strip().lower()
-    if enc in _GENERIC:
-        return f"{encoding} read as {_GENERIC[enc]} (OpenCV's channel order)"
-    if enc in DEPTH_ENCODINGS or "compresseddepth" in enc:
-        return f"{encoding} is depth: not imported"
-    return ""
-
-
-def is_depth(encoding_or_format: str) -> bool:
-    """A depth encoding (``16UC1``, ``32FC1``, ...) or a ``compressedDepth`` CompressedImage format."""
-    text = encoding_or_format.strip().lower()
-    return text in DEPTH_ENCODINGS or "compresseddepth" in text
 
 
 @dataclass(frozen=True)
@@ -77,6 +53,10 @@ class StoredFrame:
     """"jpeg" or "png"."""
     size_px: tuple[int, int]
     """(width, height)."""
+
+
+class DepthImageError(BadInputError):
+    """The image topic holds depth images, not camera frames."""
 
 
 def pixels_from_image(encoding: str, width: int, height: int, step: int, data: np.ndarray | bytes,
@@ -115,16 +95,6 @@ def _rows(buf: np.ndarray, width: int, height: int, step: int, bytes_per_px: int
     if buf.size < step * height:  # last row without its padding
         buf = np.concatenate([buf, np.zeros(step * height - buf.size, np.uint8)])
     return buf[: step * height].reshape(height, step)[:, :row]
-
-
-def data_signature(data: bytes | memoryview | np.ndarray) -> str | None:
-    """``jpeg`` or ``png`` by the data's own magic bytes, None for anything else."""
-    head = bytes(memoryview(data)[:8]) if not isinstance(data, np.ndarray) else data[:8].tobytes()
-    if head.startswith(b"\xff\xd8\xff"):
-        return "jpeg"
-    if head.startswith(b"\x89PNG\r\n\x1a\n"):
-        return "png"
-    return None
 
 
 def compressed_format(fmt: str, data: bytes | memoryview | np.ndarray | None = None) -> str:

@@ -201,7 +201,7 @@ class Ros1Reader:
             op = header["op"][0]
             if op == OP_CHUNK:
                 try:
-                    records = self._chunk(header, mm[start:start + n])
+                    records = self._chunk(header, memoryview(mm)[start:start + n])
                 except _Bad as err:
                     bag.problems.append(f"the chunk at byte {pos} is damaged ({err}): its messages were skipped")
                     records = []
@@ -211,7 +211,9 @@ class Ros1Reader:
                         stamped.append((stamp, cid, data))
                 stamped.sort(key=lambda r: r[0])
                 for stamp, cid, data in stamped:
-                    yield cid, stamp, data
+                    yield cid, stamp, bytes(data)
+                del records, stamped
+                self._release(pos, nxt)
             elif op == OP_CONNECTION:
                 c = _connection(header, mm[start:start + n])
                 bag.connections.setdefault(c.id, c)
@@ -221,6 +223,17 @@ class Ros1Reader:
                     yield cid, _stamp(header), mm[start:start + n]
             pos = nxt
             bag.bytes_readable = pos
+
+    def _release(self, start: int, end: int) -> None:
+        """Drop the file pages of a read chunk from memory: a walk over a large bag keeps one
+        chunk resident, not the whole file (the mapping's pages count in the process's RSS)."""
+        if not isinstance(self._mm, mmap.mmap):
+            return
+        lo = start - start % mmap.PAGESIZE
+        hi = end - end % mmap.PAGESIZE
+        if hi > lo:
+            with contextlib.suppress(OSError, ValueError):
+                self._mm.madvise(mmap.MADV_DONTNEED, lo, hi - lo)
 
     def scan_connections(self) -> None:
         """Learn the connections of an unindexed bag (their records live inside the chunks)."""

@@ -68,7 +68,7 @@ class ImageStamps:
             self._basis = "log" if len(self.stamps) == 1 or self._basis == "log" else "header/log"
 
     def _first(self, data: bytes | memoryview) -> Any:
-        from sanav_replay.importers.images import data_signature, encoding_note
+        from sanav_replay.importers.encodings import data_signature, encoding_note
 
         try:
             msg = self._decoder()(data)
