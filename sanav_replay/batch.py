@@ -25,7 +25,7 @@ from typing import Any, TypeVar
 
 from tqdm import tqdm
 
-from sanav_replay.errors import SanavError, UsageError
+from sanav_replay.errors import BadInputError, SanavError, UsageError
 from sanav_replay.log.remote import is_url, storage_error, url_filesystem
 
 R = TypeVar("R")
@@ -87,7 +87,7 @@ def find_logs(inputs: Sequence[str]) -> list[LogRef]:
         elif p.exists():
             logs.append(p)
         else:
-            raise UsageError(f"{p} does not exist", hint="give .mcap files or directories that hold them")
+            raise BadInputError(f"{p} does not exist", hint="give .mcap files or directories that hold them")
     if not logs:
         raise UsageError(f"no .mcap logs found in {', '.join(inputs)}")
     return logs

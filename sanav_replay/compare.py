@@ -17,7 +17,8 @@ from sanav_replay.world import Obstacle
 
 @dataclass(frozen=True)
 class ObstacleComparison:
-    recorded_count: int
+    recorded_count: int | None
+    """None when the log recorded no obstacles to compare (an imported recording)."""
     replayed_count: int
     matched: int
     mean_iou: float

@@ -710,7 +710,9 @@ def _finish(replayer: _Replayer, sink: Any, *, rec: _Recorded, head: _LogHead, p
 
     replayed_klt = collector.klt
     obstacles_cmp = (compare_obstacles(recorded.obstacles, collector.obstacles)
-                     if recorded.obstacles is not None and collector.obstacles is not None else None)
+                     if recorded.obstacles is not None and collector.obstacles is not None else
+                     ObstacleComparison(None, len(collector.obstacles), 0, float("nan"), float("nan"))
+                     if collector.obstacles is not None else None)  # nothing recorded: the replayed count stays
     plans = tuple(compare_paths(kind, recorded.plans.get(kind), collector.plans.get(kind)) for kind in PLAN_KINDS)
     series = (
         compare_series("wheel_commands", recorded.wheels_rad_s[idx], collector.wheels, unit="rad/s"),

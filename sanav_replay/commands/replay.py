@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import sys
 from pathlib import Path
@@ -86,7 +87,8 @@ def summary_table(reports: list[Any], failures: list[tuple[Any, Any]] | None = N
             log_name(r.log), str(r.frames), r.state,
             (f"{ne.first_node}-{ne.nodes_reached - 1}/{ne.nodes_total}" if ne.first_node
              else f"{ne.nodes_reached}/{ne.nodes_total}") if ne else "-",
-            f"{obst.recorded_count}/{obst.replayed_count} {_fmt(obst.mean_iou, 3)}" if obst else "-",
+            (f"{obst.recorded_count}/{obst.replayed_count} {_fmt(obst.mean_iou, 3)}" if obst.recorded_count is not None
+             else f"-/{obst.replayed_count}") if obst else "-",
             "yes" if r.plans_identical else "no",
             _fmt(max((p.hausdorff_m for p in r.plans if math.isfinite(p.hausdorff_m)), default=float("nan"))),
             _fmt(series["wheel_commands"].max_abs_diff, 4),
@@ -104,6 +106,24 @@ def summary_table(reports: list[Any], failures: list[tuple[Any, Any]] | None = N
     # to fit a narrow terminal: hide frames/s, KF rms, wheels, Hausdorff, KF err, obstacles, nodes; errors go
     # under their row
     return format_table(headers, rows, drop_order=(11, 8, 7, 6, 10, 4, 3), free=12 if failures else None)
+
+
+def _refuse_recordings(paths: list[str]) -> None:
+    """A ROS bag or video given without --calib / --scenario: say how it is replayed."""
+    from sanav_replay.errors import UsageError
+    from sanav_replay.importers.recording import is_recording
+    from sanav_replay.importers.video import is_video
+
+    for raw in paths:
+        p = Path(raw)
+        if not p.exists() or (p.is_dir() and not (p / "metadata.yaml").is_file()):
+            continue
+        with open(p, "rb") if p.is_file() else contextlib.nullcontext(None) as f:
+            mcap = f is not None and f.read(8).startswith(b"\x89MCAP")
+        if (is_recording(p) and not mcap) or (p.is_file() and is_video(p)):
+            raise UsageError(f"{p} is a recording of another tool, not a sanav log",
+                             hint=f"replay it with --calib CALIB.json --scenario NAME|MAP.json (imported on the fly) "
+                                  f"or `sanav import` it first; `sanav info {p}` shows what it holds")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -129,6 +149,7 @@ def run(args: argparse.Namespace) -> int:
         kwargs["import_options"] = options_from_args(args)
         logs: list[Any] = [Path(p) for p in args.logs]
     else:
+        _refuse_recordings(args.logs)
         logs = find_logs(args.logs)
     rrds = rrd_paths(logs, args.rrd)
     for rrd in rrds:  # before any replay runs

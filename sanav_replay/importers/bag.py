@@ -218,7 +218,7 @@ def import_bag(
                 if not log.accepts(stamp):
                     continue
                 if last_frame is not None:
-                    held = _flush_command(log, last_frame[0], pending, held)
+                    held = _flush_command(log, last_frame[0], pending, held, floor_ns=last_frame[1])
                     pending = None
                     _flush_odom(log, odom_since_frame)
                 data, fmt, size = _frame_bytes(image_type, msg, frames, first=log.frames == 0, topic=image)
@@ -239,7 +239,7 @@ def import_bag(
             window_ns = int(1e9 / rate) if rate else 1_000_000_000
             if pending is not None and pending[2] > last_frame[1] + window_ns:
                 pending = None
-            _flush_command(log, last_frame[0], pending, held, clamp_ns=last_frame[1] + window_ns)
+            _flush_command(log, last_frame[0], pending, held, floor_ns=last_frame[1], clamp_ns=last_frame[1] + window_ns)
             _flush_odom(log, [pose for pose in odom_since_frame if pose[4] <= last_frame[1] + window_ns])
         if not log.frames:
             hint = (f"check --start/--end against the bag's length (sanav info {' '.join(map(str, bag_paths))})"
@@ -272,10 +272,13 @@ def _flush_odom(log: ImportLog, poses: list[tuple[int, float, float, float, int]
 
 
 def _flush_command(log: ImportLog, frame_stamp_ns: int, pending: tuple[float, float, int] | None,
-                   held: tuple[float, float] | None, *, clamp_ns: int | None = None) -> tuple[float, float] | None:
-    """Write the frame's command (the pending one, else the held one); return what is held now."""
+                   held: tuple[float, float] | None, *, floor_ns: int | None = None,
+                   clamp_ns: int | None = None) -> tuple[float, float] | None:
+    """Write the frame's command (the pending one, else the held one); return what is held now.
+    Its log time is kept within [``floor_ns``, ``clamp_ns``] (the frames' span)."""
     if pending is not None:
         at = pending[2] if clamp_ns is None else min(pending[2], clamp_ns)
+        at = at if floor_ns is None else max(at, floor_ns)
         log.command(frame_stamp_ns, pending[0], pending[1], at)
         return pending[0], pending[1]
     if held is not None:

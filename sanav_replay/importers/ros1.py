@@ -211,7 +211,7 @@ class Ros1Reader:
                         stamped.append((stamp, cid, data))
                 stamped.sort(key=lambda r: r[0])
                 for stamp, cid, data in stamped:
-                    yield cid, stamp, bytes(data)
+                    yield cid, stamp, data  # a view of the file (or the chunk): copied by whoever keeps it
                 del records, stamped
                 self._release(pos, nxt)
             elif op == OP_CONNECTION:
