@@ -96,22 +96,30 @@ def make_bag(path: Path, mb: float, storage: str) -> Path:
     return path
 
 
+LAUNCHER = """
+import resource, subprocess, sys, time
+t0 = time.perf_counter()
+code = subprocess.run(sys.argv[1:]).returncode
+wall = time.perf_counter() - t0
+print(f"{code} {wall} {resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss}", file=sys.stderr)
+"""
+"""Runs the measured command from a small process: a child's ru_maxrss includes the image it was
+forked from, so forking it from this (large) process would inflate every peak alike."""
+
+
 def measured(argv: list[str], repeats: int) -> tuple[float, float, str]:
-    """Best wall time and peak RSS over ``repeats`` runs after a warm-up (wait4 per child)."""
+    """Best wall time and peak RSS (MB) over ``repeats`` runs after a warm-up."""
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
     best, rss, out = float("inf"), 0.0, ""
     for i in range(repeats + 1):
-        t0 = time.perf_counter()
-        proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, env=env, text=True)
-        out = proc.stdout.read() if proc.stdout else ""
-        _, status, usage = os.wait4(proc.pid, 0)
-        wall = time.perf_counter() - t0
-        code = os.waitstatus_to_exitcode(status)
-        if code not in (0, 3):
+        proc = subprocess.run([sys.executable, "-c", LAUNCHER, *argv], capture_output=True, text=True, env=env)
+        out = proc.stdout
+        code, wall, maxrss = proc.stderr.strip().splitlines()[-1].split()
+        if int(code) not in (0, 3):
             raise SystemExit(f"{' '.join(argv)} failed with exit code {code}")
         if i:  # the first run warms the page cache
-            best = min(best, wall)
-            rss = max(rss, usage.ru_maxrss / 1024)
+            best = min(best, float(wall))
+            rss = max(rss, int(maxrss) / 1024)
     return best, rss, out
 
 

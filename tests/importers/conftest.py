@@ -333,3 +333,15 @@ def write_small_bag(path: Path, storage: str, *, frames: int = 20, fps: float = 
 def small_bag():  # type: ignore[no-untyped-def]
     """:func:`write_small_bag`."""
     return write_small_bag
+
+
+@pytest.fixture(scope="session")
+def calib_320(native_run: NativeRun, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The native run's calibration for 320x240 frames (the small bags' size)."""
+    import json
+
+    calib = json.loads(Path(native_run.calib).read_text())
+    calib["image_size_px"] = [320, 240]
+    out = tmp_path_factory.mktemp("calib") / "calib320.json"
+    out.write_text(json.dumps(calib))
+    return out

@@ -22,15 +22,6 @@ W, H = 320, 240
 ENV = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[2])}
 
 
-@pytest.fixture(scope="module")
-def calib_320(native_run: Any, tmp_path_factory: pytest.TempPathFactory) -> Path:
-    calib = json.loads(Path(native_run.calib).read_text())
-    calib["image_size_px"] = [W, H]
-    out = tmp_path_factory.mktemp("calib") / "calib320.json"
-    out.write_text(json.dumps(calib))
-    return out
-
-
 @pytest.mark.parametrize("storage", ["mcap", "ros1"])
 def test_late_camera_keeps_its_own_rate_and_span(tmp_path: Path, small_bag: Any, calib_320: Path, storage: str) -> None:
     """25 fps for 2 s starting 8 s into a 20 s bag (commands at 20 Hz all along)."""

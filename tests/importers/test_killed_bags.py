@@ -5,7 +5,6 @@ hypothesis. Every frame before the cut is imported, nothing after it invented, t
 
 from __future__ import annotations
 
-import json
 import struct
 from pathlib import Path
 from typing import Any
@@ -21,15 +20,6 @@ from sanav_replay.log.reader import LogReader
 
 W, H = 320, 240
 FRAMES = 48
-
-
-@pytest.fixture(scope="module")
-def calib_320(native_run: Any, tmp_path_factory: pytest.TempPathFactory) -> Path:
-    calib = json.loads(Path(native_run.calib).read_text())
-    calib["image_size_px"] = [W, H]
-    out = tmp_path_factory.mktemp("calib") / "calib320.json"
-    out.write_text(json.dumps(calib))
-    return out
 
 
 @pytest.fixture(scope="module")
