@@ -193,6 +193,7 @@ def _sigterm_interrupts() -> Iterator[None]:
 
 def main(argv: Sequence[str] | None = None) -> int:
     os.environ.setdefault("OPENCV_LOG_LEVEL", "OFF")  # our own errors say what failed; no C++ log lines
+    os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")  # nor FFmpeg's (AV_LOG_QUIET, read when it starts)
     with _sigterm_interrupts():
         return _main(argv)
 

@@ -19,6 +19,7 @@ import cv2
 import numpy as np
 
 from sanav_replay.errors import BadInputError
+from sanav_replay.importers.encodings import _GENERIC, DEPTH_ENCODINGS, data_signature, is_depth
 
 # encoding -> (bytes per pixel, cv2 conversion code to BGR or None for mono8/bgr8 as is)
 _BAYER = {
@@ -37,7 +38,7 @@ _COLOR = {
     "yuv422_yuy2": (2, cv2.COLOR_YUV2BGR_YUY2),
     "yuyv": (2, cv2.COLOR_YUV2BGR_YUY2),
 }
-RAW_ENCODINGS: tuple[str, ...] = ("mono8", "mono16", *_COLOR, *_BAYER)
+RAW_ENCODINGS: tuple[str, ...] = ("mono8", "mono16", *_COLOR, *_BAYER, "8UC1", "8UC3", "8UC4")
 """Every ``sensor_msgs/Image`` encoding the importer reads."""
 
 COMPRESSED_FORMATS = ("jpeg", "png")
@@ -54,6 +55,10 @@ class StoredFrame:
     """(width, height)."""
 
 
+class DepthImageError(BadInputError):
+    """The image topic holds depth images, not camera frames."""
+
+
 def pixels_from_image(encoding: str, width: int, height: int, step: int, data: np.ndarray | bytes,
                       *, is_bigendian: bool = False) -> np.ndarray:
     """The 8-bit pixels of a ``sensor_msgs/Image``: (h, w) for mono, (h, w, 3) BGR otherwise.
@@ -61,6 +66,10 @@ def pixels_from_image(encoding: str, width: int, height: int, step: int, data: n
     Raises BadInputError for an unknown encoding or data shorter than ``step * height``.
     """
     enc = encoding.strip().lower()
+    enc = _GENERIC.get(enc, enc)
+    if enc in DEPTH_ENCODINGS:
+        raise DepthImageError(f"image encoding {encoding!r} is a depth image, not a camera frame",
+                              hint="pick the camera's image topic with --image-topic")
     buf = np.frombuffer(data, dtype=np.uint8) if isinstance(data, bytes | bytearray | memoryview) else np.asarray(data, np.uint8).ravel()
     if enc == "mono8" or enc in _BAYER:
         rows = _rows(buf, width, height, step, 1, encoding)
@@ -88,13 +97,23 @@ def _rows(buf: np.ndarray, width: int, height: int, step: int, bytes_per_px: int
     return buf[: step * height].reshape(height, step)[:, :row]
 
 
-def compressed_format(fmt: str) -> str:
-    """``jpeg`` or ``png`` from a CompressedImage ``format`` ("jpeg", "rgb8; jpeg compressed bgr8")."""
+def compressed_format(fmt: str, data: bytes | memoryview | np.ndarray | None = None) -> str:
+    """``jpeg`` or ``png`` of a CompressedImage: the data's signature when there is data (a
+    ``format`` field that is empty or nonstandard does not matter then), else from ``format``
+    ("jpeg", "rgb8; jpeg compressed bgr8"). A ``compressedDepth`` format is refused as depth."""
+    if is_depth(fmt):
+        raise DepthImageError(f"compressed image format {fmt!r} is a depth image, not a camera frame",
+                              hint="pick the camera's image topic with --image-topic")
+    if data is not None:
+        found = data_signature(data)
+        if found is not None:
+            return found
     text = fmt.lower()
     for name, keys in (("jpeg", ("jpeg", "jpg")), ("png", ("png",))):
         if any(k in text for k in keys):
             return name
-    raise BadInputError(f"compressed image format {fmt!r} is not supported", hint="supported: jpeg, png")
+    raise BadInputError(f"compressed image format {fmt!r} is not supported and the data is neither JPEG nor PNG",
+                        hint="supported: jpeg, png")
 
 
 def decode_compressed(data: bytes | np.ndarray) -> np.ndarray:
