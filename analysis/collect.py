@@ -71,6 +71,7 @@ def tables_from_run(run: RecordedRun) -> AnalysisTables:
             }))
     node_errors = concat_tables(TableName.NODE_ERRORS, node_parts) if node_parts else empty_table(TableName.NODE_ERRORS)
 
+    clearance = run.clearance()
     vel = metrics.velocity_profile(run.kf_xy_m, stamps_s)
     truth = run.truth if run.truth is not None else np.full((len(run.stamps_ns), 3), np.nan)
     frames = make_table(TableName.FRAMES, {
@@ -81,6 +82,8 @@ def tables_from_run(run: RecordedRun) -> AnalysisTables:
         FramesCol.VELOCITY_M_PER_FRAME: np.concatenate([[np.nan], vel.step_m]),
         FramesCol.VELOCITY_M_S: np.concatenate([[np.nan], vel.speed_m_s]),
         FramesCol.STATUS: [s or "lost" for s in run.klt_status],
+        FramesCol.CLEARANCE_M: (clearance.per_frame_m if clearance is not None
+                                else np.full(len(run.stamps_ns), np.nan)),
     })
 
     path_parts = []
@@ -111,6 +114,11 @@ def tables_from_run(run: RecordedRun) -> AnalysisTables:
         RunsCol.DURATION_S: [float(stamps_s[-1]) if len(stamps_s) else 0.0],
         RunsCol.NODES_REACHED: [n_reached], RunsCol.NODES_TOTAL: [0 if nodes is None else len(nodes)],
         RunsCol.NO_PATH_REASON: [no_path_reason(run)],
+        RunsCol.CLEARANCE_M: [clearance.closest_clearance_m if clearance is not None else np.nan],
+        RunsCol.CLEARANCE_TO: [clearance.closest_to if clearance is not None else ""],
+        RunsCol.CLEARANCE_T_S: [clearance.closest_time_s if clearance is not None else np.nan],
+        RunsCol.CLEARANCE_SOURCE: [clearance.source if clearance is not None else ""],
+        RunsCol.CLEARANCE_REQUIRED_M: [run.config.planner.margin_m / 2.0],
     })
     return AnalysisTables(node_errors=node_errors, frames=frames, paths=paths, headings=headings, runs=runs)
 

@@ -30,6 +30,7 @@ from analysis.tables import (
     NodeErrorsCol,
     PathKind,
     PathsCol,
+    RunsCol,
     TableName,
     Tracker,
     TrackStatus,
@@ -190,6 +191,60 @@ def fig_velocity_vs_frames(frames: pd.DataFrame, out_path: Path | str, *, scenar
         ax.set_ylim(bottom=0.0)
     ax_f.legend(loc="upper right", fontsize=8, ncols=4)
     fig.suptitle(f"{scenario}: robot velocity vs frames (Kalman-filtered track)", fontsize=12)
+    return _save(fig, out_path)
+
+
+def has_clearance(frames: pd.DataFrame, scenario: str) -> bool:
+    """Does the frames table hold an executed clearance for any frame of ``scenario``?"""
+    if FramesCol.CLEARANCE_M.value not in frames.columns:
+        return False
+    rows = frames[frames[FramesCol.SCENARIO] == scenario]
+    return bool(np.isfinite(rows[FramesCol.CLEARANCE_M].to_numpy(dtype=float)).any())
+
+
+def fig_clearance_along_path(frames: pd.DataFrame, runs: pd.DataFrame, out_path: Path | str, *,
+                             scenario: str) -> Path:
+    """Executed clearance (m) of the body at each frame against the distance driven (m, along the
+    true path, else the KF track), trials overlaid; the dashed line is margin / 2, the marker each
+    trial's closest approach (swept between frames, so it can lie below its frames' curve)."""
+    rows = _rows_of(frames, TableName.FRAMES, scenario)
+    fig = _new_figure(8.0, 4.2)
+    ax = fig.subplots()
+    required = set()
+    for i, (trial, sub) in enumerate(rows.groupby(FramesCol.TRIAL.value, sort=True)):
+        sub = sub.sort_values(FramesCol.FRAME.value)
+        truth = sub[[FramesCol.TRUTH_X_M.value, FramesCol.TRUTH_Y_M.value]].to_numpy(dtype=float)
+        kf = sub[[FramesCol.KF_X_M.value, FramesCol.KF_Y_M.value]].to_numpy(dtype=float)
+        xy = truth if np.isfinite(truth).all(axis=1).any() else kf
+        ok = np.isfinite(xy).all(axis=1)
+        step = np.zeros(len(xy))
+        idx = np.flatnonzero(ok)
+        step[idx[1:]] = np.hypot(*np.diff(xy[idx], axis=0).T)
+        s_m = np.cumsum(step)
+        c = sub[FramesCol.CLEARANCE_M].to_numpy(dtype=float)
+        color = TRIAL_COLORS[i % len(TRIAL_COLORS)]
+        ax.plot(s_m[ok], c[ok], color=color, linewidth=1.4, label=f"trial {trial}")
+        run = runs[(runs[RunsCol.SCENARIO] == scenario) & (runs[RunsCol.TRIAL] == trial)]
+        if len(run) and RunsCol.CLEARANCE_M.value in run.columns:
+            r = run.iloc[0]
+            closest, t_s = float(r[RunsCol.CLEARANCE_M]), float(r[RunsCol.CLEARANCE_T_S])
+            required.add(float(r[RunsCol.CLEARANCE_REQUIRED_M]))
+            if np.isfinite(closest) and np.isfinite(t_s):
+                at = int(np.argmin(np.abs(sub[FramesCol.T_S].to_numpy(dtype=float) - t_s)))
+                ax.plot([s_m[at]], [closest], marker="v", color=color, markersize=7, linestyle="none",
+                        label=f"_closest {trial}")
+                ax.annotate(f"{closest:.3f} m ({r[RunsCol.CLEARANCE_TO]})", (s_m[at], closest), fontsize=7,
+                            xytext=(4, -10), textcoords="offset points", color=color)
+    for req in sorted(required):
+        ax.axhline(req, color="black", linestyle="--", linewidth=1.0, label=f"margin/2 = {req:.3f} m")
+    ax.set_xlabel("distance driven (m)")
+    ax.set_ylabel("clearance (m)")
+    ax.set_ylim(bottom=0.0)
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="upper right", fontsize=8, ncols=2)
+    ax.set_title("least distance of the L x B body to any obstacle or the map boundary; "
+                 "v: the run's closest approach", fontsize=9)
+    fig.suptitle(f"{scenario}: executed clearance along the path", fontsize=12)
     return _save(fig, out_path)
 
 
@@ -424,6 +479,13 @@ def render_figures(tables: AnalysisTables, out_dir: Path | str, *,
                 f"{scenario}_error_vs_node",
                 fig_error_vs_node(tables.node_errors, out / f"{scenario}_error_vs_node.png", scenario=scenario),
                 f"{scenario}: error % (eq. 5.14) at each node, KLT vs KF, one panel per trial.", scenario))
+        if scenario in frame_scen and has_clearance(tables.frames, scenario):
+            figs.append(FigureFile(
+                f"{scenario}_clearance",
+                fig_clearance_along_path(tables.frames, tables.runs, out / f"{scenario}_clearance.png",
+                                         scenario=scenario),
+                f"{scenario}: executed clearance of the body along the path (m), trials overlaid, against "
+                "margin/2 (docs/clearance-report.md).", scenario))
         if scenario in frame_scen:
             figs.append(FigureFile(
                 f"{scenario}_velocity",

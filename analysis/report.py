@@ -123,7 +123,7 @@ def _yes_no(b: bool | None) -> str:
 
 SUMMARY_HEADERS = (
     "scenario", "trials", "completion", "KLT err %", "KLT 95% CI", "KF err %", "KF 95% CI",
-    "KLT-KF pp", "p (t, trials)", "plans same", "x-track mean m", "x-track max m",
+    "KLT-KF pp", "p (t, trials)", "plans same", "x-track mean m", "x-track max m", "clearance min m",
 )
 
 
@@ -138,9 +138,17 @@ def summary_rows(stats: AnalysisStats) -> list[list[str]]:
         rows.append([
             s, str(o.n_trials), fmt_completion(o), fmt_mean_std(klt), fmt_ci(klt), fmt_mean_std(kf), fmt_ci(kf),
             fmt(paired.improvement.mean), fmt_p(paired.reported_pvalue),
-            _yes_no(stats.plan_for(s).identical), fmt(traj.mean, 3), fmt(traj.max, 3),
+            _yes_no(stats.plan_for(s).identical), fmt(traj.mean, 3), fmt(traj.max, 3), fmt_clearance(o),
         ])
     return rows
+
+
+def fmt_clearance(o: ScenarioOverview) -> str:
+    """The least executed clearance over the trials (m), '< margin/2' when a trial came closer."""
+    if o.clearance_summary.n == 0:
+        return NA
+    low = o.trials_too_close
+    return fmt(o.clearance_summary.min, 3) + (f" ({len(low)} < margin/2)" if low else "")
 
 
 def summary_text(stats: AnalysisStats) -> str:
@@ -151,7 +159,8 @@ def summary_text(stats: AnalysisStats) -> str:
     legend = ("err %: eq. 5.14 error, mean +- std over trials of each trial's mean over the nodes it "
               "reached (CI of the geometric mean, log scale); KLT-KF pp: mean over trials of the paired "
               "difference (positive = KF better), p: paired t-test with the trial as the unit; x-track: "
-              "cross-track deviation of executed paths from the first trial's")
+              "cross-track deviation of executed paths from the first trial's; clearance min: the least "
+              "executed clearance of the swept body over the trials (ground truth where known)")
     lines = textwrap.wrap(legend, width=100)
     lines += [wrapped for n in stats.notes()
               for wrapped in textwrap.wrap(f"note: {n}", width=100, subsequent_indent="      ")]
@@ -320,6 +329,17 @@ def _blocks(tables: AnalysisTables, stats: AnalysisStats, figures: Sequence[_Fig
                              str(v.summary.n),
                              fmt_mean_std(v.summary, 3), fmt_ci(v.summary, 3), fmt(v.summary.max, 3),
                              fmt_mean_std(per_frame, 4)])
+        if o.clearance:
+            c_sum = o.clearance_summary
+            b += [_Heading("Executed clearance", 3),
+                  _Para("Least distance of the robot's L x B body, swept along its trajectory, to any obstacle "
+                        "or the map boundary (docs/clearance-report.md); the planner's rule asks for at least "
+                        f"margin/2. Over the trials: mean {fmt(c_sum.mean, 3)} m, min {fmt(c_sum.min, 3)} m"
+                        + (f"; trials {', '.join(map(str, o.trials_too_close))} came closer than margin/2"
+                           if o.trials_too_close else "; every trial kept margin/2") + "."),
+                  _table(["trial", "source", "closest m", "to", "at s", "margin/2 m", ">= margin/2"],
+                         [[str(c.trial), c.source, fmt(c.clearance_m, 4), c.closest_to, fmt(c.t_s, 2),
+                           fmt(c.required_m, 3), _yes_no(c.ok)] for c in o.clearance])]
         b += [_Heading("Velocity", 3),
               _table(["trial", "completion", "n", "mean +- std m/s", "95% CI m/s", "max m/s", "mean +- std m/frame"],
                      vel_rows)]

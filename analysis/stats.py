@@ -384,6 +384,34 @@ class TrialCompletion:
 
 
 @dataclass(frozen=True)
+class TrialClearance:
+    """A trial's executed clearance (docs/clearance-report.md): the least distance of its swept
+    body to any obstacle or the boundary, m, and where and when."""
+
+    trial: int
+    clearance_m: float | None
+    closest_to: str
+    t_s: float | None
+    """Time of the closest approach since the trial's first frame, s."""
+    source: str
+    """ground_truth or kf_track."""
+    required_m: float
+    """planner.margin_m / 2."""
+
+    @property
+    def ok(self) -> bool:
+        return self.clearance_m is None or self.clearance_m >= self.required_m
+
+    def to_dict(self) -> dict[str, Any]:
+        return {f.name: getattr(self, f.name) for f in fields(self)} | {"ok": self.ok}
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> TrialClearance:
+        return cls(int(d["trial"]), _num(d.get("clearance_m")), str(d.get("closest_to", "")), _num(d.get("t_s")),
+                   str(d.get("source", "")), float(d["required_m"]))
+
+
+@dataclass(frozen=True)
 class ScenarioOverview:
     """Trials of a scenario and how many reached the goal (None when the runs table lacks it)."""
 
@@ -394,6 +422,15 @@ class ScenarioOverview:
     notes: tuple[str, ...] = ()
     completion: tuple[TrialCompletion, ...] = ()
     """How far each trial got, in trial order (empty when the runs table lacks the columns)."""
+    clearance: tuple[TrialClearance, ...] = ()
+    """Each trial's executed clearance, in trial order (trials whose clearance is unknown left out)."""
+    clearance_summary: Summary = Summary(0)
+    """The trials' closest clearances, m (n, mean, std, min, max, CI across trials)."""
+
+    @property
+    def trials_too_close(self) -> tuple[int, ...]:
+        """Trials whose executed clearance fell below margin / 2."""
+        return tuple(c.trial for c in self.clearance if not c.ok)
 
     @property
     def n_trials(self) -> int:
@@ -409,7 +446,9 @@ class ScenarioOverview:
     def to_dict(self) -> dict[str, Any]:
         return {"scenario": self.scenario, "trials": list(self.trials), "map_size_m": list(self.map_size_m),
                 "n_reached_goal": self.n_reached_goal, "notes": list(self.notes),
-                "completion": [c.to_dict() for c in self.completion]}
+                "completion": [c.to_dict() for c in self.completion],
+                "clearance": [c.to_dict() for c in self.clearance],
+                "clearance_summary": self.clearance_summary.to_dict()}
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> ScenarioOverview:
@@ -417,7 +456,9 @@ class ScenarioOverview:
         return cls(str(d["scenario"]), tuple(int(t) for t in d["trials"]), (float(u), float(v)),
                    None if d.get("n_reached_goal") is None else int(d["n_reached_goal"]),
                    tuple(str(n) for n in d.get("notes", ())),
-                   tuple(TrialCompletion.from_dict(c) for c in d.get("completion", ())))
+                   tuple(TrialCompletion.from_dict(c) for c in d.get("completion", ())),
+                   tuple(TrialClearance.from_dict(c) for c in d.get("clearance", ())),
+                   Summary.from_dict(d.get("clearance_summary", {"n": 0})))
 
 
 @dataclass(frozen=True)
@@ -569,7 +610,13 @@ class AnalysisStats:
                                 "map_u_m": o.map_size_m[0], "map_v_m": o.map_size_m[1],
                                 "n_reached_goal": o.n_reached_goal,
                                 "completion": "; ".join(f"trial {c.trial}: {c.text}" for c in o.completion),
-                                "nodes_not_reached": o.nodes_not_reached, "notes": "; ".join(o.notes)}
+                                "nodes_not_reached": o.nodes_not_reached,
+                                "closest_clearance_m": o.clearance_summary.min,
+                                "mean_closest_clearance_m": o.clearance_summary.mean,
+                                "trial_clearances_m": ",".join(f"trial {c.trial}: {c.clearance_m:.4f}"
+                                                               for c in o.clearance if c.clearance_m is not None),
+                                "trials_below_margin_half": ",".join(map(str, o.trials_too_close)),
+                                "notes": "; ".join(o.notes)}
                                for o in self.overview], ["n_reached_goal"]),
             "error_stats": frame([{"scenario": e.scenario, "tracker": e.tracker,
                                    "scope": "overall" if e.node is None else "node", "node": e.node,
@@ -782,8 +829,31 @@ def _overview(tables: AnalysisTables, scenario: str) -> ScenarioOverview:
         if partial:
             notes.append("nodes not reached (not scored): " + ", ".join(
                 f"trial {c.trial}: {c.nodes_total - c.nodes_reached} of {c.nodes_total}" for c in partial))
+    clearance = _trial_clearances(runs)
+    too_close = [c for c in clearance if not c.ok]
+    if too_close:
+        notes.append("executed clearance below margin/2: " + ", ".join(
+            f"trial {c.trial}: {c.clearance_m:.3f} < {c.required_m:.3f} m ({c.closest_to})" for c in too_close))
     return ScenarioOverview(scenario, trials, tables.map_size_m(scenario), reached, tuple(notes),
-                            tuple(completion))
+                            tuple(completion), clearance,
+                            summarize([c.clearance_m for c in clearance if c.clearance_m is not None], unit="trial"))
+
+
+def _trial_clearances(runs: pd.DataFrame) -> tuple[TrialClearance, ...]:
+    """Each trial's executed clearance from the runs table (none when it lacks the columns)."""
+    if RunsCol.CLEARANCE_M.value not in runs.columns:
+        return ()
+    out = []
+    for row in runs.sort_values(RunsCol.TRIAL.value).itertuples(index=False):
+        r = row._asdict()
+        value = _num(r[RunsCol.CLEARANCE_M.value])
+        if value is None:
+            continue
+        out.append(TrialClearance(int(r[RunsCol.TRIAL.value]), value, str(r.get(RunsCol.CLEARANCE_TO.value, "")),
+                                  _num(r.get(RunsCol.CLEARANCE_T_S.value)),
+                                  str(r.get(RunsCol.CLEARANCE_SOURCE.value, "")),
+                                  float(r.get(RunsCol.CLEARANCE_REQUIRED_M.value, math.nan))))
+    return tuple(out)
 
 
 def compute_stats(tables: AnalysisTables) -> AnalysisStats:

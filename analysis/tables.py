@@ -98,6 +98,7 @@ class FramesCol(StrEnum):
     VELOCITY_M_PER_FRAME = "velocity_m_per_frame"
     VELOCITY_M_S = "velocity_m_s"
     STATUS = "status"
+    CLEARANCE_M = "clearance_m"
 
 
 class PathsCol(StrEnum):
@@ -131,6 +132,11 @@ class RunsCol(StrEnum):
     NODES_REACHED = "nodes_reached"
     NODES_TOTAL = "nodes_total"
     NO_PATH_REASON = "no_path_reason"
+    CLEARANCE_M = "closest_clearance_m"
+    CLEARANCE_TO = "closest_to"
+    CLEARANCE_T_S = "closest_t_s"
+    CLEARANCE_SOURCE = "clearance_source"
+    CLEARANCE_REQUIRED_M = "clearance_required_m"
 
 
 @dataclass(frozen=True)
@@ -212,6 +218,9 @@ SCHEMAS: Mapping[TableName, TableSchema] = {
             _c(FramesCol.VELOCITY_M_S, "float", "the same displacement over the frame interval, m/s",
                nullable=True),
             _c(FramesCol.STATUS, "str", "tracker status", allowed=tuple(TrackStatus)),
+            _c(FramesCol.CLEARANCE_M, "float",
+               "executed clearance of the L x B body at the frame's pose (obstacles and boundary), m",
+               nullable=True, required=False),
         ),
         row="run x frame",
     ),
@@ -251,6 +260,14 @@ SCHEMAS: Mapping[TableName, TableSchema] = {
             _c(RunsCol.NODES_REACHED, "int", "shape-aware path nodes the run got as far as", required=False),
             _c(RunsCol.NODES_TOTAL, "int", "nodes of the run's shape-aware path", required=False),
             _c(RunsCol.NO_PATH_REASON, "str", "why the planner found no path ('' when it found one)",
+               required=False),
+            _c(RunsCol.CLEARANCE_M, "float", "least distance of the swept body to any obstacle or the boundary, m",
+               nullable=True, required=False),
+            _c(RunsCol.CLEARANCE_TO, "str", "what it came closest to: 'obstacle <id>' or 'boundary'", required=False),
+            _c(RunsCol.CLEARANCE_T_S, "float", "time of the closest approach since the first frame, s",
+               nullable=True, required=False),
+            _c(RunsCol.CLEARANCE_SOURCE, "str", "ground_truth, kf_track or '' (unknown)", required=False),
+            _c(RunsCol.CLEARANCE_REQUIRED_M, "float", "the clearance to keep, planner.margin_m / 2, m",
                required=False),
         ),
         row="run",

@@ -30,6 +30,13 @@ Issue #17 adds, in the same run:
    against ``python -c pass`` and ``import numpy, cv2`` (goals 0.3 s, 0.3 s, 0.5 s), and the
    replay again with the planner kernels from numba's JIT (``SANAV_KERNELS=jit``) instead of
    the ahead-of-time build (``make kernels``).
+
+``--baseline REF [--rounds N]`` instead: this tree against git revision REF (``git archive`` into a
+temporary folder, as ``bench_batch --baseline`` does) replaying the SAME logs (REF's sample logs
+unless LOGs are given, so both trees see identical inputs), each tree in its own warm process
+pinned to CPU 0 (a warm-up pass first, which also compiles REF's numba kernels when it has no
+ahead-of-time build), best of ``--repeat`` passes, the trees alternating N rounds; prints the
+time per pass and the ratio this tree / REF per round, without and with an .rrd.
 """
 
 from __future__ import annotations
@@ -74,7 +81,12 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("logs", nargs="*", type=Path)
     parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--baseline", help="git revision to compare the replay time with (e.g. 68cda52)")
+    parser.add_argument("--rounds", type=int, default=3, help="alternations with --baseline")
     args = parser.parse_args()
+    if args.baseline:
+        against_baseline(args.baseline, args.logs, args.repeat, args.rounds)
+        return
     logs = args.logs or sorted(SAMPLE_LOGS.glob("*.mcap"))
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {0})
@@ -323,6 +335,59 @@ def startup(log: Path, repeat: int) -> None:
         target = min(firsts) if firsts else wall
         verdict = "" if goal is None else f"  goal <= {goal} s {'MET' if target <= goal else 'NOT MET'}"
         print(f"  {name:32s} {wall:6.3f} s to exit{first}{verdict}")
+
+
+_BASELINE = """
+import os, sys, tempfile, time
+from pathlib import Path
+sys.path.insert(0, sys.argv[1])
+os.sched_setaffinity(0, {0})
+from sanav_replay.replay import replay_log
+logs = [Path(p) for p in sys.argv[4:]]
+repeat, rrd = int(sys.argv[2]), sys.argv[3] == "rrd"
+tmp = tempfile.mkdtemp()
+frames = sum(replay_log(p).frames for p in logs)  # warm-up (and numba's JIT for an old tree)
+
+
+def one_pass():
+    t0 = time.perf_counter()
+    for i, p in enumerate(logs):
+        replay_log(p, rrd_path=Path(tmp, f"{i}.rrd") if rrd else None)
+        if rrd:
+            Path(tmp, f"{i}.rrd").unlink()
+    return time.perf_counter() - t0
+
+
+print(frames, min(one_pass() for _ in range(repeat)))
+"""
+
+
+def against_baseline(baseline: str, logs: list[Path], repeat: int, rounds: int) -> None:
+    """Replay time of this tree against ``baseline``'s on the same logs, alternating ``rounds`` times."""
+    import subprocess
+    import sys
+
+    here = Path(__file__).resolve().parents[1]
+    with tempfile.TemporaryDirectory(prefix="sanav-baseline-") as tmp:
+        archive = subprocess.run(["git", "-C", str(here), "archive", baseline], capture_output=True, check=True)
+        subprocess.run(["tar", "-x", "-C", tmp], input=archive.stdout, check=True)
+        inputs = [str(p.resolve()) for p in logs] or sorted(str(p) for p in Path(tmp, "sample_logs").glob("*.mcap"))
+        trees = {"this tree": here, baseline: Path(tmp)}
+        print(f"{len(inputs)} logs ({'given' if logs else baseline + ' sample_logs'}), best of {repeat} passes, "
+              f"{rounds} rounds")
+        for mode in ("no rrd", "rrd"):
+            times: dict[str, list[float]] = {name: [] for name in trees}
+            for _ in range(rounds):
+                for name, root in trees.items():
+                    out = subprocess.run([sys.executable, "-c", _BASELINE, str(root), str(repeat),
+                                          "rrd" if mode == "rrd" else "-", *inputs],
+                                         capture_output=True, text=True, check=True, cwd=root).stdout.split()
+                    times[name].append(float(out[1]))
+                    print(f"  {mode:6s} {name:12s} {out[0]} frames: {float(out[1]):.3f} s per pass")
+            ratios = sorted(a / b for a, b in zip(times["this tree"], times[baseline], strict=True))
+            print(f"{mode}: this tree / {baseline}, round by round (sorted): {', '.join(f'{r:.3f}x' for r in ratios)}; "
+                  f"median {ratios[len(ratios) // 2]:.3f}x; best vs best "
+                  f"{min(times['this tree']) / min(times[baseline]):.3f}x")
 
 
 if __name__ == "__main__":

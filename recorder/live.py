@@ -60,7 +60,8 @@ class LiveSummary:
     state: str
     """Pipeline state at the end: done, no_path, following, waiting."""
     stopped_by: str
-    """'end' (source exhausted / duration), 'goal', 'signal', 'io_error'; with real wheels also
+    """'end' (source exhausted / duration), 'goal', 'signal', 'io_error', 'clearance' (the pipeline
+    stopped the robot before its body came closer than margin / 2); with real wheels also
     'track_lost', 'camera_lost', 'wheels_error', 'error' (an exception in a stage)."""
     error: str | None = None
 
@@ -214,6 +215,8 @@ def record_run(
                     progress.update(frames, rec.stats.dropped_total, rec.stats.bytes_written)
                 if rec.error is not None:
                     flag.set("io_error")
+                if pipeline.state == "stopped":
+                    flag.set("clearance")
                 if pipeline.finished and finished_at is None:
                     finished_at = frame.stamp_ns
                 if finished_at is not None and frame.stamp_ns - finished_at >= GOAL_LINGER_S * 1e9:

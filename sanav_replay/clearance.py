@@ -171,20 +171,38 @@ def _separated(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return out
 
 
+def pair_distances_m(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(P,) distance between the convex polygons a[i] (P, V, 2) and b[i] (P, W, 2), 0 where they
+    touch or overlap: the least vertex-edge distance either way, unless no axis separates them."""
+    out = np.empty(len(a))
+    for lo in range(0, len(a), _CHUNK_PAIRS):
+        x, y = a[lo:lo + _CHUNK_PAIRS], b[lo:lo + _CHUNK_PAIRS]
+        d = np.minimum(_point_edge_min(x, y), _point_edge_min(y, x))
+        out[lo:lo + _CHUNK_PAIRS] = np.where(_separated(x, y), d, 0.0)
+    return out
+
+
 def polygon_distances_m(shapes: np.ndarray, obstacles: np.ndarray) -> np.ndarray:
     """(S, K) distances between each of (S, V, 2) convex shapes and each of (K, W, 2) convex
     polygons (0 where they touch or overlap)."""
     s_count, k_count = len(shapes), len(obstacles)
-    out = np.empty((s_count, k_count))
     if s_count == 0 or k_count == 0:
-        return out
-    rows = max(1, _CHUNK_PAIRS // k_count)
-    for lo in range(0, s_count, rows):
-        a = np.repeat(shapes[lo:lo + rows], k_count, axis=0)
-        b = np.tile(obstacles, (len(a) // k_count, 1, 1))
-        d = np.minimum(_point_edge_min(a, b), _point_edge_min(b, a))
-        out[lo:lo + rows] = np.where(_separated(a, b), d, 0.0).reshape(-1, k_count)
-    return out
+        return np.empty((s_count, k_count))
+    a = np.repeat(shapes, k_count, axis=0)
+    b = np.tile(obstacles, (s_count, 1, 1))
+    return pair_distances_m(a, b).reshape(s_count, k_count)
+
+
+def point_polygon_distances_m(points: np.ndarray, polys: np.ndarray) -> np.ndarray:
+    """(N, K) distance from each of (N, 2) points to each of (K, W, 2) convex CCW polygons, 0 inside."""
+    a = polys[None, :, :, :]
+    ab = np.roll(polys, -1, axis=1)[None] - a                              # (1, K, W, 2)
+    ap = points[:, None, None, :] - a                                       # (N, K, W, 2)
+    den = np.einsum("nkwj,nkwj->nkw", ab, ab)
+    t = np.clip(np.einsum("nkwj,nkwj->nkw", ap, ab) / np.where(den > 0, den, 1.0), 0.0, 1.0)
+    d = ap - t[..., None] * ab
+    inside = np.all(ab[..., 0] * ap[..., 1] - ab[..., 1] * ap[..., 0] >= 0.0, axis=2)
+    return np.where(inside, 0.0, np.sqrt(np.einsum("nkwj,nkwj->nkw", d, d).min(axis=2, initial=np.inf)))
 
 
 def boundary_distances_m(shapes: np.ndarray, map_size_m: tuple[float, float]) -> np.ndarray:
@@ -193,6 +211,27 @@ def boundary_distances_m(shapes: np.ndarray, map_size_m: tuple[float, float]) ->
     u, v = map_size_m
     x, y = shapes[..., 0], shapes[..., 1]
     return np.asarray(np.clip(np.minimum.reduce([x, u - x, y, v - y]).min(axis=1), 0.0, None))
+
+
+def _pruned_distances_m(samples: np.ndarray, shapes: np.ndarray, obs: np.ndarray, map_size_m: tuple[float, float],
+                        length_m: float, breadth_m: float, frame_rows: np.ndarray) -> np.ndarray:
+    """(S, K) body-obstacle distances, exact where they can be a minimum the result reports (each
+    obstacle's least over the samples; each frame's least over the obstacles and the boundary),
+    inf elsewhere. With dp the distance from the body's centre to the obstacle, the body's
+    distance lies in [dp - R, dp - r] (R, r the circumscribed and inscribed radii), so a pair whose
+    lower bound exceeds the least upper bound of its obstacle (or of its frame) cannot be one."""
+    out = np.full((len(samples), len(obs)), np.inf)
+    if len(obs) == 0:
+        return out
+    dp = point_polygon_distances_m(samples[:, :2], obs)
+    lower = np.maximum(dp - math.hypot(length_m, breadth_m) / 2.0, 0.0)
+    upper = np.maximum(dp - min(length_m, breadth_m) / 2.0, 0.0)
+    need = lower <= upper.min(axis=0, keepdims=True)
+    frame_best = np.minimum(upper.min(axis=1), boundary_distances_m(shapes, map_size_m))
+    need |= frame_rows[:, None] & (lower <= frame_best[:, None])
+    rows, cols = np.nonzero(need)
+    out[rows, cols] = pair_distances_m(shapes[rows], obs[cols])
+    return out
 
 
 def executed_clearance(poses_xyt: ArrayLike, stamps_s: ArrayLike, obstacles: Sequence[Obstacle],
@@ -214,7 +253,9 @@ def executed_clearance(poses_xyt: ArrayLike, stamps_s: ArrayLike, obstacles: Seq
                                  tuple(ObstacleClearance(o.id, math.nan, -1, math.nan) for o in obstacles),
                                  required_m, 0, per_frame)
     shapes = footprints(samples, length_m, breadth_m)
-    dist = np.column_stack([polygon_distances_m(shapes, obs), boundary_distances_m(shapes, map_size_m)])
+    frame_rows = index == np.round(index)
+    dist = np.column_stack([_pruned_distances_m(samples, shapes, obs, map_size_m, length_m, breadth_m, frame_rows),
+                            boundary_distances_m(shapes, map_size_m)])
     t0 = stamps[0] if len(stamps) else 0.0
 
     def at(sample: int) -> tuple[int, float]:
@@ -232,7 +273,7 @@ def executed_clearance(poses_xyt: ArrayLike, stamps_s: ArrayLike, obstacles: Seq
     best = int(np.argmin(nearest))
     best_k = int(np.argmin(dist[best]))
     frame, time_s = at(best)
-    exact = np.flatnonzero(index == np.round(index))
+    exact = np.flatnonzero(frame_rows)
     exact = exact[np.all(np.isfinite(p[index[exact].astype(np.int64)]), axis=1)]
     per_frame[index[exact].astype(np.int64)] = nearest[exact]
     return ExecutedClearance(
@@ -263,3 +304,48 @@ def run_clearance(*, stamps_s: ArrayLike, map_size_m: tuple[float, float], robot
         return executed_clearance(track_xyt, stamps_s, sensed_obstacles, map_size_m, source=SOURCE_KF_TRACK,
                                   **kwargs)
     return None
+
+
+def predicted_clearance_m(pose_xyt: tuple[float, float, float], v_m_s: float, omega_rad_s: float,
+                          horizon_s: float, obstacles: Sequence[Obstacle], map_size_m: tuple[float, float], *,
+                          length_m: float, breadth_m: float, steps: int = 4,
+                          at_least_m: float | None = None) -> tuple[float, float]:
+    """(now, ahead): the body's clearance (m) to the obstacles and the boundary at ``pose_xyt``, and
+    the least clearance over the next ``horizon_s`` seconds if the robot drives the twist (v, omega)
+    from there (unicycle, integrated exactly at ``steps`` equal steps; a turn sweeps its corners
+    through the swept samples between them). ``at_least_m``: when a cheap bound (the centre's
+    distance less the circumradius and the path length |v| horizon) shows ``ahead`` is at least
+    this, that bound is returned for both instead (lower bounds; a frame far from everything
+    costs a few microseconds)."""
+    x0, y0, th0 = pose_xyt
+    if at_least_m is not None:
+        bound = _centre_clearance_m(x0, y0, obstacles, map_size_m) - math.hypot(length_m, breadth_m) / 2.0
+        if bound - abs(v_m_s) * horizon_s >= at_least_m:
+            return bound, bound - abs(v_m_s) * horizon_s
+    t = np.linspace(0.0, horizon_s, steps + 1)
+    th = th0 + omega_rad_s * t
+    if abs(omega_rad_s) > 1e-9:
+        x = x0 + v_m_s / omega_rad_s * (np.sin(th) - math.sin(th0))
+        y = y0 - v_m_s / omega_rad_s * (np.cos(th) - math.cos(th0))
+    else:
+        x, y = x0 + v_m_s * t * math.cos(th0), y0 + v_m_s * t * math.sin(th0)
+    samples, index = swept_samples(np.column_stack([x, y, th]), length_m, breadth_m)
+    shapes = footprints(samples, length_m, breadth_m)
+    obs = np.array([o.corners_m() for o in obstacles]).reshape(-1, 4, 2)
+    d = np.minimum(polygon_distances_m(shapes, obs).min(axis=1, initial=math.inf),
+                   boundary_distances_m(shapes, map_size_m))
+    return float(d[0]), float(d[1:].min()) if len(d) > 1 else float(d[0])
+
+
+def _centre_clearance_m(x: float, y: float, obstacles: Sequence[Obstacle], map_size_m: tuple[float, float]) -> float:
+    """Distance (m) from the point (x, y) to the nearest obstacle rectangle or map wall (plain
+    floats: this runs every frame)."""
+    u, v = map_size_m
+    best = min(x, u - x, y, v - y)
+    for o in obstacles:
+        c, s = math.cos(o.angle_rad), math.sin(o.angle_rad)
+        dx, dy = x - o.center_xy_m[0], y - o.center_xy_m[1]
+        lx = abs(dx * c + dy * s) - o.size_xy_m[0] / 2.0
+        ly = abs(-dx * s + dy * c) - o.size_xy_m[1] / 2.0
+        best = min(best, math.hypot(max(lx, 0.0), max(ly, 0.0)))
+    return best

@@ -140,6 +140,10 @@ class ControllerParams:
     """Heading errors larger than this are removed by turning in place first."""
     turn_align_deg: float = param(3.0, unit="deg", gt=0, le=180)
     """A turn in place (at a sharp path corner or above turn_in_place_deg) ends within this heading error."""
+    clearance_horizon_s: float = param(0.2, unit="s", ge=0)
+    """Stop the robot (end state stopped, event clearance_stop) when its body, driven by the command
+    for this long from the estimated pose, would come closer than planner.margin_m / 2 to a sensed
+    obstacle or the map boundary than it is now; 0 = never."""
 
 
 @dataclass(frozen=True)
@@ -300,6 +304,10 @@ LEGACY_TRACKER: Mapping[str, str] = {
     "vj_full_frame_after_lost_frames": "vj_full_frame_after_lost_s",
 }
 """Per-frame tracker settings of logs written before they were in seconds -> today's names."""
+
+ABSENT_FROM_OLDER_LOGS: Mapping[str, str] = {"controller.clearance_horizon_s": "0"}
+"""Parameters added after logs were recorded -> the value those runs ran with (dotted name ->
+text as in ``sanav.config``): a log whose config lacks the name is replayed as it ran live."""
 
 
 def _upgrade_legacy(data: Mapping[str, Any]) -> Mapping[str, Any]:

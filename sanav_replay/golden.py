@@ -6,7 +6,10 @@ quantity with its golden value, its value now, its tolerance and whether it move
 
 Tolerances (stated, not hoped for): frame count, end state, obstacle count and no-path
 reason exact; plan nodes within 1e-6 m (same count); per-node errors within 0.05
-percentage points; RMSE against ground truth within 1 mm. Replays are deterministic on
+percentage points; RMSE against ground truth within 1 mm; executed clearance within 1 mm
+of the golden value. Besides the golden comparison one limit is checked on every run: the
+executed clearance must be at least planner.margin_m / 2 (a run that came closer fails even
+when it did so in the golden replay too). Replays are deterministic on
 one machine; the tolerances absorb floating-point differences between builds of OpenCV
 and NumPy.
 """
@@ -26,6 +29,7 @@ GOLDEN_FORMAT = "sanav.golden/1"
 PLAN_TOL_M = 1e-6
 NODE_ERROR_TOL_PCT = 0.05
 RMSE_TOL_M = 1e-3
+CLEARANCE_TOL_M = 1e-3
 
 
 def golden_path(log_path: str | Path) -> Path:
@@ -45,6 +49,8 @@ def golden_from_report(report: ReplayReport) -> dict[str, Any]:
         "plans": report.replayed_plans,
         "node_errors": {"klt_pct": list(ne.klt_pct), "kf_pct": list(ne.kf_pct)} if ne else None,
         "truth_rmse_m": {"klt": _num(ne.klt_truth_rmse_m), "kf": _num(ne.kf_truth_rmse_m)} if ne else None,
+        "clearance": ({"source": report.clearance.source, "closest_m": _num(report.clearance.closest_clearance_m)}
+                      if report.clearance is not None else None),
     }
 
 
@@ -104,6 +110,15 @@ class CheckItem:
     now: float | int | str | None
     tolerance: str
     ok: bool
+    limit: bool = False
+    """A limit every run must meet (executed clearance >= margin / 2), not a golden comparison."""
+    detail: str = ""
+    """Where and when (a limit row: what the run came closest to, the frame and time, the source)."""
+
+    @property
+    def status(self) -> str:
+        """``ok``; ``MOVED`` (differs from the golden value) or ``TOO CLOSE`` (a limit not met)."""
+        return "ok" if self.ok else ("TOO CLOSE" if self.limit else "MOVED")
 
     @property
     def golden_text(self) -> str:
@@ -165,4 +180,30 @@ def compare_golden(report: ReplayReport, golden: dict[str, Any]) -> list[CheckIt
                 continue
             ok = g_r is not None and n_r is not None and abs(g_r - n_r) <= RMSE_TOL_M
             items.append(_item(log, f"{tracker} RMSE vs truth m", g_r, n_r, f"+-{RMSE_TOL_M:g}", ok))
+    return items + _clearance_items(log, report, golden.get("clearance"), now["clearance"])
+
+
+_SOURCE_SHORT = {"ground_truth": "GT", "kf_track": "KF"}
+"""How the check table names the clearance's source (ground truth, the KF track)."""
+
+
+def _clearance_items(log: str, report: ReplayReport, golden: dict[str, Any] | None,
+                     now: dict[str, Any] | None) -> list[CheckItem]:
+    """The executed clearance against its golden value (when the golden file has one) and the
+    margin / 2 limit (every run whose clearance is known)."""
+    items = []
+    if golden is not None or now is not None:
+        g_m = golden.get("closest_m") if golden else None
+        n_m = now.get("closest_m") if now else None
+        src = _SOURCE_SHORT.get((now or golden or {}).get("source", ""), "")
+        same = (golden or {}).get("source") == (now or {}).get("source")
+        ok = same and (g_m == n_m or (g_m is not None and n_m is not None and abs(g_m - n_m) <= CLEARANCE_TOL_M))
+        if golden is not None:
+            items.append(_item(log, f"clearance m ({src})", g_m, n_m, f"+-{CLEARANCE_TOL_M:g}", ok))
+    c = report.clearance
+    if c is not None and math.isfinite(c.closest_clearance_m):
+        detail = (f"clearance {c.closest_clearance_m:.4f} m to {c.closest_to} at frame {c.closest_frame} "
+                  f"({c.closest_time_s:.2f} s), {c.source.replace('_', ' ')}")
+        items.append(CheckItem(log, f"{_SOURCE_SHORT[c.source]} clearance >= margin/2", c.required_m,
+                               c.closest_clearance_m, f">= {c.required_m:g} m", c.ok, limit=True, detail=detail))
     return items

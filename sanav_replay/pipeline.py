@@ -6,7 +6,10 @@ Per frame (SPEC, the chapter's seven steps):
      (threshold / erode / cluster, floor metres through the calibration), then plan:
      plain A* on cells, re-planned shape-aware when the plain plan is infeasible for the body;
 4.   smooth the chosen plan;
-5.   follow it: wheel commands from the controller's pose estimate;
+5.   follow it: wheel commands from the controller's pose estimate; the robot is stopped for
+     good (state ``stopped``, event ``clearance_stop``) when the command, driven for
+     ``controller.clearance_horizon_s``, would bring its body closer than margin / 2 to a
+     sensed obstacle or the boundary (and closer than it is);
 6-7. detect (Viola-Jones), track (KLT) and filter (Kalman) the robot.
 
 A stage is a pure function of its inputs and the pipeline's explicit state (obstacles, plan,
@@ -20,6 +23,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from sanav_replay.calibration import Calibration
+from sanav_replay.clearance import predicted_clearance_m
 from sanav_replay.config import PipelineConfig
 from sanav_replay.control import PathFollower, WheelCommand
 from sanav_replay.errors import ImageSizeError, NoPathError
@@ -130,14 +134,14 @@ class Pipeline:
         self._obstacles: tuple[Obstacle, ...] | None = None
         self._truth_obstacles = truth_obstacles  # detections take these ids (plan reasons name them)
         self._follower: PathFollower | None = None
-        self._plan_state = "waiting"  # waiting -> following -> done | no_path
+        self._plan_state = "waiting"  # waiting -> following -> done | no_path | stopped (clearance)
         self._last_rates: tuple[float, float] | None = None
         self._was_lost = False
 
     @property
     def finished(self) -> bool:
-        """True once the goal is reached or planning found no path."""
-        return self._plan_state in ("done", "no_path")
+        """True once the goal is reached, planning found no path or the clearance stop ended the run."""
+        return self._plan_state in ("done", "no_path", "stopped")
 
     @property
     def state(self) -> str:
@@ -183,8 +187,29 @@ class Pipeline:
                 self._plan_state = "done"
                 events.append(Event("goal_reached", f"goal reached at frame {index}"))
                 command = None
+            elif self._too_close(track.pose_estimate, command, index, events):
+                self._plan_state = "stopped"
+                command = None
         self._last_rates = (command.left_rad_s, command.right_rad_s) if command is not None else (0.0, 0.0)
         return StepResult(index, stamp_ns, obstacles_result, planning, track, command, tuple(events))
+
+    def _too_close(self, pose: Pose2D, command: WheelCommand, index: int, events: list[Event]) -> bool:
+        """Would the body, driving ``command`` for ``controller.clearance_horizon_s`` from the
+        estimated pose, come closer than margin / 2 to a sensed obstacle or the boundary (and
+        closer than it is now)? Adds the clearance_stop event when it would."""
+        horizon = self.config.controller.clearance_horizon_s
+        if horizon <= 0 or self._obstacles is None:
+            return False
+        robot, required = self.config.robot, self.config.planner.margin_m / 2.0
+        now, ahead = predicted_clearance_m((pose.x_m, pose.y_m, pose.theta_rad), command.v_m_s, command.omega_rad_s,
+                                           horizon, self._obstacles, self.task.map_size_m,
+                                           length_m=robot.length_m, breadth_m=robot.breadth_m, at_least_m=required)
+        if ahead >= required or ahead >= now:
+            return False
+        events.append(Event("clearance_stop", f"stopped at frame {index}: in {horizon:g} s the body would be "
+                                              f"{ahead:.3f} m from an obstacle or the boundary (now {now:.3f} m), "
+                                              f"less than margin/2 = {required:.3f} m", "warn"))
+        return True
 
     def _plan(self, pose: Pose2D, events: list[Event]) -> PlanOutcome:
         assert self._obstacles is not None

@@ -14,12 +14,13 @@ import time
 from array import array
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from sanav_replay import clearance as clr
 from sanav_replay import metrics
 from sanav_replay.calibration import Calibration
 from sanav_replay.compare import (
@@ -74,10 +75,21 @@ class RecordedRun:
     complete: bool
     damage: str
     """Empty for a complete log; otherwise what is missing."""
+    heading_rad: np.ndarray | None = None
+    """(T,) the recorded controller heading (unicycle EKF pose estimate) per frame, when read."""
 
     @property
     def scenario(self) -> str:
         return self.run.get("scenario", Path(self.path).stem)
+
+    def clearance(self) -> clr.ExecutedClearance | None:
+        """The run's executed clearance as recorded: ground truth against the true obstacles,
+        else the KF track (with :attr:`heading_rad`) against the sensed obstacles."""
+        track = np.column_stack([self.kf_xy_m, self.heading_rad]) if self.heading_rad is not None else None
+        return clr.run_clearance(stamps_s=(self.stamps_ns - self.stamps_ns[0]) / 1e9, map_size_m=self.task.map_size_m,
+                                 robot=self.config.robot, planner=self.config.planner, truth_xyt=self.truth,
+                                 truth_obstacles=self.obstacles_truth, track_xyt=track,
+                                 sensed_obstacles=self.obstacles)
 
 
 class _StampSeries:
@@ -132,6 +144,7 @@ class _Recorded:
     def __init__(self, *, keep_truth: bool = False, truth_limit: int | None = RECENT_TRUTH) -> None:
         """``keep_truth``: keep ground-truth poses by stamp for :meth:`truth_at`, the last
         ``truth_limit`` of them (None: all)."""
+        self.heading = _StampSeries(1)
         self.wheels = _StampSeries(2)
         self.klt = _StampSeries(2)
         self.klt_status: list[str] = []
@@ -143,8 +156,10 @@ class _Recorded:
         self._truth_limit = truth_limit
 
     @classmethod
-    def topics(cls) -> list[str]:
-        return [t.CAMERA_IMAGE, t.OBSTACLES, t.OBSTACLES_TRUTH, *_PLAN_TOPICS.values(), *cls._PER_FRAME, t.EVENTS]
+    def topics(cls, *, heading: bool = False) -> list[str]:
+        """The topics to read; ``heading``: also the controller's pose estimate (its heading)."""
+        return [t.CAMERA_IMAGE, t.OBSTACLES, t.OBSTACLES_TRUTH, *_PLAN_TOPICS.values(), *cls._PER_FRAME, t.EVENTS,
+                *([t.TRACKING_POSE_ESTIMATE] if heading else [])]
 
     def add(self, topic: str, msg: Any) -> None:
         if topic == t.WHEELS_COMMAND:
@@ -162,6 +177,8 @@ class _Recorded:
                     del self._recent_truth[next(iter(self._recent_truth))]
         elif topic == t.EVENTS:
             self.events.append(msg)
+        elif topic == t.TRACKING_POSE_ESTIMATE:
+            self.heading.add(msg.stamp_ns, (msg.theta_rad,))
         else:
             self.first.setdefault(topic, msg)
 
@@ -220,7 +237,8 @@ def load_log(path: str | Path, *, start_ns: int | None = None, end_ns: int | Non
     streams instead."""
     with LogReader(path) as reader:
         head = _read_head(reader, path)
-        frames, frame_times, stamps, rec = _read_all(reader, start_ns=start_ns, end_ns=end_ns, images=images)
+        frames, frame_times, stamps, rec = _read_all(reader, start_ns=start_ns, end_ns=end_ns, images=images,
+                                                     heading=True)
         status = reader.status
         complete = status.intact
         damage = "" if complete else _damage_text(status)
@@ -230,15 +248,15 @@ def load_log(path: str | Path, *, start_ns: int | None = None, end_ns: int | Non
 
 
 def _read_all(reader: LogReader, *, start_ns: int | None = None, end_ns: int | None = None,
-              keep_truth: bool = False, images: bool = True,
+              keep_truth: bool = False, images: bool = True, heading: bool = False,
               ) -> tuple[list[m.CompressedFrame], list[int], np.ndarray, _Recorded]:
     """Every frame (sorted by capture stamp, stable; none when not ``images``) with its log
-    time and capture stamp, and the other streams."""
+    time and capture stamp, and the other streams (``heading``: the pose estimate's too)."""
     frames: list[m.CompressedFrame] = []
     frame_times: list[int] = []
     stamps = array("q")
     rec = _Recorded(keep_truth=keep_truth, truth_limit=None)
-    for item in reader.messages(topics=_Recorded.topics(), start_ns=start_ns, end_ns=end_ns):
+    for item in reader.messages(topics=_Recorded.topics(heading=heading), start_ns=start_ns, end_ns=end_ns):
         if item.topic == t.CAMERA_IMAGE:
             if images:
                 frames.append(item.msg)
@@ -261,6 +279,7 @@ def _recorded_run(path: str, head: _LogHead, rec: _Recorded, frames: list[m.Comp
         plans=rec.plans(), wheels_rad_s=rec.wheels.aligned(stamps), klt_xy_m=rec.klt.aligned(stamps),
         kf_xy_m=rec.kf.aligned(stamps), truth=rec.truth.aligned(stamps) if len(rec.truth) else None,
         klt_status=rec.status_at(stamps), events=rec.events, complete=complete, damage=damage,
+        heading_rad=rec.heading.aligned(stamps)[:, 0] if len(rec.heading) else None,
     )
 
 
@@ -318,9 +337,13 @@ class ReplayReport:
     seeded_frames: int = 0
     """Frames before ``--from`` run through the pipeline (not compared) so that the window starts
     from the recorded obstacles, plan and tracker state; 0 with ``replan`` or without a window."""
+    clearance: clr.ExecutedClearance | None = None
+    """Executed clearance of the replayed frames (ground truth when the log has it, else the
+    replayed KF track against the replayed obstacles); None when neither is known."""
 
     def to_dict(self, *, with_timing: bool = True) -> dict[str, Any]:
-        data = asdict(self)
+        data = asdict(replace(self, clearance=None))
+        data["clearance"] = self.clearance.to_dict() if self.clearance is not None else None
         if not with_timing:
             data.pop("timing")
         return _finite(data)
@@ -348,6 +371,7 @@ class _Collector:
         self._wheels = array("d")
         self._klt = array("d")
         self._kf = array("d")
+        self._heading = array("d")
         self.frame_index = array("q")
         """Index of each replayed frame among all the log's frames (the Rerun ``frame`` time)."""
         self.obstacles: tuple[Obstacle, ...] | None = None
@@ -375,12 +399,18 @@ class _Collector:
     def kf(self) -> np.ndarray:
         return self._xy(self._kf)
 
+    @property
+    def heading_rad(self) -> np.ndarray:
+        """(T,) the controller's heading estimate (unicycle EKF) per replayed frame."""
+        return np.frombuffer(self._heading, dtype=np.float64).copy() if len(self._heading) else np.zeros(0)
+
     def add(self, frame_index: int, step: StepResult) -> None:
         self.frame_index.append(frame_index)
         cmd = step.command
         self._wheels.extend((cmd.left_rad_s, cmd.right_rad_s) if cmd is not None else (0.0, 0.0))
         self._klt.extend(step.track.klt_xy_m if step.track.klt_xy_m is not None else (np.nan, np.nan))
         self._kf.extend(step.track.kf_xy_m)
+        self._heading.append(step.track.pose_estimate.theta_rad)
         self.seed(step)
 
     def seed(self, step: StepResult) -> None:
@@ -697,6 +727,14 @@ def _finish(replayer: _Replayer, sink: Any, *, rec: _Recorded, head: _LogHead, p
     idx = np.frombuffer(collector.frame_index, dtype=np.int64)
     replayed_kf = collector.kf
     rerun_s = replayer.rerun_s
+    config = replayer.pipeline.config
+    stamps_all = np.frombuffer(replayer.stamps, dtype=np.int64)
+    clearance = clr.run_clearance(
+        stamps_s=(stamps_all[idx] - stamps_all[0]) / 1e9, map_size_m=head.task.map_size_m,
+        robot=config.robot, planner=config.planner,
+        truth_xyt=recorded.truth[idx] if recorded.truth is not None else None,
+        truth_obstacles=recorded.obstacles_truth,
+        track_xyt=np.column_stack([replayed_kf, collector.heading_rad]), sensed_obstacles=collector.obstacles)
     if sink is not None:
         from sanav_replay.rerun_adapter import RECORDED, REPLAYED
 
@@ -704,6 +742,9 @@ def _finish(replayer: _Replayer, sink: Any, *, rec: _Recorded, head: _LogHead, p
         _log_recorded(sink, recorded, np.frombuffer(replayer.stamps, dtype=np.int64), idx)
         _log_series(sink, recorded, REPLAYED, idx, replayed_kf, collector.plans.get("smoothed"))
         _log_series(sink, recorded, RECORDED, idx, recorded.kf_xy_m[idx], recorded.plans.get("smoothed"))
+        if clearance is not None:
+            sink.log_clearance_series(REPLAYED, idx, np.asarray(recorded.frame_log_times_ns, dtype=np.int64)[idx],
+                                      clearance.per_frame_m, clearance.required_m)
         sink.close()
         rerun_s += time.perf_counter() - a
     t_end = time.perf_counter()
@@ -744,7 +785,7 @@ def _finish(replayer: _Replayer, sink: Any, *, rec: _Recorded, head: _LogHead, p
         state=replayer.pipeline.state, no_path_reason=collector.no_path_reason, events=tuple(collector.events),
         overrides=tuple(overrides), obstacles=obstacles_cmp, plans=plans, series=series, node_errors=node_errors,
         replayed_plans={k: v.round(9).tolist() for k, v in collector.plans.items() if k != "smoothed"},
-        complete_log=complete, damage=damage, timing=timing, seeded_frames=replayer.seeded,
+        complete_log=complete, damage=damage, timing=timing, seeded_frames=replayer.seeded, clearance=clearance,
     )
 
 

@@ -15,6 +15,8 @@ Entity paths are the contract with the viewer::
     {side}/world/track/klt | kf | kf_covariance | pose_estimate
     {side}/plots/wheels/left_rad_s | right_rad_s, {side}/plots/velocity_m_per_frame,
     {side}/plots/error_pct/klt | kf     cross-track error vs the smoothed plan (eq. 5.14 scale)
+    {side}/plots/clearance/body_m | required_m   executed clearance of the swept body per frame
+                                        (docs/clearance-report.md) and the margin / 2 it must keep
     {side}/events                       re-plans, no path, lost tracks
 
 ``side`` is ``recorded`` or ``replayed``. Timelines: ``frame`` (sequence) and ``log_time``.
@@ -95,6 +97,8 @@ def blueprint(*, live: bool = False) -> rrb.Blueprint:
                                    contents=["replayed/plots/velocity_m_per_frame", "recorded/plots/velocity_m_per_frame"]),
                 rrb.TimeSeriesView(name="Error (% of sqrt(U*V))",
                                    contents=["replayed/plots/error_pct/**", "recorded/plots/error_pct/**"]),
+                rrb.TimeSeriesView(name="Executed clearance (m)",
+                                   contents=["replayed/plots/clearance/**", "recorded/plots/clearance/**"]),
                 rrb.TextLogView(name="Events", contents=["replayed/events", "recorded/events"]),
             ),
             row_shares=[3, 2],
@@ -285,6 +289,14 @@ class RerunSink:
         v = np.asarray(values, dtype=np.float64)
         ok = np.isfinite(v)
         self._send_series(f"{side}/plots/{name}", np.asarray(frames)[ok], np.asarray(log_times_ns)[ok], _scalars(v[ok]))
+
+    def log_clearance_series(self, side: str, frames: np.ndarray, log_times_ns: np.ndarray,
+                             clearance_m: np.ndarray, required_m: float) -> None:
+        """``{side}/plots/clearance/body_m``: the body's clearance (m) at each of ``frames`` (where
+        finite), and ``.../required_m``: the margin / 2 it must keep, over the same frames."""
+        self.log_scalar_series(side, "clearance/body_m", frames, log_times_ns, clearance_m)
+        self.log_scalar_series(side, "clearance/required_m", frames, log_times_ns,
+                               np.where(np.isfinite(clearance_m), required_m, np.nan))
 
     def log_wheels_series(self, side: str, frames: np.ndarray, log_times_ns: np.ndarray,
                           wheels_rad_s: np.ndarray) -> None:

@@ -132,3 +132,31 @@ def test_a_shipped_scenario_start_pose() -> None:
     body = _body(sc.start.x_m, sc.start.y_m, sc.start.theta_rad)
     for o, item in zip(sc.obstacles, r.per_obstacle, strict=True):
         assert item.clearance_m == pytest.approx(body.distance(_obstacle(o)), abs=1e-9)
+
+
+@settings(max_examples=40, deadline=None)
+@given(x0=st.floats(0.3, 1.2), v=st.floats(0.0, 0.3), omega=st.floats(-1.5, 1.5), horizon=st.floats(0.05, 1.0))
+def test_the_predicted_body_is_the_unicycle_swept_ahead(x0: float, v: float, omega: float, horizon: float) -> None:
+    """(now, ahead) against shapely on the unicycle's poses over the horizon (exact arcs)."""
+    ob = Obstacle(3, (2.0, 1.2), (0.3, 0.5), 0.3)
+    now, ahead = c.predicted_clearance_m((x0, 1.1, 0.2), v, omega, horizon, [ob], MAP, length_m=L, breadth_m=B)
+
+    def pose(t: float) -> tuple[float, float, float]:
+        th = 0.2 + omega * t
+        if abs(omega) < 1e-9:
+            return x0 + v * t * math.cos(0.2), 1.1 + v * t * math.sin(0.2), th
+        return x0 + v / omega * (math.sin(th) - math.sin(0.2)), 1.1 - v / omega * (math.cos(th) - math.cos(0.2)), th
+
+    def clearance(t: float) -> float:
+        body = _body(*pose(t))
+        return min(body.distance(_obstacle(ob)), _wall_distance(body))
+
+    assert now == pytest.approx(clearance(0.0), abs=1e-9)
+    dense = min(clearance(t) for t in np.linspace(0.0, horizon, 400)[1:])
+    # ahead: the swept samples between 4 exact poses, every body point within 5 mm of the true arc
+    assert dense - 0.006 <= ahead <= dense + 0.006
+    # the cheap bound never changes the decision: ahead >= 0.025 either way
+    for need in (0.025, 0.2):
+        _, quick = c.predicted_clearance_m((x0, 1.1, 0.2), v, omega, horizon, [ob], MAP, length_m=L, breadth_m=B,
+                                           at_least_m=need)
+        assert (quick >= need) == (ahead >= need) and quick <= ahead + 1e-12

@@ -63,14 +63,18 @@ def run(args: argparse.Namespace) -> int:
         for log in dict.fromkeys(i.log for i in shown):  # one table per log, in check order
             print(f"{log}:")
             print(format_table(["quantity", "golden", "now", "tolerance", "status"],
-                               [[i.quantity, shorten(i.golden_text, 24), shorten(i.now_text, 24), i.tolerance,
-                                 "ok" if i.ok else "MOVED"]
+                               [[i.quantity, shorten(i.golden_text, 20), shorten(i.now_text, 20), i.tolerance,
+                                 i.status]
                                 for i in shown if i.log == log],
                                right_align_from=1, drop_order=(3,)))
+            for i in shown:
+                if i.log == log and i.limit and not i.ok:
+                    print(fit_text(f"  too close: {i.detail}, below margin/2 = {i.golden_text} m"))
         for p, e in failures:
             print(fit_text(f"{log_name(p)}: FAILED: {e}"))
-        print(f"{len(reports)} logs checked, {len(items)} quantities, {len(moved)} moved, "
-              f"{len(failures)} logs failed")
+        too_close = sum(1 for i in moved if i.limit)
+        print(f"{len(reports)} logs checked, {len(items)} quantities, {len(moved) - too_close} moved, "
+              + (f"{too_close} below the clearance limit, " if too_close else "") + f"{len(failures)} logs failed")
     if failures:
         return EXIT_BAD_INPUT
     return EXIT_CHECK_FAILED if moved else 0

@@ -93,17 +93,27 @@ def summary_table(reports: list[Any], failures: list[tuple[Any, Any]] | None = N
             _fmt(series["kf_track"].rms_diff, 6),
             f"{_fmt(float(sum(ne.klt_pct) / len(ne.klt_pct)), 2)}/{_fmt(max(ne.klt_pct), 2)}" if ne and ne.klt_pct else "-",
             f"{_fmt(float(sum(ne.kf_pct) / len(ne.kf_pct)), 2)}/{_fmt(max(ne.kf_pct), 2)}" if ne and ne.kf_pct else "-",
+            clearance_cell(r.clearance),
             _fmt(r.timing.get("frames_per_s"), 0),
         ])
     headers = ["log", "frames", "state", "nodes reached", "obstacles rec/rep IoU", "plans same", "Hausdorff m",
-               "wheels max|d| rad/s", "KF rms d m", "KLT err % mean/max", "KF err % mean/max", "frames/s"]
+               "wheels max|d| rad/s", "KF rms d m", "KLT err % mean/max", "KF err % mean/max", "clearance m", "frames/s"]
     if failures:
         headers.append("error")
         rows = [[*row, ""] for row in rows]
-        rows += [[log_name(p), "-", "FAILED", *["-"] * 9, str(e)] for p, e in failures]
+        rows += [[log_name(p), "-", "FAILED", *["-"] * 10, str(e)] for p, e in failures]
     # to fit a narrow terminal: hide frames/s, KF rms, wheels, Hausdorff, KF err, obstacles, nodes; errors go
     # under their row
-    return format_table(headers, rows, drop_order=(11, 8, 7, 6, 10, 4, 3), free=12 if failures else None)
+    return format_table(headers, rows, drop_order=(12, 8, 7, 6, 10, 4, 3), free=13 if failures else None)
+
+
+def clearance_cell(c: Any) -> str:
+    """Executed clearance for a table cell: metres, where (GT = ground truth, KF = track) and
+    ``< margin/2`` when the run came closer than it may."""
+    if c is None or not math.isfinite(c.closest_clearance_m):
+        return "-"
+    source = "GT" if c.source == "ground_truth" else "KF"
+    return f"{c.closest_clearance_m:.3f} {source}" + ("" if c.ok else f" < {c.required_m:.3f}")
 
 
 def run(args: argparse.Namespace) -> int:

@@ -71,8 +71,10 @@ EVENT_DROPS = "drops"
 EVENT_GOAL_REACHED = "goal_reached"
 EVENT_WHEELS_WATCHDOG = "wheels_watchdog"
 """The host watchdog stopped the wheels between two frames (no command within its timeout)."""
+EVENT_CLEARANCE_STOP = "clearance_stop"
+"""The pipeline stopped the robot: its predicted body would come closer than margin / 2."""
 EVENT_KINDS = (EVENT_REPLAN, EVENT_NO_PATH, EVENT_TRACK_LOST, EVENT_DROPS, EVENT_GOAL_REACHED,
-               EVENT_WHEELS_WATCHDOG)
+               EVENT_WHEELS_WATCHDOG, EVENT_CLEARANCE_STOP)
 """Known event kinds (the ``name`` field of rcl_interfaces/msg/Log); others are allowed."""
 
 # --- topic names -----------------------------------------------------------------------------

@@ -89,12 +89,13 @@ def flatten_config(config: PipelineConfig) -> dict[str, str]:
 
 
 def unflatten_config(flat: Mapping[str, str]) -> PipelineConfig:
-    """Inverse of :func:`flatten_config` (values are coerced by PipelineConfig.from_dict; imported
+    """Inverse of :func:`flatten_config`; a parameter the log predates takes the value it ran with
+    (``config.ABSENT_FROM_OLDER_LOGS``). Values are coerced by PipelineConfig.from_dict; imported
     here: reading a log's summary, as `sanav info` does, never needs it, ~12 ms of import)."""
-    from sanav_replay.config import PipelineConfig
+    from sanav_replay.config import ABSENT_FROM_OLDER_LOGS, PipelineConfig
 
     nested: dict[str, dict[str, str]] = {}
-    for key, value in flat.items():
+    for key, value in {**ABSENT_FROM_OLDER_LOGS, **flat}.items():
         section, _, name = key.partition(".")
         nested.setdefault(section, {})[name] = value
     return PipelineConfig.from_dict(nested)

@@ -67,7 +67,9 @@ def test_table_5_1_has_one_row_per_node(report_md: str, case1_nodes: int) -> Non
 
 def test_comparison_tables_carry_completion(report_md: str, case1_nodes: int) -> None:
     sec = _section(report_md, "case1")
-    assert "| trial | completion |" in sec and f"goal, {case1_nodes}/{case1_nodes} nodes" in sec
+    reached = int(re.search(r"(?:goal|stopped), (\d+)/(\d+) nodes", sec).group(1))  # type: ignore[union-attr]
+    assert "| trial | completion |" in sec and 1 <= reached <= case1_nodes
+    assert f"{'goal' if reached == case1_nodes else 'stopped'}, {reached}/{case1_nodes} nodes" in sec
     assert "| trial | completion | n |" in sec  # velocity per trial
     summary = report_md[report_md.index("## Summary"):report_md.index("## Scenario")]
     assert summary.splitlines()[2].startswith("| scenario | trials | completion |")

@@ -26,7 +26,8 @@ def test_two_replays_are_identical_and_match_the_recording(case1_log: Path) -> N
     a = replay_log(case1_log)
     b = replay_log(case1_log)
     assert a.to_dict(with_timing=False) == b.to_dict(with_timing=False)
-    assert a.state == "done"
+    with LogReader(case1_log) as reader:
+        assert a.state == reader.metadata()[t.METADATA_RECORDER]["end_state"]  # how the live run ended
     assert all(p.identical for p in a.plans), a.plans
     series = {s.name: s for s in a.series}
     assert series["wheel_commands"].frames_compared == a.frames
@@ -35,7 +36,9 @@ def test_two_replays_are_identical_and_match_the_recording(case1_log: Path) -> N
     assert series["kf_track"].max_abs_diff <= 1e-6
     assert a.obstacles is not None and a.obstacles.matched == a.obstacles.recorded_count == 2
     assert a.obstacles.min_iou > 0.999
-    assert a.node_errors is not None and len(a.node_errors.klt_pct) == len(a.replayed_plans["shape_aware"])
+    nodes = len(a.replayed_plans["shape_aware"])
+    assert a.node_errors is not None and a.node_errors.nodes_total == nodes
+    assert len(a.node_errors.klt_pct) == (nodes if a.state == "done" else a.node_errors.nodes_reached) >= 1
     # against simulator ground truth the tracks are centimetre-accurate
     assert a.node_errors.kf_truth_rmse_m < 0.02
 
@@ -92,13 +95,14 @@ def test_rrd_rows_per_entity_are_exact_and_log_time_is_the_logs_clock(case1_log:
         frame_log_times = [item.log_time_ns for item in reader.messages(topics=[t.CAMERA_IMAGE])]
         recorded_events = sum(1 for _ in reader.messages(topics=[t.EVENTS]))
     n = report.frames
-    assert n == len(frame_log_times) == 246
+    assert n == len(frame_log_times) == json.loads(case1_log.with_name("case1_trial1.golden.json").read_text())["frames"]
     per_frame = ["/camera/image", "/world/ground_truth",
                  *(f"/replayed/camera/{e}" for e in ("detection", "klt_points")),
                  *(f"/{side}/world/track/kf" for side in ("replayed", "recorded")),
                  *(f"/replayed/world/track/{e}" for e in ("klt", "kf_covariance", "pose_estimate")),
                  *(f"/{side}/plots/{e}" for side in ("replayed", "recorded")
-                   for e in ("wheels/left_rad_s", "wheels/right_rad_s", "error_pct/kf"))]
+                   for e in ("wheels/left_rad_s", "wheels/right_rad_s", "error_pct/kf")),
+                 "/replayed/plots/clearance/body_m", "/replayed/plots/clearance/required_m"]
     once = ["/world/map", "/world/goal", "/world/obstacles_truth", "/__properties",
             *(f"/replayed/camera/{e}" for e in ("threshold", "eroded", "clusters", "obstacles")),
             *(f"/replayed/world/{e}" for e in ("grid", "blocked_gaps")),
@@ -148,8 +152,13 @@ def test_truncated_log_replays_what_is_readable(case1_log: Path, tmp_path: Path)
 
 
 def test_bit_flipped_chunk_is_skipped_and_reported(case1_log: Path, tmp_path: Path) -> None:
+    from mcap.reader import make_reader
+
     data = bytearray(case1_log.read_bytes())
-    data[len(data) // 2] ^= 0xFF
+    with case1_log.open("rb") as f:
+        chunks = make_reader(f).get_summary().chunk_indexes  # type: ignore[union-attr]
+    middle = chunks[len(chunks) // 2]
+    data[middle.chunk_start_offset + middle.chunk_length // 2] ^= 0xFF  # inside a chunk's records
     flipped = tmp_path / "flipped.mcap"
     flipped.write_bytes(bytes(data))
     report = replay_log(flipped)
@@ -197,8 +206,8 @@ def test_sanav_check_passes_on_sample_logs_and_fails_when_golden_moves(
     work.mkdir()
     shutil.copy(sample_logs / "case1_trial1.mcap", work)
     golden = json.loads((sample_logs / "case1_trial1.golden.json").read_text())
-    golden["node_errors"]["kf_pct"][3] += 0.5
-    golden["plans"]["shape_aware"][2][0] += 0.01
+    golden["node_errors"]["kf_pct"][-1] += 0.5
+    golden["plans"]["shape_aware"][-1][0] += 0.01
     (work / "case1_trial1.golden.json").write_text(json.dumps(golden))
     assert main(["check", str(work)]) == 1
     out = capsys.readouterr().out
@@ -284,7 +293,7 @@ def test_frames_of_the_wrong_size_are_one_clear_error(case1_log: Path, tmp_path:
 def test_load_log_without_images_keeps_every_stream_but_the_jpegs(case1_log: Path) -> None:
     full = load_log(case1_log)
     light = load_log(case1_log, images=False)
-    assert light.frames == [] and len(full.frames) == len(light.stamps_ns) > 200
+    assert light.frames == [] and len(full.frames) == len(light.stamps_ns) > 50
     assert np.array_equal(light.stamps_ns, [f.stamp_ns for f in full.frames])
     assert light.frame_log_times_ns == full.frame_log_times_ns
     for name in ("wheels_rad_s", "klt_xy_m", "kf_xy_m", "truth"):

@@ -113,5 +113,5 @@ def test_replay_keeps_no_per_frame_filter_history(monkeypatch: pytest.MonkeyPatc
 
     monkeypatch.setattr(Pipeline, "__init__", init)
     report = replay_log(SAMPLES[0])
-    assert report.frames > 100 and len(pipelines) == 1
+    assert report.frames > 50 and len(pipelines) == 1
     assert pipelines[0].tracker.history_cv == [] and pipelines[0].tracker.history_ekf == []

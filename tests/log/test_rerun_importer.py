@@ -19,6 +19,6 @@ def test_rerun_mcap_importer_decodes_images_grids_and_poses() -> None:
         rows[path] += chunk.num_rows
         columns[path].update(f.name for f in chunk.to_record_batch().schema)
     assert "EncodedImage:blob" in columns["/camera/image/compressed"]
-    assert rows["/camera/image/compressed"] > 200
+    assert rows["/camera/image/compressed"] > 50
     assert "GridMap:data" in columns["/map/grid"]
     assert "InstancePoses3D:translations" in columns["/ground_truth/pose"]
