@@ -239,11 +239,12 @@ def fig_clearance_along_path(frames: pd.DataFrame, runs: pd.DataFrame, out_path:
         ax.axhline(req, color="black", linestyle="--", linewidth=1.0, label=f"margin/2 = {req:.3f} m")
     ax.set_xlabel("distance driven (m)")
     ax.set_ylabel("clearance (m)")
-    ax.set_ylim(bottom=0.0)
+    top = 8 * max(required) if required else None  # the close range is what matters; open floor is cut
+    ax.set_ylim(0.0, top)
     ax.grid(True, alpha=0.3)
     ax.legend(loc="upper right", fontsize=8, ncols=2)
-    ax.set_title("least distance of the L x B body to any obstacle or the map boundary; "
-                 "v: the run's closest approach", fontsize=9)
+    ax.set_title("least distance of the L x B body to any obstacle or the map boundary (axis cut at "
+                 "8 x margin/2); v: the run's closest approach", fontsize=9)
     fig.suptitle(f"{scenario}: executed clearance along the path", fontsize=12)
     return _save(fig, out_path)
 
@@ -479,7 +480,7 @@ def render_figures(tables: AnalysisTables, out_dir: Path | str, *,
                 f"{scenario}_error_vs_node",
                 fig_error_vs_node(tables.node_errors, out / f"{scenario}_error_vs_node.png", scenario=scenario),
                 f"{scenario}: error % (eq. 5.14) at each node, KLT vs KF, one panel per trial.", scenario))
-        if scenario in frame_scen and has_clearance(tables.frames, scenario):
+        if scenario in frame_scen and has_clearance(tables.frames, scenario) and _has_plan(tables.paths, scenario):
             figs.append(FigureFile(
                 f"{scenario}_clearance",
                 fig_clearance_along_path(tables.frames, tables.runs, out / f"{scenario}_clearance.png",

@@ -36,7 +36,7 @@ temporary folder, as ``bench_batch --baseline`` does) replaying the SAME logs (R
 unless LOGs are given, so both trees see identical inputs), each tree in its own warm process
 pinned to CPU 0 (a warm-up pass first, which also compiles REF's numba kernels when it has no
 ahead-of-time build), best of ``--repeat`` passes, the trees alternating N rounds; prints the
-time per pass and the ratio this tree / REF per round, without and with an .rrd.
+time per pass and the ratio this tree / REF per round, without an .rrd (and with one: ``--rrd``).
 """
 
 from __future__ import annotations
@@ -83,9 +83,10 @@ def main() -> None:
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--baseline", help="git revision to compare the replay time with (e.g. 68cda52)")
     parser.add_argument("--rounds", type=int, default=3, help="alternations with --baseline")
+    parser.add_argument("--rrd", action="store_true", help="with --baseline: also replay writing an .rrd")
     args = parser.parse_args()
     if args.baseline:
-        against_baseline(args.baseline, args.logs, args.repeat, args.rounds)
+        against_baseline(args.baseline, args.logs, args.repeat, args.rounds, rrd=args.rrd)
         return
     logs = args.logs or sorted(SAMPLE_LOGS.glob("*.mcap"))
     if hasattr(os, "sched_setaffinity"):
@@ -362,7 +363,7 @@ print(frames, min(one_pass() for _ in range(repeat)))
 """
 
 
-def against_baseline(baseline: str, logs: list[Path], repeat: int, rounds: int) -> None:
+def against_baseline(baseline: str, logs: list[Path], repeat: int, rounds: int, *, rrd: bool = False) -> None:
     """Replay time of this tree against ``baseline``'s on the same logs, alternating ``rounds`` times."""
     import subprocess
     import sys
@@ -375,7 +376,7 @@ def against_baseline(baseline: str, logs: list[Path], repeat: int, rounds: int) 
         trees = {"this tree": here, baseline: Path(tmp)}
         print(f"{len(inputs)} logs ({'given' if logs else baseline + ' sample_logs'}), best of {repeat} passes, "
               f"{rounds} rounds")
-        for mode in ("no rrd", "rrd"):
+        for mode in ("no rrd", "rrd") if rrd else ("no rrd",):
             times: dict[str, list[float]] = {name: [] for name in trees}
             for _ in range(rounds):
                 for name, root in trees.items():

@@ -36,7 +36,7 @@ if TYPE_CHECKING:
     from sanav_replay.live_view import LiveViewers
 
 GOAL_LINGER_S = 1.0
-"""Keep recording this long after the goal is reached or planning gave up."""
+"""Keep recording this long after the goal is reached, planning gave up or the clearance stop."""
 
 
 @dataclass(frozen=True)
@@ -215,12 +215,10 @@ def record_run(
                     progress.update(frames, rec.stats.dropped_total, rec.stats.bytes_written)
                 if rec.error is not None:
                     flag.set("io_error")
-                if pipeline.state == "stopped":
-                    flag.set("clearance")
                 if pipeline.finished and finished_at is None:
                     finished_at = frame.stamp_ns
                 if finished_at is not None and frame.stamp_ns - finished_at >= GOAL_LINGER_S * 1e9:
-                    flag.set("goal")
+                    flag.set("clearance" if pipeline.state == "stopped" else "goal")
                 if duration_s is not None and frame.stamp_ns - first_stamp >= duration_s * 1e9:
                     flag.set("end")
                 if stop_check is not None and stop_check():
