@@ -36,7 +36,8 @@ temporary folder, as ``bench_batch --baseline`` does) replaying the SAME logs (R
 unless LOGs are given, so both trees see identical inputs), each tree in its own warm process
 pinned to CPU 0 (a warm-up pass first, which also compiles REF's numba kernels when it has no
 ahead-of-time build), best of ``--repeat`` passes, the trees alternating N rounds; prints the
-time per pass and the ratio this tree / REF per round, without an .rrd (and with one: ``--rrd``).
+wall and CPU time per pass (CPU time: ``time.process_time``, which a machine shared with other
+work disturbs less) and the ratios this tree / REF per round, without an .rrd (and with one: ``--rrd``).
 """
 
 from __future__ import annotations
@@ -351,15 +352,16 @@ frames = sum(replay_log(p).frames for p in logs)  # warm-up (and numba's JIT for
 
 
 def one_pass():
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for i, p in enumerate(logs):
         replay_log(p, rrd_path=Path(tmp, f"{i}.rrd") if rrd else None)
         if rrd:
             Path(tmp, f"{i}.rrd").unlink()
-    return time.perf_counter() - t0
+    return time.perf_counter() - t0, time.process_time() - c0
 
 
-print(frames, min(one_pass() for _ in range(repeat)))
+passes = [one_pass() for _ in range(repeat)]
+print(frames, min(w for w, _ in passes), min(c for _, c in passes))
 """
 
 
@@ -378,17 +380,21 @@ def against_baseline(baseline: str, logs: list[Path], repeat: int, rounds: int, 
               f"{rounds} rounds")
         for mode in ("no rrd", "rrd") if rrd else ("no rrd",):
             times: dict[str, list[float]] = {name: [] for name in trees}
+            cpu: dict[str, list[float]] = {name: [] for name in trees}
             for _ in range(rounds):
                 for name, root in trees.items():
                     out = subprocess.run([sys.executable, "-c", _BASELINE, str(root), str(repeat),
                                           "rrd" if mode == "rrd" else "-", *inputs],
                                          capture_output=True, text=True, check=True, cwd=root).stdout.split()
                     times[name].append(float(out[1]))
-                    print(f"  {mode:6s} {name:12s} {out[0]} frames: {float(out[1]):.3f} s per pass")
-            ratios = sorted(a / b for a, b in zip(times["this tree"], times[baseline], strict=True))
-            print(f"{mode}: this tree / {baseline}, round by round (sorted): {', '.join(f'{r:.3f}x' for r in ratios)}; "
-                  f"median {ratios[len(ratios) // 2]:.3f}x; best vs best "
-                  f"{min(times['this tree']) / min(times[baseline]):.3f}x")
+                    cpu[name].append(float(out[2]))
+                    print(f"  {mode:6s} {name:12s} {out[0]} frames: {float(out[1]):.3f} s wall, "
+                          f"{float(out[2]):.3f} s CPU per pass")
+            for what, series in (("wall", times), ("CPU", cpu)):
+                ratios = sorted(a / b for a, b in zip(series["this tree"], series[baseline], strict=True))
+                print(f"{mode}, {what} time: this tree / {baseline}, round by round (sorted): "
+                      f"{', '.join(f'{r:.3f}x' for r in ratios)}; median {ratios[len(ratios) // 2]:.3f}x; "
+                      f"best vs best {min(series['this tree']) / min(series[baseline]):.3f}x")
 
 
 if __name__ == "__main__":

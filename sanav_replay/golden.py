@@ -192,14 +192,13 @@ def _clearance_items(log: str, report: ReplayReport, golden: dict[str, Any] | No
     """The executed clearance against its golden value (when the golden file has one) and the
     margin / 2 limit (every run whose clearance is known)."""
     items = []
-    if golden is not None or now is not None:
-        g_m = golden.get("closest_m") if golden else None
+    if golden is not None:  # golden files written before the clearance existed have none
+        g_m = golden.get("closest_m")
         n_m = now.get("closest_m") if now else None
-        src = _SOURCE_SHORT.get((now or golden or {}).get("source", ""), "")
-        same = (golden or {}).get("source") == (now or {}).get("source")
+        src = _SOURCE_SHORT.get((now or golden).get("source", ""), "")
+        same = golden.get("source") == (now or {}).get("source")
         ok = same and (g_m == n_m or (g_m is not None and n_m is not None and abs(g_m - n_m) <= CLEARANCE_TOL_M))
-        if golden is not None:
-            items.append(_item(log, f"clearance m ({src})", g_m, n_m, f"+-{CLEARANCE_TOL_M:g}", ok))
+        items.append(_item(log, f"clearance m ({src})", g_m, n_m, f"+-{CLEARANCE_TOL_M:g}", ok))
     c = report.clearance
     if c is not None and math.isfinite(c.closest_clearance_m):
         detail = (f"clearance {c.closest_clearance_m:.4f} m to {c.closest_to} at frame {c.closest_frame} "

@@ -23,7 +23,6 @@ from sanav_replay.log.reader import LogReader  # noqa: E402
 from .conftest import BUCKET, SAMPLE_LOGS  # noqa: E402
 
 GOOD = ["case1_trial1", "nopath_trial1"]
-CUT_BYTES = 1_000_000  # case1_trial1 cut mid-file: the first ~half of its chunks are intact
 STUB_BYTES = 20_000  # cut before the first camera frame
 
 
@@ -37,7 +36,7 @@ def bucket(s3_endpoint: str | None) -> str:
         for suffix in (".mcap", ".golden.json"):
             s3.upload_file(str(SAMPLE_LOGS / f"{name}{suffix}"), BUCKET, f"runs/{name}{suffix}")
     data = (SAMPLE_LOGS / "case1_trial1.mcap").read_bytes()
-    s3.put_object(Bucket=BUCKET, Key="runs/cut.mcap", Body=data[:CUT_BYTES])
+    s3.put_object(Bucket=BUCKET, Key="runs/cut.mcap", Body=data[:len(data) // 2])  # cut mid-file: the first ~half of its chunks are intact
     s3.put_object(Bucket=BUCKET, Key="runs/stub.mcap", Body=data[:STUB_BYTES])
     return f"s3://{BUCKET}/runs"
 
@@ -104,7 +103,8 @@ def test_s3_batch_reports_missing_and_truncated(bucket: str) -> None:
 
 def test_truncated_object_reads_like_the_truncated_file(bucket: str, tmp_path: Any) -> None:
     cut = tmp_path / "cut.mcap"
-    cut.write_bytes((SAMPLE_LOGS / "case1_trial1.mcap").read_bytes()[:CUT_BYTES])
+    data = (SAMPLE_LOGS / "case1_trial1.mcap").read_bytes()
+    cut.write_bytes(data[:len(data) // 2])
     a, b = run_batch(replay_item, [(cut, None), (f"{bucket}/cut.mcap", None)], progress=False)
     assert not isinstance(a, SanavError) and not isinstance(b, SanavError)
     assert _no_log(a.to_dict(with_timing=False)) == _no_log(b.to_dict(with_timing=False))
