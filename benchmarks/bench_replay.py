@@ -35,7 +35,8 @@ Issue #17 adds, in the same run:
 temporary folder, as ``bench_batch --baseline`` does) replaying the SAME logs (REF's sample logs
 unless LOGs are given, so both trees see identical inputs), each tree in its own warm process
 pinned to CPU 0 (a warm-up pass first, which also compiles REF's numba kernels when it has no
-ahead-of-time build), best of ``--repeat`` passes, the trees alternating N rounds; prints the
+ahead-of-time build; this tree's native builds are copied in and load where their source hash
+matches REF's code), best of ``--repeat`` passes, the trees alternating N rounds; prints the
 wall and CPU time per pass (CPU time: ``time.process_time``, which a machine shared with other
 work disturbs less) and the ratios this tree / REF per round, without an .rrd (and with one: ``--rrd``).
 """
@@ -367,6 +368,7 @@ print(frames, min(w for w, _ in passes), min(c for _, c in passes))
 
 def against_baseline(baseline: str, logs: list[Path], repeat: int, rounds: int, *, rrd: bool = False) -> None:
     """Replay time of this tree against ``baseline``'s on the same logs, alternating ``rounds`` times."""
+    import shutil
     import subprocess
     import sys
 
@@ -374,6 +376,11 @@ def against_baseline(baseline: str, logs: list[Path], repeat: int, rounds: int, 
     with tempfile.TemporaryDirectory(prefix="sanav-baseline-") as tmp:
         archive = subprocess.run(["git", "-C", str(here), "archive", baseline], capture_output=True, check=True)
         subprocess.run(["tar", "-x", "-C", tmp], input=archive.stdout, check=True)
+        for native in ("sanav_replay/planning/_aot", "sanav_replay/vision/_native"):
+            # this tree's native builds: their names hash their sources, so REF loads one only
+            # where it was built from the same code (else REF compiles at run time, as it would)
+            if (here / native).is_dir():
+                shutil.copytree(here / native, Path(tmp, native), dirs_exist_ok=True)
         inputs = [str(p.resolve()) for p in logs] or sorted(str(p) for p in Path(tmp, "sample_logs").glob("*.mcap"))
         trees = {"this tree": here, baseline: Path(tmp)}
         print(f"{len(inputs)} logs ({'given' if logs else baseline + ' sample_logs'}), best of {repeat} passes, "

@@ -113,7 +113,9 @@ def test_missing_or_wrong_servo_is_one_line_before_anything_moves(bus: EmulatorP
 def _run(bus: EmulatorProcess, path: Path, *, scenario: str = "case1", frames_hook: object = None,
          recorder: BackgroundRecorder | None = None, duration_s: float | None = None) -> LiveSummary:
     sc = load_scenario(scenario)
-    config = PipelineConfig()
+    # the wheels' closed loop is under test here, not the clearance stop (test_clearance_stop.py):
+    # today's CASE I plan sits at margin/2, so the stop would end the run at its first corner
+    config = PipelineConfig().with_overrides(["controller.clearance_horizon_s=0"])
     source = SimulatorSource(sc, config.robot, seed=0, realtime=False, duration_s=duration_s)
     if frames_hook is not None:
         inner = source.frames
