@@ -30,6 +30,15 @@ Issue #17 adds, in the same run:
    against ``python -c pass`` and ``import numpy, cv2`` (goals 0.3 s, 0.3 s, 0.5 s), and the
    replay again with the planner kernels from numba's JIT (``SANAV_KERNELS=jit``) instead of
    the ahead-of-time build (``make kernels``).
+
+``--baseline REF [--rounds N]`` instead: this tree against git revision REF (``git archive`` into a
+temporary folder, as ``bench_batch --baseline`` does) replaying the SAME logs (REF's sample logs
+unless LOGs are given, so both trees see identical inputs), each tree in its own warm process
+pinned to CPU 0 (a warm-up pass first, which also compiles REF's numba kernels when it has no
+ahead-of-time build; this tree's native builds are copied in and load where their source hash
+matches REF's code), best of ``--repeat`` passes, the trees alternating N rounds; prints the
+wall and CPU time per pass (CPU time: ``time.process_time``, which a machine shared with other
+work disturbs less) and the ratios this tree / REF per round, without an .rrd (and with one: ``--rrd``).
 """
 
 from __future__ import annotations
@@ -74,7 +83,13 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("logs", nargs="*", type=Path)
     parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--baseline", help="git revision to compare the replay time with (e.g. 68cda52)")
+    parser.add_argument("--rounds", type=int, default=3, help="alternations with --baseline")
+    parser.add_argument("--rrd", action="store_true", help="with --baseline: also replay writing an .rrd")
     args = parser.parse_args()
+    if args.baseline:
+        against_baseline(args.baseline, args.logs, args.repeat, args.rounds, rrd=args.rrd)
+        return
     logs = args.logs or sorted(SAMPLE_LOGS.glob("*.mcap"))
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {0})
@@ -323,6 +338,70 @@ def startup(log: Path, repeat: int) -> None:
         target = min(firsts) if firsts else wall
         verdict = "" if goal is None else f"  goal <= {goal} s {'MET' if target <= goal else 'NOT MET'}"
         print(f"  {name:32s} {wall:6.3f} s to exit{first}{verdict}")
+
+
+_BASELINE = """
+import os, sys, tempfile, time
+from pathlib import Path
+sys.path.insert(0, sys.argv[1])
+os.sched_setaffinity(0, {0})
+from sanav_replay.replay import replay_log
+logs = [Path(p) for p in sys.argv[4:]]
+repeat, rrd = int(sys.argv[2]), sys.argv[3] == "rrd"
+tmp = tempfile.mkdtemp()
+frames = sum(replay_log(p).frames for p in logs)  # warm-up (and numba's JIT for an old tree)
+
+
+def one_pass():
+    t0, c0 = time.perf_counter(), time.process_time()
+    for i, p in enumerate(logs):
+        replay_log(p, rrd_path=Path(tmp, f"{i}.rrd") if rrd else None)
+        if rrd:
+            Path(tmp, f"{i}.rrd").unlink()
+    return time.perf_counter() - t0, time.process_time() - c0
+
+
+passes = [one_pass() for _ in range(repeat)]
+print(frames, min(w for w, _ in passes), min(c for _, c in passes))
+"""
+
+
+def against_baseline(baseline: str, logs: list[Path], repeat: int, rounds: int, *, rrd: bool = False) -> None:
+    """Replay time of this tree against ``baseline``'s on the same logs, alternating ``rounds`` times."""
+    import shutil
+    import subprocess
+    import sys
+
+    here = Path(__file__).resolve().parents[1]
+    with tempfile.TemporaryDirectory(prefix="sanav-baseline-") as tmp:
+        archive = subprocess.run(["git", "-C", str(here), "archive", baseline], capture_output=True, check=True)
+        subprocess.run(["tar", "-x", "-C", tmp], input=archive.stdout, check=True)
+        for native in ("sanav_replay/planning/_aot", "sanav_replay/vision/_native"):
+            # this tree's native builds: their names hash their sources, so REF loads one only
+            # where it was built from the same code (else REF compiles at run time, as it would)
+            if (here / native).is_dir():
+                shutil.copytree(here / native, Path(tmp, native), dirs_exist_ok=True)
+        inputs = [str(p.resolve()) for p in logs] or sorted(str(p) for p in Path(tmp, "sample_logs").glob("*.mcap"))
+        trees = {"this tree": here, baseline: Path(tmp)}
+        print(f"{len(inputs)} logs ({'given' if logs else baseline + ' sample_logs'}), best of {repeat} passes, "
+              f"{rounds} rounds")
+        for mode in ("no rrd", "rrd") if rrd else ("no rrd",):
+            times: dict[str, list[float]] = {name: [] for name in trees}
+            cpu: dict[str, list[float]] = {name: [] for name in trees}
+            for _ in range(rounds):
+                for name, root in trees.items():
+                    out = subprocess.run([sys.executable, "-c", _BASELINE, str(root), str(repeat),
+                                          "rrd" if mode == "rrd" else "-", *inputs],
+                                         capture_output=True, text=True, check=True, cwd=root).stdout.split()
+                    times[name].append(float(out[1]))
+                    cpu[name].append(float(out[2]))
+                    print(f"  {mode:6s} {name:12s} {out[0]} frames: {float(out[1]):.3f} s wall, "
+                          f"{float(out[2]):.3f} s CPU per pass")
+            for what, series in (("wall", times), ("CPU", cpu)):
+                ratios = sorted(a / b for a, b in zip(series["this tree"], series[baseline], strict=True))
+                print(f"{mode}, {what} time: this tree / {baseline}, round by round (sorted): "
+                      f"{', '.join(f'{r:.3f}x' for r in ratios)}; median {ratios[len(ratios) // 2]:.3f}x; "
+                      f"best vs best {min(series['this tree']) / min(series[baseline]):.3f}x")
 
 
 if __name__ == "__main__":

@@ -38,7 +38,7 @@ if TYPE_CHECKING:
     from sanav_replay.live_view import LiveViewers
 
 GOAL_LINGER_S = 1.0
-"""Keep recording this long after the goal is reached or planning gave up."""
+"""Keep recording this long after the goal is reached, planning gave up or the clearance stop."""
 
 
 @dataclass(frozen=True)
@@ -63,7 +63,7 @@ class LiveSummary:
     """Pipeline state at the end: done, no_path, following, waiting."""
     stopped_by: str
     """Why the run ended, one of :data:`sanav_replay.run_end.STOP_REASONS` (goal, duration, end,
-    no_path, camera_lost, wheels_error, bus_watchdog, track_lost, io_error, signal)."""
+    no_path, clearance, camera_lost, wheels_error, bus_watchdog, track_lost, io_error, signal)."""
     error: str | None = None
     """The fault's one-line message (wheels_error, bus_watchdog, io_error)."""
 
@@ -293,8 +293,10 @@ def record_run(
 
 
 def _finished(pipeline: Pipeline) -> str:
-    """The stop reason of a pipeline that is done: the goal, or no path."""
-    return run_end.NO_PATH if pipeline.state == "no_path" else run_end.GOAL
+    """The stop reason of a pipeline that is done: the goal, no path, or the clearance stop."""
+    if pipeline.state == "no_path":
+        return run_end.NO_PATH
+    return run_end.CLEARANCE if pipeline.state == "stopped" else run_end.GOAL
 
 
 def _write_header(rec: BackgroundRecorder, config: PipelineConfig, calibration: Calibration, task: Task,

@@ -22,6 +22,8 @@ DURATION = "duration"
 SOURCE_END = "end"
 """The source ran out of frames (a video file's end)."""
 NO_PATH = "no_path"
+CLEARANCE = "clearance"
+"""The pipeline stopped the robot before its body would come closer than margin / 2."""
 CAMERA_LOST = "camera_lost"
 WHEELS_ERROR = "wheels_error"
 BUS_WATCHDOG = "bus_watchdog"
@@ -47,6 +49,8 @@ RUN_ENDS: tuple[RunEnd, ...] = (
                               "reaching the goal; the end state says where it was"),
     RunEnd(SOURCE_END, EXIT_OK, "the source ended (the end of a video file)"),
     RunEnd(NO_PATH, EXIT_CHECK_FAILED, "the planner found no path (the robot stood; as `sanav plan` without a path)"),
+    RunEnd(CLEARANCE, 9, "stopped before the body would come closer than margin/2 to a sensed obstacle "
+                         "(`controller.clearance_horizon_s` ahead)"),
     RunEnd(CAMERA_LOST, 4, "camera lost: no frame for `camera_stall_s` or a disconnect, after `camera_reconnects`"),
     RunEnd(WHEELS_ERROR, 5, "a servo stopped answering or refused a command while driving"),
     RunEnd(BUS_WATCHDOG, 6, "a servo's bus watchdog fired while driving (the host was silent for `bus_watchdog_ms`)"),
