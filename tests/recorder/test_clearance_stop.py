@@ -8,6 +8,7 @@ from pathlib import Path
 
 import pytest
 
+from sanav_replay import run_end
 from sanav_replay.cli import main
 from sanav_replay.log import topics as t
 from sanav_replay.log.reader import LogReader
@@ -26,20 +27,20 @@ SCENARIO = {
 }
 
 
-def _simulate(tmp_path: Path, *overrides: str) -> Path:
+def _simulate(tmp_path: Path, *overrides: str, exit_code: int = 0) -> Path:
     scenario = tmp_path / "boxahead.json"
     scenario.write_text(json.dumps(SCENARIO))
     out = tmp_path / "runs"
     args = ["simulate", "--scenario", str(scenario), "--trials", "1", "--fps", "10", "--out", str(out), "--quiet"]
     for o in overrides:
         args += ["--set", o]
-    assert main(args) == 0
+    assert main(args) == exit_code
     return out / "boxahead_trial1.mcap"
 
 
 def test_a_long_horizon_stops_the_robot_short_of_the_box(tmp_path: Path) -> None:
     # 3 s of the command ahead reach the box before the goal: the run ends stopped by clearance
-    log = _simulate(tmp_path, "controller.clearance_horizon_s=3")
+    log = _simulate(tmp_path, "controller.clearance_horizon_s=3", exit_code=run_end.exit_code(run_end.CLEARANCE))
     with LogReader(log) as reader:
         assert reader.status.intact
         rec = reader.metadata()[t.METADATA_RECORDER]
