@@ -161,6 +161,18 @@ def _say_if_kernels_compile(command: str) -> None:
               file=sys.stderr)
 
 
+def _say_corrupt_frames(command: str) -> None:
+    """One line for every frame libjpeg warned about (their own lines were caught)."""
+    if "sanav_replay.vision.c_warnings" not in sys.modules:
+        return
+    from sanav_replay.vision import c_warnings
+
+    line = c_warnings.summary()
+    if line is not None:
+        print(f"sanav {command}: {line}", file=sys.stderr)
+        c_warnings.reset()
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     os.environ.setdefault("OPENCV_LOG_LEVEL", "OFF")  # our own errors say what failed; no C++ log lines
     args_list = list(sys.argv[1:] if argv is None else argv)
@@ -175,13 +187,21 @@ def main(argv: Sequence[str] | None = None) -> int:
         args = parser.parse_args(args_list)
         if command in PLANNING_COMMANDS and sys.stderr.isatty():
             _say_if_kernels_compile(command)
-        return int(args._run(args))
+        code = int(args._run(args))
+        _say_corrupt_frames(command)
+        return code
     except SanavError as err:
         _report_error(err, command, as_json=as_json)
         return err.exit_code
     except KeyboardInterrupt:
         print(f"sanav {command}: interrupted", file=sys.stderr)
         return 130
+    except (MemoryError, RecursionError) as err:  # the last net under the input limits
+        err_ = SanavError(f"the input needs more {'memory' if isinstance(err, MemoryError) else 'nesting'} "
+                          "than this process has", hint="it is damaged or hostile, or raise the limits "
+                          "in docs/untrusted-input.md for a trusted file")
+        _report_error(err_, command, as_json=as_json)
+        return err_.exit_code
     except BrokenPipeError:
         return 0
 

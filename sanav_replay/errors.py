@@ -51,6 +51,15 @@ class CorruptLogError(BadInputError):
     """The log's bytes are damaged (bad CRC, bad record lengths)."""
 
 
+class SchemaError(CorruptLogError, ValueError):
+    """A message schema does not parse, contains itself, or is beyond a limit of
+    :mod:`sanav_replay.limits` (also a ValueError, as the codec's other schema errors)."""
+
+
+class DecodeBudgetError(CorruptLogError, ValueError):
+    """Decoding one message would visit more elements than its payload size allows."""
+
+
 class MissingTopicError(BadInputError):
     """A topic the operation needs is not in the log."""
 

@@ -24,7 +24,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from sanav_replay.errors import BadInputError, CorruptLogError, MissingTopicError, UsageError
+from sanav_replay.errors import (
+    BadInputError,
+    CorruptLogError,
+    MissingTopicError,
+    SanavError,
+    UsageError,
+)
 from sanav_replay.importers.images import (
     compressed_format,
     compressed_size_px,
@@ -33,6 +39,7 @@ from sanav_replay.importers.images import (
     pixels_from_image,
 )
 from sanav_replay.importers.output import ImportLog, ImportResult, StopFlag
+from sanav_replay.importers.schemas import check_bag_schemas
 
 IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
 CMD_TYPES = ("geometry_msgs/msg/Twist", "geometry_msgs/msg/TwistStamped")
@@ -137,6 +144,7 @@ def import_bag(
     from the bag's first message. Raises a BadInputError subclass for a bag without an image
     topic, an unknown encoding, a frame size that does not match, or a damaged bag."""
     bag_paths = [Path(p) for p in paths]
+    checked = check_bag_schemas(p for p in bag_paths if p.exists())  # before rosbags sees a definition
     reader = _open(bag_paths)
     try:
         topics = reader.topics
@@ -166,7 +174,10 @@ def import_bag(
                 if item is None:
                     break
                 conn, bag_ns, raw = item
+                checked.check_message(conn.msgtype, raw, f"{bag_paths[0]}: message {read + 1} on {conn.topic}")
                 msg = reader.deserialize(raw, conn.msgtype)
+            except SanavError:
+                raise
             except Exception as err:  # rosbags / sqlite / mcap / decompression errors
                 raise CorruptLogError(f"{bag_paths[0]} is damaged after {read} messages ({_why(err)})",
                                       hint="nothing was written; cut the readable part with --end") from None

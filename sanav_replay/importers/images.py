@@ -19,6 +19,8 @@ import cv2
 import numpy as np
 
 from sanav_replay.errors import BadInputError
+from sanav_replay.vision.c_warnings import decode_quietly
+from sanav_replay.vision.image_header import check_dimensions, check_image_size
 
 # encoding -> (bytes per pixel, cv2 conversion code to BGR or None for mono8/bgr8 as is)
 _BAYER = {
@@ -61,6 +63,7 @@ def pixels_from_image(encoding: str, width: int, height: int, step: int, data: n
     Raises BadInputError for an unknown encoding or data shorter than ``step * height``.
     """
     enc = encoding.strip().lower()
+    check_dimensions(width, height, f"a {encoding} image")
     buf = np.frombuffer(data, dtype=np.uint8) if isinstance(data, bytes | bytearray | memoryview) else np.asarray(data, np.uint8).ravel()
     if enc == "mono8" or enc in _BAYER:
         rows = _rows(buf, width, height, step, 1, encoding)
@@ -73,7 +76,11 @@ def pixels_from_image(encoding: str, width: int, height: int, step: int, data: n
                             hint=f"supported: {', '.join(RAW_ENCODINGS)}")
     channels, code = _COLOR[enc]
     rows = _rows(buf, width, height, step, channels, encoding).reshape(height, width, channels)
-    return rows if code is None else cv2.cvtColor(rows, code)
+    try:
+        return rows if code is None else cv2.cvtColor(rows, code)
+    except cv2.error as err:  # e.g. an odd width for a 4:2:2 encoding
+        raise BadInputError(f"a {width}x{height} {encoding} image cannot be converted ({err.err or 'OpenCV'})",
+                            hint="the bag's image data is damaged") from None
 
 
 def _rows(buf: np.ndarray, width: int, height: int, step: int, bytes_per_px: int, encoding: str) -> np.ndarray:
@@ -100,9 +107,10 @@ def compressed_format(fmt: str) -> str:
 def decode_compressed(data: bytes | np.ndarray) -> np.ndarray:
     """Decode CompressedImage bytes to 8-bit pixels (mono stays one channel)."""
     buf = np.frombuffer(data, np.uint8) if isinstance(data, bytes | bytearray | memoryview) else np.asarray(data, np.uint8)
+    check_image_size(buf.data, "a compressed image")
     try:
-        image = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED)
-    except cv2.error:  # a header claiming more pixels than OpenCV's limit: it raises, not returns None
+        image = decode_quietly(lambda: cv2.imdecode(buf, cv2.IMREAD_UNCHANGED))
+    except (cv2.error, MemoryError, ValueError):  # a header claiming more pixels than OpenCV's limit: it raises, not returns None
         image = None
     if image is None:
         raise BadInputError("a compressed image cannot be decoded", hint="the bag's image data is damaged")
@@ -126,6 +134,7 @@ def encode_pixels(image: np.ndarray, *, lossless: bool, jpeg_quality: int) -> St
 
 def compressed_size_px(data: bytes) -> tuple[int, int]:
     """(width, height) of JPEG or PNG bytes, read from the headers only (no decode)."""
+    check_image_size(data, "a compressed image")
     if data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) >= 24:
         return int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")
     i = 2

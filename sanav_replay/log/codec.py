@@ -23,7 +23,8 @@ from typing import Any
 
 import numpy as np
 
-from sanav_replay.errors import CorruptLogError
+from sanav_replay.errors import CorruptLogError, DecodeBudgetError, SchemaError
+from sanav_replay.limits import limits, raise_hint
 from sanav_replay.log import messages as m
 
 # ---------------------------------------------------------------------------------------------
@@ -63,10 +64,20 @@ class _Field:
     """None = scalar, -1 = sequence (unbounded or bounded), n >= 0 = fixed array of n."""
 
 
+_TYPE_NAME_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*(/[A-Za-z0-9_]+){0,2}$")
+
+
 def parse_schema(msgtype: str, schema_text: str) -> dict[str, tuple[_Field, ...]]:
-    """Parse concatenated ros2msg text into {'pkg/Type': fields} (constants skipped)."""
+    """Parse concatenated ros2msg text into {'pkg/Type': fields} (constants skipped).
+
+    Raises SchemaError (a ValueError) for a line or type name that does not parse, or a fixed
+    array larger than :attr:`Limits.fixed_array`."""
     structs: dict[str, tuple[_Field, ...]] = {}
+    if not _TYPE_NAME_RE.match(msgtype):
+        raise SchemaError(f"schema name {msgtype[:80]!r} is not a ROS 2 type name",
+                          hint="the log is damaged or was not written by a ROS 2 writer")
     name = _short(msgtype)
+    max_fixed = limits().fixed_array
     block: list[str] = []
 
     def flush(current: str, lines: list[str]) -> None:
@@ -78,12 +89,16 @@ def parse_schema(msgtype: str, schema_text: str) -> dict[str, tuple[_Field, ...]
                 continue
             match = _FIELD_RE.match(line)
             if not match:
-                raise ValueError(f"cannot parse line {raw!r} of {current}")
+                raise SchemaError(f"cannot parse line {raw[:80]!r} of {current}",
+                                  hint="the log is damaged or its schema is not ros2msg")
             ftype, _, bracket, _, size, fname, const = match.groups()
             if const:
                 continue
             base = _resolve(ftype, pkg)
             array = None if bracket is None else (int(size) if size and "<=" not in bracket else -1)
+            if array is not None and array > max_fixed:
+                raise SchemaError(f"{current}.{fname} is a fixed array of {array} elements, more than "
+                                  f"{max_fixed}", hint=raise_hint("fixed_array"))
             fields.append(_Field(fname, base, array))
         structs.setdefault(current, tuple(fields))
 
@@ -94,6 +109,10 @@ def parse_schema(msgtype: str, schema_text: str) -> dict[str, tuple[_Field, ...]
             continue
         header = re.match(r"^MSG:\s+(\S+)\s*$", line)
         if header:
+            if not _TYPE_NAME_RE.match(header.group(1)):
+                raise SchemaError(f"schema of {msgtype} defines type {header.group(1)[:80]!r}, "
+                                  "which is not a ROS 2 type name",
+                                  hint="the log is damaged or was not written by a ROS 2 writer")
             name = _short(header.group(1))
             continue
         block.append(line)
@@ -121,23 +140,79 @@ def _resolve(ftype: str, pkg: str) -> str:
     return f"{pkg}/{ftype}"
 
 
-_DECODERS: dict[tuple[str, str], dict[str, Callable[[memoryview, int], tuple[Any, int]]]] = {}
+_DECODERS: dict[tuple[str, str], dict[str, Callable[[memoryview, int, list[int]], tuple[Any, int]]]] = {}
 """Generated struct decoders by (message type, schema text): every reader of a log with the
 same schemas shares them (generating one costs ~0.1 ms)."""
 
 
+def check_schema(msgtype: str, structs: Mapping[str, tuple[_Field, ...]]) -> dict[str, int]:
+    """Check parsed structs before anything decodes with them: every type used is defined, none
+    reachable from the root contains itself (at any depth), nesting is at most
+    :attr:`Limits.schema_depth` deep. Returns the static work of each reachable struct: the
+    elements one decode of it visits outside its sequences (1 per struct, scalar, string and
+    primitive array, ``n`` times an element of a fixed array of structs or strings), which the
+    decode charges against its budget. Raises SchemaError."""
+    root = _short(msgtype)
+    max_depth = limits().schema_depth
+    cost: dict[str, int] = {}
+    path: list[str] = []
+
+    def visit(name: str) -> int:
+        if name in cost:
+            return cost[name]
+        if name in path:
+            cycle = " -> ".join([*path[path.index(name):], name])
+            raise SchemaError(f"schema of {msgtype}: type {name} contains itself ({cycle})",
+                              hint="the log is damaged or hostile; a message cannot contain itself")
+        if len(path) >= max_depth:
+            raise SchemaError(f"schema of {msgtype} nests types more than {max_depth} deep "
+                              f"({' -> '.join(path[:3])} -> ... -> {name})", hint=raise_hint("schema_depth"))
+        if name not in structs:
+            raise SchemaError(f"schema of {msgtype}: type {name} used by {path[-1] if path else 'it'} is not defined",
+                              hint="the log is damaged or its schema is incomplete")
+        path.append(name)
+        total = 1
+        for f in structs[name]:
+            base = f.base
+            if base in _PRIM or (base in _STRINGS and f.array in (None, -1)):
+                total += 1  # a scalar, a string, a primitive array: one step
+            elif base in _STRINGS:
+                total += f.array or 0
+            elif f.array == -1:
+                visit(base)  # checked here; its items are charged when the sequence is read
+                total += 1
+            else:
+                sub = visit(base)
+                total += sub if f.array is None else f.array * sub
+        path.pop()
+        cost[name] = total
+        return total
+
+    visit(root)
+    return cost
+
+
 class CdrCodec:
-    """Encode/decode one ROS 2 type from its concatenated ros2msg schema text."""
+    """Encode/decode one ROS 2 type from its concatenated ros2msg schema text.
+
+    The schema is checked when the codec is made (:func:`check_schema`); every decode has a
+    work budget of ``Limits.decode_work_per_byte`` elements per payload byte plus
+    ``Limits.decode_work_base``, so no payload makes a decode loop longer than its size allows
+    (a fixed array of empty structs, a sequence of zero-size elements)."""
 
     def __init__(self, msgtype: str, schema_text: str) -> None:
         self.msgtype = msgtype
         self._structs = parse_schema(msgtype, schema_text)
         self._root = _short(msgtype)
+        self._cost = check_schema(msgtype, self._structs)
+        lim = limits()
+        self._work_per_byte, self._work_base = lim.decode_work_per_byte, lim.decode_work_base
         self._decoders = _DECODERS.setdefault((msgtype, schema_text), {})
         for fields in self._structs.values():
             for f in fields:
                 if f.base not in _PRIM and f.base not in _STRINGS and f.base not in self._structs:
-                    raise ValueError(f"{msgtype}: type {f.base} used by {f.name} is not defined")
+                    raise SchemaError(f"{msgtype}: type {f.base} used by {f.name} is not defined",
+                                      hint="the log is damaged or its schema is incomplete")
 
     # --- encoding -----------------------------------------------------------------------------
     def encode(self, value: Mapping[str, Any]) -> bytes:
@@ -205,14 +280,28 @@ class CdrCodec:
         mv = memoryview(data)
         if len(mv) < 4 or mv[1] != 1:
             raise ValueError("not little-endian CDR (encapsulation header is not 00 01)")
+        budget = self._work_per_byte * len(mv) + self._work_base
+        work = [budget - self._cost[self._root]]
+        if work[0] < 0:
+            raise self._over_budget(len(mv))
         try:
-            value, _ = self._decoder(self._root)(mv, 4)
+            value, _ = self._decoder(self._root)(mv, 4, work)
+        except _OverBudget:
+            raise self._over_budget(len(mv)) from None
         except (struct.error, ValueError, IndexError, UnicodeDecodeError) as err:
             raise ValueError(f"{self.msgtype}: payload does not match the schema ({err})") from None
         return value  # type: ignore[no-any-return]
 
-    def _decoder(self, name: str) -> Callable[[memoryview, int], tuple[Any, int]]:
-        """The decoder of struct ``name``: ``(mv, pos) -> (dict, pos after it)``, generated once.
+    def _over_budget(self, size: int) -> DecodeBudgetError:
+        budget = self._work_per_byte * size + self._work_base
+        return DecodeBudgetError(
+            f"a {self.msgtype} message of {size} bytes would take more than {budget} decode steps "
+            f"(its schema makes {self._cost[self._root]} per message before any sequence)",
+            hint=raise_hint("decode_work_per_byte"))
+
+    def _decoder(self, name: str) -> Callable[[memoryview, int, list[int]], tuple[Any, int]]:
+        """The decoder of struct ``name``: ``(mv, pos, work) -> (dict, pos after it)``, generated
+        once; ``work`` is ``[steps left]`` of the message's budget, charged by sequences.
 
         Python source is written for the struct's fields (as rosbags and genpy do) and compiled:
         a run of scalar primitives whose sizes do not grow needs no padding after its first
@@ -222,7 +311,7 @@ class CdrCodec:
         fn = self._decoders.get(name)
         if fn is not None:
             return fn
-        env: dict[str, Any] = {"_U32": _U32, "_dec_string": _dec_string, "np": np}
+        env: dict[str, Any] = {"_U32": _U32, "_dec_string": _dec_string, "np": np, "_OverBudget": _OverBudget}
         body: list[str] = []
         fields = self._structs[name]
         if not fields:  # ROS 2's `uint8 structure_needs_at_least_one_member`
@@ -254,7 +343,7 @@ class CdrCodec:
                     body.append(f"out[{key}], pos = _dec_string(mv, pos)")
                 else:
                     env[f"_d{i}"] = self._decoder(base)
-                    body.append(f"out[{key}], pos = _d{i}(mv, pos)")
+                    body.append(f"out[{key}], pos = _d{i}(mv, pos, work)")
                 continue
             if f.array >= 0:
                 body.append(f"n = {f.array}")
@@ -274,20 +363,26 @@ class CdrCodec:
                 continue
             what = "string array" if base in _STRINGS else "sequence"
             body.append(f"if n > len(mv): raise ValueError(f\"{what} {f.name} of {{n}} runs past the end\")")
+            if f.array < 0:  # a sequence: its items are charged here (fixed arrays: statically)
+                body += [f"work[0] -= n * {1 if base in _STRINGS else self._cost[base]}",
+                         "if work[0] < 0: raise _OverBudget"]
             if base in _STRINGS:
-                item = "_dec_string"
+                body += ["items = []", "for _ in range(n):", "    v, pos = _dec_string(mv, pos)", "    items.append(v)"]
             else:
                 env[f"_d{i}"] = self._decoder(base)
-                item = f"_d{i}"
-            body += ["items = []", "for _ in range(n):", f"    v, pos = {item}(mv, pos)", "    items.append(v)",
-                     f"out[{key}] = items"]
+                body += ["items = []", "for _ in range(n):", f"    v, pos = _d{i}(mv, pos, work)", "    items.append(v)"]
+            body.append(f"out[{key}] = items")
         if fields:
             body.append("return out, pos")
-        source = "def decode(mv, pos):\n" + "".join(f"    {line}\n" for line in body)
+        source = "def decode(mv, pos, work):\n" + "".join(f"    {line}\n" for line in body)
         exec(compile(source, f"<cdr decoder of {name}>", "exec"), env)  # noqa: S102 - generated from the parsed schema
         fn = env["decode"]
         self._decoders[name] = fn
         return fn  # type: ignore[no-any-return]
+
+
+class _OverBudget(Exception):
+    """Internal: a decode ran out of its work budget."""
 
 
 class _Out:
@@ -729,7 +824,9 @@ class TopicCodec:
     def decode(self, data: bytes | memoryview, *, where: str = "") -> Any:
         try:
             return self._dec(self.cdr.decode(data))
-        except (ValueError, KeyError, TypeError) as err:
+        except DecodeBudgetError as err:
+            raise DecodeBudgetError(f"{err.what}{where}", hint=err.hint) from None
+        except (ValueError, KeyError, TypeError, IndexError, AttributeError, ArithmeticError) as err:
             raise CorruptLogError(
                 f"cannot decode {self.cdr.msgtype} message{where}: {err}",
                 hint="the log is damaged or written with an incompatible schema",

@@ -51,8 +51,10 @@ from sanav_replay.errors import (
     CorruptLogError,
     NotMcapError,
     SanavError,
+    SchemaError,
     TruncatedLogError,
 )
+from sanav_replay.limits import limits, raise_hint
 from sanav_replay.log import topics as t
 from sanav_replay.log.checksum import crc32
 from sanav_replay.log.codec import TopicCodec
@@ -339,6 +341,8 @@ class LogReader:
         self._problems: list[str] = []
         self._reset_layout()
         self._codecs: dict[int, TopicCodec | None] = {}
+        self._schema_errors: dict[int, SchemaError] = {}
+        """Channels of sanav topics whose schema failed the check (their messages are refused)."""
         self._footer_at: int | None = None
         """Offset of a valid footer (followed by the closing magic), None if there is none."""
         self._data_end_at: int | None = None
@@ -543,6 +547,7 @@ class LogReader:
         mm = self._mm
         last_chunk: _Chunk | None = None
         good_end = pos
+        cap = limits().chunk_bytes
         while pos < limit:
             if pos + 9 > limit:
                 break
@@ -559,6 +564,11 @@ class LogReader:
                 pos = nxt
                 continue
             body = pos + 9
+            if op != OP_CHUNK and length > cap:  # a chunk's size is checked when it is decompressed
+                self._problems.append(f"record (opcode {op}) at bytes {pos}..{end} is {length} bytes, more than "
+                                      f"the {cap} bytes one record may hold, and was skipped ({raise_hint('chunk_mb')})")
+                pos = good_end = end
+                continue
             self._need(body, min(end, body + 512) if op == OP_CHUNK else end)  # a chunk: its header
             try:
                 if op == OP_CHUNK:
@@ -704,6 +714,11 @@ class LogReader:
         if chunk.crc is None:
             self._read_chunk_header(chunk)
         records: bytes | memoryview
+        cap = limits().chunk_bytes
+        if chunk.uncompressed_size > cap or chunk.data_len > cap:
+            self._mark_bad(chunk, f"it claims {chunk.uncompressed_size} bytes uncompressed, more than the "
+                                  f"{cap} bytes one chunk may hold ({raise_hint('chunk_mb')})")
+            raise _Damaged(chunk.bad)
         try:
             if chunk.compression == "":
                 self._need(chunk.data_start, chunk.data_start + chunk.data_len)
@@ -711,11 +726,12 @@ class LogReader:
                 records = memoryview(self._mm)[chunk.data_start:chunk.data_start + chunk.data_len]
             elif chunk.compression == "lz4":
                 raw = self._read_bytes(chunk.data_start, chunk.data_len)
-                records = lz4.frame.decompress(raw)
+                # never more than the chunk claims (+1 to see a lie): lz4's own decompress would
+                # allocate what the frame header says, or grow without end
+                records = lz4.frame.LZ4FrameDecompressor().decompress(raw, max_length=chunk.uncompressed_size + 1)
             elif chunk.compression == "zstd":
                 raw = self._read_bytes(chunk.data_start, chunk.data_len)
-                records = zstandard.ZstdDecompressor().decompress(
-                    raw, max_output_size=chunk.uncompressed_size)
+                records = _unzstd(raw, chunk.uncompressed_size)
             else:
                 raise _Damaged(f"unsupported compression {chunk.compression!r}")
         except _Damaged as err:
@@ -917,6 +933,10 @@ class LogReader:
         return None
 
     def _attachment_data(self, att: _Attachment) -> bytes:
+        cap = limits().chunk_bytes
+        if att.record_end - att.offset > cap:
+            raise CorruptLogError(f"attachment {att.info.name} in {self.path} is {att.info.size_bytes} bytes, "
+                                  f"more than the {cap} bytes one record may hold", hint=raise_hint("chunk_mb"))
         self._need(att.offset, att.record_end)
         try:
             op, _ = _REC.unpack_from(self._mm, att.offset)
@@ -995,6 +1015,8 @@ class LogReader:
             entry = decoders.get(cid)
             if entry is None:
                 codec = self._codec(cid)
+                if cid in self._schema_errors:  # a sanav topic whose schema failed the check
+                    raise self._schema_errors[cid]
                 entry = (self._channels[cid].topic, codec.fast_decode if codec else None, codec)
                 decoders[cid] = entry
             topic, fast, codec = entry
@@ -1063,8 +1085,21 @@ class LogReader:
                 and schema.encoding == t.SCHEMA_ENCODING and ch.message_encoding == t.MESSAGE_ENCODING):
             try:
                 codec = TopicCodec(spec.dataclass, schema.name, schema.data.decode())
-            except (ValueError, UnicodeDecodeError):
-                codec = None
+            except UnicodeDecodeError as err:
+                self._schema_errors[cid] = SchemaError(
+                    f"the schema of {ch.topic} ({schema.name}) is not UTF-8 text "
+                    f"(byte {err.start})", hint="the log is damaged or hostile; its messages cannot be decoded")
+            except SchemaError as err:
+                self._schema_errors[cid] = SchemaError(f"{ch.topic}: {err.what}", hint=err.hint)
+            except ValueError as err:
+                self._schema_errors[cid] = SchemaError(f"the schema of {ch.topic} is unusable: {err}",
+                                                       hint="the log is damaged or hostile")
+        elif ch and spec:
+            got = f"{schema.name} ({schema.encoding})" if schema else "no schema"
+            self._schema_errors[cid] = SchemaError(
+                f"{ch.topic} holds {got} messages in {ch.message_encoding or 'no'} encoding, "
+                f"not {spec.msgtype} in {t.MESSAGE_ENCODING}",
+                hint="sanav reads its own topics only with their own types; rename the topic in the writer")
         self._codecs[cid] = codec
         return codec
 
@@ -1204,6 +1239,24 @@ def _parse_attachment_index(buf: Any, pos: int, end: int) -> _Attachment | None:
         return None
     info = AttachmentInfo(ai.name, ai.media_type, ai.log_time, ai.create_time, ai.data_size)
     return _Attachment(info, ai.offset, data_start + ai.data_size + 4, data_start)
+
+
+def _unzstd(raw: bytes, size: int) -> bytes:
+    """A zstd chunk's records, at most ``size + 1`` bytes (one more shows that the chunk lies
+    about its size). One-shot when the frame header states exactly ``size``; else streamed, as
+    the one-shot call allocates whatever the frame header claims."""
+    if zstandard.frame_content_size(raw) == size:
+        return zstandard.ZstdDecompressor().decompress(raw)  # type: ignore[no-any-return]
+    reader = zstandard.ZstdDecompressor().stream_reader(raw, read_across_frames=True)
+    parts: list[bytes] = []
+    got = 0
+    while got <= size:
+        part = reader.read(size + 1 - got)
+        if not part:
+            break
+        parts.append(part)
+        got += len(part)
+    return b"".join(parts)
 
 
 def _plausible_chunk(buf: Any, start: int, limit: int) -> bool:

@@ -42,6 +42,8 @@ import numpy as np
 from sanav_replay.errors import UndecodableFrame, UsageError
 from sanav_replay.native_build import build_dirs as native_build_dirs
 from sanav_replay.native_build import env_mode, install_build, writable_build_dir
+from sanav_replay.vision.c_warnings import decode_quietly
+from sanav_replay.vision.image_header import check_image_size
 
 MODE_ENV = "SANAV_JPEG"
 """Environment variable: ``auto`` (default: decode rectangles when the library is built) or ``opencv``."""
@@ -62,10 +64,13 @@ _UNDECODABLE_HINT = "the log's image data is damaged"
 
 
 def gray_from_jpeg(data: bytes) -> np.ndarray:
-    """Decode a JPEG straight to an 8-bit gray image with OpenCV (the reference decoder)."""
+    """Decode a JPEG straight to an 8-bit gray image with OpenCV (the reference decoder); the
+    size its header claims is checked first (:func:`check_image_size`), libjpeg's warnings are
+    counted, not printed (:mod:`sanav_replay.vision.c_warnings`)."""
+    check_image_size(data)
     try:
-        gray = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_GRAYSCALE)
-    except cv2.error:  # e.g. a header claiming more pixels than OpenCV's limit (it raises, not returns None)
+        gray = decode_quietly(lambda: cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_GRAYSCALE))
+    except (cv2.error, MemoryError, ValueError):  # e.g. more pixels than OpenCV's limit (it raises, not returns None)
         gray = None
     if gray is None:
         raise UndecodableFrame(_UNDECODABLE, hint=_UNDECODABLE_HINT)
@@ -222,6 +227,7 @@ class CompressedGray:
         self._pixels: np.ndarray | None = None
         self._have: tuple[int, int, int, int] | None = None
         """(x0, y0, x1, y1) of ``_pixels`` that hold decoded pixels."""
+        check_image_size(self.data)
         lib = _library()
         if lib is None:
             self._decode_whole()

@@ -74,8 +74,8 @@ def test_bad_images() -> None:
     ok, buf = cv2.imencode(".jpg", np.zeros((16, 16), np.uint8))
     huge = bytearray(buf.tobytes())
     sof = huge.index(b"\xff\xc0")
-    huge[sof + 5:sof + 9] = (40000).to_bytes(2, "big") * 2  # 1.6 Gpx: OpenCV raises instead of returning None
-    with pytest.raises(BadInputError, match="cannot be decoded"):
+    huge[sof + 5:sof + 9] = (40000).to_bytes(2, "big") * 2  # 1.6 Gpx: refused from the header, before OpenCV
+    with pytest.raises(BadInputError, match="claims 40000x40000 px, wider or taller than 16384 px"):
         decode_compressed(bytes(huge))
     with pytest.raises(BadInputError, match="not supported"):
         compressed_format("theora")

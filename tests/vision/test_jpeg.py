@@ -17,7 +17,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from sanav_replay.errors import UndecodableFrame, UsageError
+from sanav_replay.errors import ImageSizeError, UndecodableFrame, UsageError
 from sanav_replay.log import topics as t
 from sanav_replay.log.reader import LogReader
 from sanav_replay.vision import jpeg
@@ -220,10 +220,10 @@ def test_the_self_test_refuses_a_decoder_that_differs() -> None:
     assert jpeg._self_test(_WrongLibrary()) is not None
 
 
-def test_a_header_claiming_a_huge_frame_is_left_to_opencv_and_refused() -> None:
-    """SOF0 rewritten to 40000 x 40000: no 1.6 GB buffer is made, OpenCV's own limit refuses it."""
+def test_a_header_claiming_a_huge_frame_is_refused_before_decoding() -> None:
+    """SOF0 rewritten to 40000 x 40000: no 1.6 GB buffer is made, the header check refuses it."""
     data = bytearray(_encode(_image(np.random.default_rng(2), 32, 32, True)))
     sof = data.index(b"\xff\xc0")
     data[sof + 5:sof + 9] = struct.pack(">HH", 40000, 40000)
-    with pytest.raises(UndecodableFrame, match="cannot be decoded"):
+    with pytest.raises(ImageSizeError, match="claims 40000x40000 px, wider or taller than 16384 px"):
         CompressedGray(bytes(data))
