@@ -44,7 +44,8 @@ def run(args: argparse.Namespace) -> int:
     rrd_dir = out / "rrd"
     items = [(p, str(rrd_dir / f"{log_stem(p)}.rrd")) for p in logs]
     print(f"replaying {len(logs)} logs from {logs_dir} ...", flush=True)
-    results = run_batch(replay_item, items, jobs=args.jobs, desc="replay", frames=True)
+    # the demo's own output folder: its recordings are replaced on every run
+    results = run_batch(replay_item, items, jobs=args.jobs, desc="replay", frames=True, force_rrd=True)
     reports = [r for r in results if not isinstance(r, SanavError)]
     failed = [(p, r) for p, r in zip(logs, results, strict=True) if isinstance(r, SanavError)]
     print(summary_table(reports))

@@ -55,7 +55,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"with --set {describe_overrides(args.overrides)}")
     viewers = view_args.open_viewers(args.view, args.foxglove)
     try:
-        with claim_output(out, force=args.force):  # created exclusively, locked for the whole run
+        # locked for the whole run; written in place, so a killed recording keeps what it recorded
+        with claim_output(out, force=args.force, in_place=True):
             summary = record_live(args.source, out, config=config, duration_s=args.duration,
                                   calib_path=args.calib, trial=args.trial, seed=args.seed,
                                   scenario_for_task=args.scenario, progress=Progress(enabled=not args.quiet),

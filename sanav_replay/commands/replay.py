@@ -63,9 +63,15 @@ def rrd_paths(logs: list[Any], rrd: str | None) -> list[str | None]:
 
 def replay_item(item: tuple[Path | str, str | None], **kwargs: Any) -> Any:
     """One log of a batch: (log path or URL, rrd path or None)."""
+    from sanav_replay.log.output import claim_output
     from sanav_replay.replay import replay_log
 
-    return replay_log(item[0], rrd_path=item[1], **kwargs)
+    force = bool(kwargs.pop("force_rrd", False))
+    if item[1] is None:
+        return replay_log(item[0], rrd_path=None, **kwargs)
+    Path(item[1]).parent.mkdir(parents=True, exist_ok=True)
+    with claim_output(item[1], force=force) as claim:  # written beside, renamed when complete
+        return replay_log(item[0], rrd_path=claim.partial, **kwargs)
 
 
 def _fmt(x: float | None, digits: int = 3) -> str:
@@ -122,7 +128,7 @@ def run(args: argparse.Namespace) -> int:
     if watched and (args.jobs > 1 or args.scheduler is not None):
         raise UsageError("--view and --foxglove watch one replay at a time", hint="drop --jobs / --scheduler")
     kwargs: dict[str, Any] = {"overrides": tuple(args.overrides), "from_s": args.from_s, "to_s": args.to_s,
-                              "realtime": args.realtime, "replan": args.replan}
+                              "realtime": args.realtime, "replan": args.replan, "force_rrd": args.force}
     if args.calib is not None or args.scenario is not None:  # bags / videos, imported on the fly
         from sanav_replay.commands.import_ import options_from_args
 

@@ -56,8 +56,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         for trial, path in enumerate(paths, start=1):
             seed = trial_seed(args.seed, trial)
-            with claim_output(path, force=args.force):
-                summary = simulate_trial(scenario, path, trial=trial, seed=seed, config=config, fps=args.fps,
+            with claim_output(path, force=args.force) as claim:  # written beside, renamed when complete
+                summary = simulate_trial(scenario, claim.partial, trial=trial, seed=seed, config=config, fps=args.fps,
                                          duration_s=args.duration, progress=Progress(enabled=not args.quiet),
                                          viewer=viewers)
             print(f"{path}: {summary.frames} frames, {summary.duration_s:.1f} s simulated, "

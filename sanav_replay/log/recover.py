@@ -40,16 +40,16 @@ def recover(broken_path: str | os.PathLike[str], fixed_path: str | os.PathLike[s
 
     The input is only read. ``fixed_path`` must differ from it; an existing output is replaced
     only with ``overwrite=True``. Messages are copied byte for byte in log-time order (with
-    their publish times and sequence numbers); the output is written to ``FIXED.part`` and
+    their publish times and sequence numbers); the output is written to ``.FIXED.<pid>.partial`` and
     renamed when complete.
     """
     src, dst = Path(broken_path), Path(fixed_path)
     if dst.resolve() == src.resolve() or (dst.exists() and src.exists() and os.path.samefile(src, dst)):
         raise UsageError(f"refusing to overwrite the input {src}", hint="give another FIXED path")
-    part = dst.with_name(dst.name + ".part")
     problems: list[str] = []
-    # FIXED: created exclusively (or, with --force, kept until the rename) and locked for the run
-    with claim_output(dst, force=overwrite, truncate=False), open_log(src, verify=True) as reader:
+    # FIXED: locked for the run, written beside it and renamed onto it when complete
+    with claim_output(dst, force=overwrite) as claim, open_log(src, verify=True) as reader:
+        part = claim.partial
         status = reader.status
         counts: dict[str, int] = {}
         attachments = 0

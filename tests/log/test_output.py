@@ -15,12 +15,13 @@ from sanav_replay.log.output import claim_output, file_size_text, refuse_existin
 from tests.log.conftest import subprocess_env
 
 
-def test_a_new_path_is_created_and_an_existing_one_kept_byte_for_byte(tmp_path: Path) -> None:
+def test_a_new_path_appears_only_when_complete_and_an_existing_one_is_kept(tmp_path: Path) -> None:
     out = tmp_path / "run.mcap"
     with claim_output(out) as claim:
-        assert claim.created and out.exists()
-        with open(out, "wb") as f:
+        assert claim.created and not out.exists() and claim.partial.parent == tmp_path
+        with open(claim.partial, "wb") as f:
             f.write(b"first run")
+    assert out.read_bytes() == b"first run" and sorted(p.name for p in tmp_path.iterdir()) == ["run.mcap"]
     with pytest.raises(OutputExistsError, match=r"already exists and was kept.*--force"):
         claim_output(out)
     with pytest.raises(OutputExistsError, match="--overwrite"):
@@ -28,13 +29,21 @@ def test_a_new_path_is_created_and_an_existing_one_kept_byte_for_byte(tmp_path: 
     assert out.read_bytes() == b"first run"
 
 
-def test_force_replaces_or_keeps_for_an_atomic_rename(tmp_path: Path) -> None:
+def test_force_replaces_at_the_end(tmp_path: Path) -> None:
     out = tmp_path / "run.mcap"
     out.write_bytes(b"old")
-    with claim_output(out, force=True, truncate=False) as claim:
-        assert not claim.created and out.read_bytes() == b"old"
     with claim_output(out, force=True) as claim:
-        assert out.read_bytes() == b""
+        assert not claim.created and out.read_bytes() == b"old"
+        claim.partial.write_bytes(b"new")
+    assert out.read_bytes() == b"new"
+
+
+def test_in_place_writes_the_output_itself(tmp_path: Path) -> None:
+    out = tmp_path / "run.mcap"
+    with claim_output(out, in_place=True) as claim:
+        assert claim.partial == out and out.exists()
+        out.write_bytes(b"recorded")
+    assert out.read_bytes() == b"recorded"
 
 
 def test_a_failed_run_leaves_no_empty_file_behind(tmp_path: Path) -> None:
@@ -43,9 +52,11 @@ def test_a_failed_run_leaves_no_empty_file_behind(tmp_path: Path) -> None:
         raise RuntimeError("the source did not open")
     assert not out.exists()
     out.write_bytes(b"kept")
-    with pytest.raises(RuntimeError), claim_output(out, force=True, truncate=False):
-        raise RuntimeError("the source did not open")
-    assert out.read_bytes() == b"kept"  # not created by the claim: never removed
+    with pytest.raises(RuntimeError), claim_output(out, force=True) as claim:
+        claim.partial.write_bytes(b"half")
+        raise RuntimeError("the source died")
+    assert out.read_bytes() == b"kept"  # replaced only by a complete run
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.mcap"]
 
 
 def test_a_directory_is_refused(tmp_path: Path) -> None:
