@@ -176,6 +176,8 @@ def main() -> None:
           f"(best of {3 * args.rounds}): ratio {rep['this tree'] / rep[base]:.3f} (goal < 1.03)")
     print(f"sanav info: this tree {inf['this tree'] * 1e3:.0f} ms, {base} {inf[base] * 1e3:.0f} ms "
           f"(median of {args.info_runs * args.rounds}): ratio {inf['this tree'] / inf[base]:.3f} (goal < 1.03)")
+    per_round = sorted(a / b for a, b in zip(replay["this tree"], replay[base], strict=True))
+    print(f"replay, round by round: {', '.join(f'{r:.3f}' for r in per_round)} (median {statistics.median(per_round):.3f})")
     w = {n: min(v) for n, v in warm.items()}
     print(f"sanav info in a warm process: this tree {w['this tree'] * 1e3:.1f} ms, {base} {w[base] * 1e3:.1f} ms "
           f"(best of {20 * args.rounds}): ratio {w['this tree'] / w[base]:.3f} (goal < 1.03)")

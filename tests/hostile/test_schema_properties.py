@@ -57,10 +57,7 @@ def _cyclic(shape: list[list[tuple[str, int, int | None]]]) -> bool:
     return visit(0)
 
 
-@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(shape=SHAPES, payload=st.binary(max_size=2048))
-def test_any_schema_shape_is_refused_or_decoded_in_bounds(shape: list[list[tuple[str, int, int | None]]],
-                                                           payload: bytes) -> None:
+def _refused_or_decoded_in_bounds(shape: list[list[tuple[str, int, int | None]]], payload: bytes) -> None:
     text = _text(shape)
     try:
         codec = CdrCodec("p/msg/T0", text)
@@ -72,9 +69,24 @@ def test_any_schema_shape_is_refused_or_decoded_in_bounds(shape: list[list[tuple
     started = time.perf_counter()
     with contextlib.suppress(ValueError, DecodeBudgetError):
         codec.decode(data)
-    # budget: 16 steps per byte + 4096; each step is well under 10 us even on a busy machine
+    # budget: 16 steps per byte + 4096; a step takes ~0.1-1 us, 50 us on the busiest machine (an
+    # unbounded decode of these shapes takes 10^9 steps: minutes)
     budget = limits().decode_work_per_byte * len(data) + limits().decode_work_base
-    assert time.perf_counter() - started < max(0.5, budget * 10e-6)
+    assert time.perf_counter() - started < max(2.0, budget * 50e-6)
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(shape=SHAPES, payload=st.binary(max_size=2048))
+def test_any_schema_shape_is_refused_or_decoded_in_bounds(shape: list[list[tuple[str, int, int | None]]],
+                                                           payload: bytes) -> None:
+    _refused_or_decoded_in_bounds(shape, payload)
+
+
+@pytest.mark.slow
+@settings(max_examples=3000, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(shape=SHAPES, payload=st.binary(max_size=8192))
+def test_many_schema_shapes_slow(shape: list[list[tuple[str, int, int | None]]], payload: bytes) -> None:
+    _refused_or_decoded_in_bounds(shape, payload)
 
 
 @settings(max_examples=60, deadline=None)
