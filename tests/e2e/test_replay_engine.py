@@ -293,12 +293,10 @@ def test_load_log_without_images_keeps_every_stream_but_the_jpegs(case1_log: Pat
     assert light.plans.keys() == full.plans.keys()
 
 
-def test_an_undecodable_frame_names_itself_and_the_rrd_keeps_the_frames_before(
+def test_an_undecodable_frame_names_itself_and_leaves_no_rrd(
         case1_log: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    """A JPEG that passes the CRC but does not decode: exit 3, one line naming the frame; the
-    .rrd holds every frame before it."""
-    import rerun.chunk as rc
-
+    """A JPEG that passes the CRC but does not decode: exit 3, one line naming the frame; nothing
+    is left under the .rrd's name, nor beside it (docs/untrusted-input.md, "Outputs")."""
     bad = tmp_path / "bad_frame.mcap"
     with LogReader(case1_log) as reader, LogWriter(bad) as writer:
         for name, data in reader.metadata().items():
@@ -316,5 +314,4 @@ def test_an_undecodable_frame_names_itself_and_the_rrd_keeps_the_frames_before(
     assert main(["replay", str(bad), "--rrd", str(rrd)]) == 3
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "frame 40 (at " in err[0] and "cannot be decoded" in err[0], err
-    images = sum(c.num_rows for c in rc.RrdReader(rrd).stream() if str(c.entity_path) == "/camera/image")
-    assert images == 40
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad_frame.mcap"]
