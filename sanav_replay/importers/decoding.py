@@ -49,7 +49,9 @@ def decoder_for(topic: SourceTopic, storage: str) -> Decoder:
 
         try:
             codec = CdrCodec(topic.msgtype, topic.schema.decode())
-        except (ValueError, UnicodeDecodeError) as err:
+        except UnicodeDecodeError as err:
+            raise _unusable(topic, f"its schema is not UTF-8 text (byte {err.start})") from None
+        except ValueError as err:
             raise _unusable(topic, f"its schema does not parse ({err})") from None
 
         def decode_cdr(data: bytes | memoryview) -> Any:
