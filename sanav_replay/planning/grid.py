@@ -138,6 +138,21 @@ def convex_hull(points: np.ndarray) -> np.ndarray:
     pts = np.unique(np.asarray(points, dtype=np.float64).reshape(-1, 2), axis=0)
     if len(pts) <= 2:
         return pts
+    # coordinates within GEOM_EPS_M of each other made equal (a vertex and its foot on another
+    # polygon come out an ulp apart): a point an ulp off a line through two others makes the
+    # chain's collinearity tolerance drop a true hull vertex
+    for axis in (0, 1):
+        values = pts[:, axis]
+        order = np.argsort(values, kind="stable")
+        base = values[order[0]]
+        for k in order[1:]:
+            if values[k] - base <= GEOM_EPS_M:
+                values[k] = base
+            else:
+                base = values[k]
+    pts = np.unique(pts, axis=0)
+    if len(pts) <= 2:
+        return pts
 
     def cross(o: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
         return float((a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0]))

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from sanav_replay.planning.grid import (
+    convex_hull,
     format_heading_change,
     grid_from_obstacles,
     node_heading_changes_deg,
@@ -53,3 +54,17 @@ def test_heading_changes_table_5_1_notation() -> None:
     assert [format_heading_change(c) for c in changes] == ["0", "45 CCW", "45 CCW", "90 CW", "0", "0"]
     assert format_heading_change(13.2) == "13 CCW"
     assert rotation_summary(nodes, initial_heading_rad=np.pi / 2) == (4, pytest.approx(270.0))
+
+
+def test_hull_of_points_an_ulp_apart_keeps_every_corner() -> None:
+    # a bridge's points: a rectangle's corners and the same corners computed again (feet on the
+    # other polygon), an ulp off; the chain must not lose a corner to them
+    x = 1.3 + 0.2 + 0.16 - 0.1  # 1.5599999999999998, not 1.56
+    pts = np.array([[1.4, 1.1], [1.56, 1.1], [1.4, 1.3], [1.56, 1.3], [x, 1.1], [x, 1.3], [1.4, 1.2],
+                    [1.56, 1.2]])
+    assert x != 1.56
+    hull = convex_hull(pts)
+    assert len(hull) == 4
+    area = 0.5 * abs(np.dot(hull[:, 0], np.roll(hull[:, 1], -1)) - np.dot(hull[:, 1], np.roll(hull[:, 0], -1)))
+    assert area == pytest.approx(0.16 * 0.2, rel=1e-9)
+    assert convex_hull(np.array([[0.0, 0.0], [1e-12, 0.0], [1.0, 0.0]])).shape == (2, 2)
