@@ -1,0 +1,251 @@
+"""The chapter's gap rule tested directly on ``compute_gaps`` (SPEC "The shape rule, exactly").
+
+A gap d between two obstacles, or an obstacle and a wall, is passable iff d > M + margin,
+M = max(L, B); a closed gap gets a bridge polygon filling the space between the two. The
+tables put gaps a millimetre below, at and above the limit, and on both sides of the
+geometric tolerance (GEOM_EPS_M), so a limit moved by half the margin, a ``>`` turned into
+``>=`` or ``M = min(L, B)`` fails here, not only in end-to-end plans.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import shapely
+import shapely.ops
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from shapely.geometry import Polygon, box
+
+from sanav_replay.config import PlannerParams, RobotParams
+from sanav_replay.planning.grid import GEOM_EPS_M, WALL_NAMES
+from sanav_replay.planning.shape_aware import CONTACT_M, Gap, compute_gaps
+from sanav_replay.world import Obstacle
+
+MAP = (3.6, 2.4)
+"""Not square: a wall distance taken along the wrong axis changes which walls are in reach."""
+
+PAIR_MAP = (4.0, 2.4)
+"""Where the pairs of :func:`_pair` are more than gap_report_max_m from every wall."""
+
+SIDE = 0.2
+"""Side of the test obstacles (m)."""
+
+ROBOT = RobotParams()  # 0.30 x 0.30 m
+PLANNER = PlannerParams()  # margin 0.05 m: limit 0.35 m
+LIMIT = ROBOT.footprint_m + PLANNER.margin_m
+
+
+def _pair(gap_m: float, *, ids: tuple[int, int] = (1, 2), dy_m: float = 0.0) -> tuple[Obstacle, Obstacle]:
+    """Two SIDE x SIDE boxes on PAIR_MAP, ``gap_m`` apart along x (b shifted by dy), over 1 m from the walls."""
+    a = Obstacle(ids[0], (1.3, 1.2), (SIDE, SIDE))
+    b = Obstacle(ids[1], (1.3 + SIDE + gap_m, 1.2 + dy_m), (SIDE, SIDE))
+    return a, b
+
+
+def _between(gaps: tuple[Gap, ...]) -> list[Gap]:
+    return [g for g in gaps if g.obstacle_b != 0]
+
+
+def _same_polygon(got: np.ndarray, want: Polygon) -> bool:
+    p = Polygon(got)
+    return bool(p.is_valid and p.symmetric_difference(want).area < 1e-12 and abs(p.area - want.area) < 1e-12)
+
+
+@pytest.mark.parametrize(("offset_m", "passable"), [
+    (-0.001, False),             # a millimetre narrower than M + margin
+    (-2 * GEOM_EPS_M, False),    # just below the tolerance band
+    (0.0, False),                # exactly M + margin: d > limit is false
+    (0.5 * GEOM_EPS_M, False),   # inside the tolerance: still the limit
+    (2 * GEOM_EPS_M, True),      # just past the tolerance
+    (0.001, True),               # a millimetre wider
+])
+def test_a_gap_is_passable_iff_wider_than_m_plus_margin(offset_m: float, passable: bool) -> None:
+    gaps, bridges = compute_gaps(_pair(LIMIT + offset_m), PAIR_MAP, ROBOT, PLANNER)
+    (gap,) = _between(gaps)
+    assert gap.width_m == pytest.approx(LIMIT + offset_m, abs=1e-12)
+    assert gap.passable is passable
+    assert [b.gap for b in bridges] == ([] if passable else [gap])
+
+
+@pytest.mark.parametrize(("length_m", "breadth_m"), [(0.40, 0.20), (0.20, 0.40)])
+@pytest.mark.parametrize(("offset_m", "passable"), [(-0.001, False), (0.0, False), (0.001, True)])
+def test_the_limit_is_the_larger_side_of_a_robot_that_is_not_square(
+        length_m: float, breadth_m: float, offset_m: float, passable: bool) -> None:
+    robot = RobotParams(length_m=length_m, breadth_m=breadth_m)
+    assert robot.footprint_m == 0.40
+    limit = 0.40 + PLANNER.margin_m
+    gaps, bridges = compute_gaps(_pair(limit + offset_m), PAIR_MAP, robot, PLANNER)
+    (gap,) = _between(gaps)
+    assert gap.passable is passable and len(bridges) == (0 if passable else 1)
+
+
+@pytest.mark.parametrize("margin_m", [0.0, 0.02, 0.10])
+def test_the_whole_margin_counts(margin_m: float) -> None:
+    planner = PlannerParams(margin_m=margin_m)
+    limit = ROBOT.footprint_m + margin_m
+    for offset, passable in ((-0.001, False), (0.001, True)):
+        (gap,) = _between(compute_gaps(_pair(limit + offset), PAIR_MAP, ROBOT, planner)[0])
+        assert gap.passable is passable, (margin_m, offset)
+
+
+# one obstacle 0.2 m from one wall and more than gap_report_max_m (1 m) from the other three
+WALL_CASES = {
+    "bottom": ((1.8, 0.2 + SIDE / 2), box(1.7, 0.0, 1.9, 0.2), ((1.8, 0.2), (1.8, 0.0))),
+    "right": ((3.4 - SIDE / 2, 1.2), box(3.4, 1.1, 3.6, 1.3), ((3.4, 1.2), (3.6, 1.2))),
+    "top": ((1.8, 2.2 - SIDE / 2), box(1.7, 2.2, 1.9, 2.4), ((1.8, 2.2), (1.8, 2.4))),
+    "left": ((0.2 + SIDE / 2, 1.2), box(0.0, 1.1, 0.2, 1.3), ((0.2, 1.2), (0.0, 1.2))),
+}
+
+
+@pytest.mark.parametrize("wall", WALL_NAMES)
+def test_a_narrow_gap_to_each_wall_is_found_and_bridged(wall: str) -> None:
+    centre, bridge_want, points = WALL_CASES[wall]
+    ob = Obstacle(7, centre, (SIDE, SIDE))
+    gaps, bridges = compute_gaps((ob,), MAP, ROBOT, PLANNER)
+    assert len(gaps) == 1
+    (gap,) = gaps
+    assert (gap.obstacle_a, gap.obstacle_b, gap.boundary) == (7, 0, wall)
+    assert gap.width_m == pytest.approx(0.2, abs=1e-12) and not gap.passable
+    assert np.allclose(gap.points_m, points, atol=1e-12)
+    assert gap.describe() == f"0.20 m between obstacle 7 and the {wall} wall"
+    (bridge,) = bridges
+    assert bridge.gap == gap
+    assert _same_polygon(bridge.polygon_m, bridge_want)
+
+
+@pytest.mark.parametrize("wall", WALL_NAMES)
+def test_a_wide_gap_to_a_wall_is_reported_open_and_not_bridged(wall: str) -> None:
+    centre, _, _ = WALL_CASES[wall]
+    shift = {"bottom": (0, 0.3), "right": (-0.3, 0), "top": (0, -0.3), "left": (0.3, 0)}[wall]
+    ob = Obstacle(7, (centre[0] + shift[0], centre[1] + shift[1]), (SIDE, SIDE))
+    gaps, bridges = compute_gaps((ob,), MAP, ROBOT, PLANNER)
+    assert [(g.boundary, round(g.width_m, 9), g.passable) for g in gaps] == [(wall, 0.5, True)]
+    assert not bridges
+
+
+def test_the_bridge_fills_the_rectangle_between_facing_sides() -> None:
+    a, b = _pair(0.30)
+    gaps, (bridge,) = compute_gaps((a, b), PAIR_MAP, ROBOT, PLANNER)
+    (gap,) = _between(gaps)
+    assert _same_polygon(bridge.polygon_m, box(1.4, 1.1, 1.7, 1.3))
+    # the closest points are the middle of the facing sides
+    assert np.allclose(gap.points_m, ((1.4, 1.2), (1.7, 1.2)), atol=1e-12)
+    poly = Polygon(bridge.polygon_m)
+    for ob in (a, b):
+        assert poly.distance(Polygon(ob.corners_m())) < 1e-12            # touches both ...
+        assert poly.intersection(Polygon(ob.corners_m())).area < 1e-12   # ... without covering them
+
+
+def test_the_bridge_of_offset_boxes_is_the_hull_of_the_near_vertices_and_their_feet() -> None:
+    # b is 0.1 m higher: every facing vertex is within the 0.35 m limit of the other box
+    a, b = _pair(0.30, dy_m=0.1)
+    _, (bridge,) = compute_gaps((a, b), PAIR_MAP, ROBOT, PLANNER)
+    want = shapely.convex_hull(shapely.MultiPoint([(1.4, 1.1), (1.4, 1.3), (1.7, 1.2), (1.4, 1.2),
+                                                   (1.7, 1.4), (1.7, 1.3)]))
+    assert _same_polygon(bridge.polygon_m, want)
+
+
+def test_near_vertices_beyond_the_limit_stay_out_of_the_bridge() -> None:
+    # a 0.12 m gap: the far corners of each box are 0.32 m (< 0.35) from the other and join in
+    a, b = _pair(0.12)
+    _, (bridge,) = compute_gaps((a, b), PAIR_MAP, ROBOT, PLANNER)
+    assert _same_polygon(bridge.polygon_m, box(1.2, 1.1, 1.72, 1.3))
+    # a 0.16 m gap: the far corners are 0.36 m away: the bridge is only the gap
+    a, b = _pair(0.16)
+    _, (bridge,) = compute_gaps((a, b), PAIR_MAP, ROBOT, PLANNER)
+    assert _same_polygon(bridge.polygon_m, box(1.4, 1.1, 1.56, 1.3))
+
+
+@pytest.mark.parametrize(("gap_m", "reported"), [
+    (CONTACT_M - 0.0001, False), (CONTACT_M, False), (CONTACT_M + 0.0001, True),
+])
+def test_obstacles_in_contact_have_no_gap(gap_m: float, reported: bool) -> None:
+    gaps, bridges = compute_gaps(_pair(gap_m), PAIR_MAP, ROBOT, PLANNER)
+    assert len(_between(gaps)) == int(reported) and len(bridges) == int(reported)
+
+
+def test_the_smaller_id_is_named_first_with_its_closest_point() -> None:
+    a, b = _pair(0.30, ids=(5, 2))
+    (gap,) = _between(compute_gaps((a, b), PAIR_MAP, ROBOT, PLANNER)[0])
+    assert (gap.obstacle_a, gap.obstacle_b) == (2, 5)
+    assert np.allclose(gap.points_m, ((1.7, 1.2), (1.4, 1.2)), atol=1e-12)  # first point on obstacle 2
+    assert gap.describe() == "0.30 m between obstacles 2 and 5"
+
+
+@pytest.mark.parametrize(("report_m", "gap_m", "reported"), [
+    (0.0, 0.30, True),     # closed gaps are always reported (and bridged) ...
+    (0.0, 0.36, False),    # ... open ones only up to gap_report_max_m
+    (0.6, 0.599, True),
+    (0.6, 0.601, False),
+    (1.0, 0.999, True),
+    (1.0, 1.001, False),
+])
+def test_gap_report_max_m_at_its_limits(report_m: float, gap_m: float, reported: bool) -> None:
+    planner = PlannerParams(gap_report_max_m=report_m)
+    gaps, bridges = compute_gaps(_pair(gap_m), PAIR_MAP, ROBOT, planner)
+    assert len(_between(gaps)) == int(reported)
+    assert len(bridges) == int(reported and gap_m <= LIMIT)
+
+
+def test_pairs_far_apart_in_one_axis_are_not_gaps_even_when_close_in_the_other() -> None:
+    # the bounding-box prune must test both axes: same x, 1.5 m apart in y
+    a = Obstacle(1, (1.0, 0.5), (SIDE, SIDE))
+    b = Obstacle(2, (1.0, 2.0), (SIDE, SIDE))
+    c = Obstacle(3, (2.5, 0.5), (SIDE, SIDE))
+    gaps, _ = compute_gaps((a, b, c), MAP, ROBOT, PLANNER)
+    assert _between(gaps) == []
+
+
+@st.composite
+def _rect(draw: st.DrawFn, ident: int) -> Obstacle:
+    return Obstacle(ident, (draw(st.floats(0.6, 3.0)), draw(st.floats(0.6, 1.8))),
+                    (draw(st.floats(0.05, 0.5)), draw(st.floats(0.05, 0.5))), draw(st.floats(-3.2, 3.2)))
+
+
+@settings(max_examples=150, deadline=None)
+@given(_rect(1), _rect(2), st.floats(0.1, 0.5), st.floats(0.1, 0.5), st.floats(0.0, 0.1))
+def test_every_pair_and_wall_against_shapely(a: Obstacle, b: Obstacle, length_m: float, breadth_m: float,
+                                             margin_m: float) -> None:
+    robot, planner = RobotParams(length_m=length_m, breadth_m=breadth_m), PlannerParams(margin_m=margin_m)
+    limit = max(length_m, breadth_m) + margin_m
+    horizon = max(planner.gap_report_max_m, limit)
+    gaps, bridges = compute_gaps((a, b), MAP, robot, planner)
+    pa, pb = Polygon(a.corners_m()), Polygon(b.corners_m())
+    walls = {"bottom": box(-9, -9, 9, 0), "right": box(MAP[0], -9, 9, 9), "top": box(-9, MAP[1], 9, 9),
+             "left": box(-9, -9, 0, 9)}
+    want: dict[tuple[int, str], float] = {}
+    d = pa.distance(pb)
+    if CONTACT_M < d <= horizon:
+        want[(2, "")] = d
+    for ob, poly in ((a, pa), (b, pb)):
+        for name, wall in walls.items():
+            dw = poly.distance(wall)
+            if CONTACT_M < dw <= horizon:
+                want[(ob.id, name)] = dw
+    near_edge = [w for w in want.values() if abs(w - limit) < 1e-7 or abs(w - horizon) < 1e-7
+                 or abs(w - CONTACT_M) < 1e-7]
+    if near_edge:  # a draw on a boundary: shapely's rounding decides, not the rule
+        return
+    got = {((g.obstacle_b if g.obstacle_b else g.obstacle_a), g.boundary): g for g in gaps}
+    assert set(got) == set(want)
+    for key, width in want.items():
+        assert got[key].width_m == pytest.approx(width, abs=1e-9)
+        assert got[key].passable is (width > limit)
+    assert sorted((b_.gap.obstacle_a, b_.gap.boundary) for b_ in bridges) == sorted(
+        (g.obstacle_a, g.boundary) for g in gaps if not g.passable)
+    for bridge in bridges:  # a bridge spans its gap: it covers the segment between the closest points
+        # (a corner facing a wall bridges with a segment: its hull has two vertices)
+        poly = shapely.MultiPoint(bridge.polygon_m).convex_hull
+        seg = shapely.LineString(bridge.gap.points_m)
+        assert poly.buffer(1e-9).covers(seg)
+        # the rule's hull rebuilt with shapely: vertices of each within the limit of the other, their feet
+        this = pa if bridge.gap.obstacle_a == a.id else pb
+        other = walls[bridge.gap.boundary] if bridge.gap.boundary else (pb if this is pa else pa)
+        pts = [*bridge.gap.points_m]
+        for src, dst in ((this, other), (other, this)):
+            for v in shapely.points(np.asarray(src.exterior.coords)[:-1]):
+                if dst.distance(v) <= limit:
+                    pts += [(v.x, v.y), shapely.ops.nearest_points(dst, v)[0].coords[0]]
+        want = shapely.MultiPoint(pts).convex_hull
+        assert poly.symmetric_difference(want).area < 1e-9
