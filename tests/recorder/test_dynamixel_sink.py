@@ -5,7 +5,9 @@ Protocol 2.0 bus watchdog."""
 
 from __future__ import annotations
 
+import dataclasses
 import errno
+import math
 import os
 import signal
 import subprocess
@@ -21,7 +23,7 @@ from hypothesis import strategies as st
 
 from recorder.dynamixel import DynamixelSink, ServoFeedback, parse_wheels, shaft_units
 from recorder.dynamixel_emulator import EmulatorProcess
-from recorder.dynamixel_tables import speed_rpm
+from recorder.dynamixel_tables import DIRECTION_BIT, speed_rpm
 from recorder.live import LiveSummary, RunInfo, record_run
 from recorder.runs import task_from_scenario
 from recorder.sources import CapturedFrame, SimulatorSource
@@ -311,3 +313,36 @@ def test_sanav_record_killed_stops_the_wheels(signum: int, tmp_path: Path) -> No
             assert _recorder_meta(out)["stopped_by"] == "signal"
             with LogReader(out) as reader:
                 assert t.METADATA_WHEELS in reader.metadata()
+
+
+def test_a_tiny_rate_either_way_is_zero_without_the_direction_bit() -> None:
+    p1 = parse_wheels("dynamixel:/dev/x?protocol=1")
+    p2 = parse_wheels("dynamixel:/dev/x?protocol=2")
+    tiny = 0.4 * 0.111 * RPM_TO_RAD_S  # 0.4 speed units: rounds to 0
+    for rate, sign in ((tiny, 1), (-tiny, 1), (tiny, -1), (-tiny, -1)):
+        assert shaft_units(rate, sign, p1, 1023) == (0, 0, False)
+        assert shaft_units(rate, sign, p2, 350) == (0, 0, False)
+    one = 0.6 * 0.111 * RPM_TO_RAD_S  # rounds to 1 unit: clockwise gets the bit
+    assert shaft_units(-one, 1, p1, 1023) == (1025, 1025, False)
+    assert shaft_units(one, 1, p1, 1023) == (1, 1, False)
+    assert shaft_units(float("nan"), 1, p1, 1023) == (0, 0, False)
+    assert shaft_units(float("inf"), -1, p2, 350) == (0, 0, False)
+
+
+@pytest.mark.parametrize("protocol", [1, 2])
+def test_saturation_is_flagged_only_beyond_the_limit(protocol: int) -> None:
+    # a unit of 1 rpm and a rate that converts back to exactly `limit` rpm: at the limit is not saturated
+    cfg = parse_wheels(f"dynamixel:/dev/x?protocol={protocol}")
+    cfg = dataclasses.replace(cfg, rpm_per_unit=1.0)
+    limit = 300
+    at = limit * RPM_TO_RAD_S
+    assert at / RPM_TO_RAD_S == limit  # the test's premise: no rounding on the way back
+    cw = DIRECTION_BIT if protocol == 1 else 0
+    assert shaft_units(at, 1, cfg, limit) == (limit, limit, False)
+    assert shaft_units(math.nextafter(at, math.inf), 1, cfg, limit) == (limit, limit, True)
+    assert shaft_units(at * 1.5, 1, cfg, limit) == (limit, limit, True)
+    wire = (limit + cw) if protocol == 1 else -limit
+    assert shaft_units(-at, 1, cfg, limit) == (wire, limit + DIRECTION_BIT, False)
+    assert shaft_units(at, -1, cfg, limit) == (wire, limit + DIRECTION_BIT, False)
+    assert shaft_units(-at * 1.5, 1, cfg, limit) == (wire, limit + DIRECTION_BIT, True)
+    assert shaft_units((limit - 0.6) * RPM_TO_RAD_S, 1, cfg, limit) == (limit - 1, limit - 1, False)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 from filterpy.kalman import KalmanFilter
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -196,3 +197,40 @@ def test_displacement_prediction_follows_a_sudden_stop_the_velocity_update_lags(
     assert math.isclose(disp.cov_xy[0, 0], before + sigma**2)
     disp.update(truth, 0.006)
     assert disp.cov_xy[0, 0] < before + sigma**2
+
+
+def _y_sinv_y(y: np.ndarray, S: np.ndarray) -> float:
+    return float(y @ np.linalg.inv(S) @ y)
+
+
+def test_cv_gating_distance_is_y_sinv_y_with_r() -> None:
+    # R (0.1 m) dominates the 1 cm position sigma: a distance without R would be many times larger
+    params = TrackerParams(kalman_measurement_noise_m=0.1, kalman_initial_position_sigma_m=0.01,
+                           kalman_initial_speed_sigma_m_s=0.01)
+    cv = CvKalman(params, np.array([1.0, 2.0]), np.array([0.3, -0.1]))
+    cv.predict(0.05)
+    cv.update(np.array([1.02, 1.99]), sigma_m=0.02)
+    cv.predict(0.2)
+    z = np.array([1.3, 1.8])
+    y = z - cv.xy_m
+    S = cv.kf.P[:2, :2] + np.eye(2) * 0.1**2
+    assert S[0, 0] > 5 * cv.kf.P[0, 0]
+    assert cv.mahalanobis2(z) == pytest.approx(_y_sinv_y(y, S), rel=1e-12)
+    # filterpy's own: the Mahalanobis distance of the same update (it reports sqrt(y' S^-1 y))
+    ref = KalmanFilter(dim_x=4, dim_z=2)
+    ref.x, ref.P, ref.H, ref.R = cv.kf.x.copy(), cv.kf.P.copy(), cv.kf.H.copy(), cv.kf.R.copy()
+    ref.update(z.reshape(2, 1))
+    assert cv.mahalanobis2(z) == pytest.approx(ref.mahalanobis**2, rel=1e-9)
+
+
+def test_unicycle_gating_distance_is_y_sinv_y_with_r() -> None:
+    params = TrackerParams(kalman_measurement_noise_m=0.1, kalman_initial_position_sigma_m=0.02)
+    robot = RobotParams()
+    ekf = UnicycleEkf(params, robot, Pose2D(0.5, 0.5, 0.7), 0.3)
+    ekf.predict(0.5, (4.0, 6.0))  # a turn: P couples x, y and theta
+    z = np.array([0.7, 0.9])
+    y = z - ekf.xy_m
+    S = ekf.cov[:2, :2] + np.eye(2) * 0.1**2
+    assert abs(S[0, 1]) > 1e-6
+    assert ekf.mahalanobis2(z) == pytest.approx(_y_sinv_y(y, S), rel=1e-12)
+    assert ekf.mahalanobis2(ekf.xy_m) == pytest.approx(0.0, abs=1e-20)
