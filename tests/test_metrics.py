@@ -136,6 +136,8 @@ def test_nodes_reached_counts_only_samples_within_on_path_m() -> None:
     inside = np.array([[0.0, 0.0], [1.0, metrics.ON_PATH_M - 0.01]])
     outside = np.array([[0.0, 0.0], [1.0, metrics.ON_PATH_M + 0.01]])
     assert metrics.nodes_reached(line, inside, reached_goal=False) == 2
+    exactly = np.array([[0.0, 0.0], [1.0, metrics.ON_PATH_M]])  # hypot(0, y) is |y|: exactly ON_PATH_M
+    assert metrics.nodes_reached(line, exactly, reached_goal=False) == 2
     assert metrics.nodes_reached(line, outside, reached_goal=False) == 1
     assert metrics.nodes_reached(line, np.zeros((0, 2)), reached_goal=False) == 0
     assert metrics.nodes_reached(np.zeros((0, 2)), inside, reached_goal=False) == 0
@@ -206,3 +208,48 @@ def test_nodes_reached_ignores_later_segments_nearby_and_off_path_samples() -> N
     far = np.array([[5.0, 5.0], [np.nan, np.nan]])
     assert metrics.nodes_reached(nodes, far, reached_goal=False) == 0
     assert metrics.nodes_reached(nodes[:1], track, reached_goal=False) == 1
+
+
+def test_map_scale_is_the_geometric_mean_size_of_any_positive_map() -> None:
+    assert metrics.map_scale_m((0.5, 2.0)) == 1.0 and metrics.map_scale_m((2.0, 0.5)) == 1.0
+    assert metrics.map_scale_m((3.6, 2.4)) == pytest.approx(math.sqrt(8.64), rel=1e-15)
+    for bad in ((0.0, 1.0), (1.0, 0.0), (-1.0, 2.0), (2.0, -1.0)):
+        with pytest.raises(ValueError, match="positive"):
+            metrics.map_scale_m(bad)
+
+
+def test_a_frame_with_one_nan_coordinate_is_skipped() -> None:
+    track = np.array([[0.0, 0.0], [0.5, np.nan], [np.nan, 0.0], [0.6, 0.0], [1.0, 0.0]])
+    m = metrics.match_nodes_to_track(np.array([[0.5, 0.0], [1.0, 0.0]]), track)
+    assert list(m) == [3, 4]
+
+
+def test_nodes_reached_skips_samples_with_one_nan_coordinate() -> None:
+    one = np.array([[1.0, 1.0]])
+    track = np.array([[1.02, 1.0], [0.5, np.nan], [np.nan, 1.0]])
+    assert metrics.nodes_reached(one, track, reached_goal=False) == 1
+    line = np.array([[0.0, 0.0], [1.0, 0.0]])
+    assert metrics.nodes_reached(line, np.array([[0.0, 0.0], [1.0, np.nan]]), reached_goal=False) == 1
+
+
+def test_a_single_node_exactly_the_tolerance_away_is_reached() -> None:
+    one = np.array([[1.0, 1.0]])
+    assert metrics.nodes_reached(one, np.array([[1.25, 1.0]]), reached_goal=False, tolerance_m=0.25) == 1
+    assert metrics.nodes_reached(one, np.array([[1.25 + 2 ** -20, 1.0]]), reached_goal=False,
+                                 tolerance_m=0.25) == 0
+
+
+def test_nodes_reached_over_a_repeated_node() -> None:
+    # a zero-length segment (two nodes at one place) neither divides by zero nor hides progress
+    nodes = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 0.0], [2.0, 0.0]])
+    track = np.column_stack([np.linspace(0.0, 1.5, 16), np.zeros(16)])
+    assert metrics.nodes_reached(nodes, track, reached_goal=False) == 3
+    assert metrics.nodes_reached(nodes, track[:1] + [1.0, 0.1], reached_goal=False) == 3
+
+
+def test_an_overshoot_past_a_corner_is_progress_only_to_the_corner() -> None:
+    # the projection is clipped to its segment: 0.25 m past the corner at (1, 0) is still arc 1.0
+    nodes = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0]])
+    track = np.array([[0.0, 0.0], [0.5, 0.0], [1.25, 0.0]])
+    assert metrics.nodes_reached(nodes, track, reached_goal=False, tolerance_m=0.8) == 2
+    assert metrics.nodes_reached(nodes, track, reached_goal=False, tolerance_m=1.0) == 3

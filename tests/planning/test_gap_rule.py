@@ -9,6 +9,8 @@ geometric tolerance (GEOM_EPS_M), so a limit moved by half the margin, a ``>`` t
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 import shapely
@@ -18,7 +20,13 @@ from hypothesis import strategies as st
 from shapely.geometry import Polygon, box
 
 from sanav_replay.config import PlannerParams, RobotParams
-from sanav_replay.planning.grid import GEOM_EPS_M, WALL_NAMES
+from sanav_replay.planning.grid import (
+    GEOM_EPS_M,
+    WALL_NAMES,
+    closest_points_m,
+    polygon_distance_m,
+    wall_polygons,
+)
 from sanav_replay.planning.shape_aware import CONTACT_M, Gap, compute_gaps
 from sanav_replay.world import Obstacle
 
@@ -249,3 +257,114 @@ def test_every_pair_and_wall_against_shapely(a: Obstacle, b: Obstacle, length_m:
                     pts += [(v.x, v.y), shapely.ops.nearest_points(dst, v)[0].coords[0]]
         want = shapely.MultiPoint(pts).convex_hull
         assert poly.symmetric_difference(want).area < 1e-9
+
+
+@pytest.mark.parametrize(("length_m", "breadth_m", "radius_m"), [(0.3, 0.4, 0.25), (0.4, 0.3, 0.25), (0.6, 0.8, 0.5)])
+def test_the_turning_circle_is_half_the_diagonal(length_m: float, breadth_m: float, radius_m: float) -> None:
+    robot = RobotParams(length_m=length_m, breadth_m=breadth_m)
+    assert robot.circumradius_m == pytest.approx(radius_m, rel=1e-12)
+    assert robot.footprint_m == max(length_m, breadth_m)
+
+
+def _left_of(width_m: float) -> Obstacle:
+    """An obstacle whose computed distance to the left wall is exactly ``width_m`` (searched over
+    ulps of its centre): the rule's comparisons are tested at equality itself."""
+    wall = wall_polygons(MAP)[3]
+    for k in range(-400, 401):  # a thin box: its centre's ulp is the width's
+        ob = Obstacle(7, (width_m + 0.002 + k * math.ulp(width_m), 1.2), (0.004, SIDE))
+        if polygon_distance_m(ob.corners_m(), wall) == width_m:
+            return ob
+    raise AssertionError(f"no placement gives exactly {width_m!r}")
+
+
+def test_comparisons_at_exact_equality() -> None:
+    # contact: d == CONTACT_M touches the wall (no gap); an ulp more is a gap
+    assert compute_gaps((_left_of(CONTACT_M),), MAP, ROBOT, PLANNER) == ((), ())
+    (gap,) = compute_gaps((_left_of(math.nextafter(CONTACT_M, 1.0)),), MAP, ROBOT, PLANNER)[0]
+    assert gap.boundary == "left" and gap.width_m > CONTACT_M
+    # gap_report_max_m: a gap exactly that wide is reported, with the limit an ulp less it is not
+    pair = _pair(0.6)
+    d = polygon_distance_m(pair[0].corners_m(), pair[1].corners_m())
+    assert len(_between(compute_gaps(pair, PAIR_MAP, ROBOT, PlannerParams(gap_report_max_m=d))[0])) == 1
+    below = PlannerParams(gap_report_max_m=math.nextafter(d, 0.0))
+    assert _between(compute_gaps(pair, PAIR_MAP, ROBOT, below)[0]) == []
+    # passable iff d > M + margin + GEOM_EPS_M: a robot whose limit plus the tolerance is exactly d
+    pair = _pair(0.4)
+    d = polygon_distance_m(pair[0].corners_m(), pair[1].corners_m())
+    side = d - GEOM_EPS_M
+    for _ in range(100):
+        if side + GEOM_EPS_M == d:
+            break
+        side = math.nextafter(side, 1.0 if side + GEOM_EPS_M < d else 0.0)
+    assert side + GEOM_EPS_M == d
+    at = RobotParams(length_m=side, breadth_m=side / 2)
+    (gap,) = _between(compute_gaps(pair, PAIR_MAP, at, PlannerParams(margin_m=0.0))[0])
+    assert not gap.passable
+    below = RobotParams(length_m=math.nextafter(side, 0.0), breadth_m=side / 2)
+    if below.footprint_m + GEOM_EPS_M < d:
+        (gap,) = _between(compute_gaps(pair, PAIR_MAP, below, PlannerParams(margin_m=0.0))[0])
+        assert gap.passable
+
+
+def test_three_in_a_row_give_every_pair_within_the_horizon() -> None:
+    # gaps 0.3 (closed) and 0.4 (open) m; obstacles 1 and 3 are 0.9 m apart (reported, open)
+    a = Obstacle(1, (1.3, 1.2), (SIDE, SIDE))
+    b = Obstacle(2, (1.3 + SIDE + 0.3, 1.2), (SIDE, SIDE))
+    c = Obstacle(3, (1.3 + 2 * SIDE + 0.7, 1.2), (SIDE, SIDE))
+    gaps, bridges = compute_gaps((a, b, c), PAIR_MAP, ROBOT, PLANNER)
+    got = sorted((g.obstacle_a, g.obstacle_b, round(g.width_m, 9), g.passable) for g in _between(gaps))
+    assert got == [(1, 2, 0.3, False), (1, 3, 0.9, True), (2, 3, 0.4, True)]
+    assert [(br.gap.obstacle_a, br.gap.obstacle_b) for br in bridges] == [(1, 2)]
+
+
+@pytest.mark.parametrize("order", ["a first", "b first"])
+@pytest.mark.parametrize("axis", ["x", "y"])
+def test_a_gap_exactly_gap_report_max_m_wide_is_found_whichever_side(axis: str, order: str) -> None:
+    # the bounding-box prune keeps a pair whose boxes are exactly the horizon apart, on either axis
+    a = Obstacle(1, (1.3, 0.9), (SIDE, SIDE))
+    shift = (SIDE + 0.6, 0.0) if axis == "x" else (0.0, SIDE + 0.6)
+    b = Obstacle(2, (1.3 + shift[0], 0.9 + shift[1]), (SIDE, SIDE))
+    pair = (a, b) if order == "a first" else (b, a)
+    d = polygon_distance_m(a.corners_m(), b.corners_m())
+    tall = (4.0, 3.0)
+    (gap,) = _between(compute_gaps(pair, tall, ROBOT, PlannerParams(gap_report_max_m=d))[0])
+    assert gap.width_m == d
+    assert _between(compute_gaps(pair, tall, ROBOT, PlannerParams(gap_report_max_m=math.nextafter(d, 0)))[0]) == []
+
+
+def test_a_gap_to_a_wall_exactly_gap_report_max_m_wide_is_found() -> None:
+    ob = _left_of(0.6)
+    (gap,) = compute_gaps((ob,), MAP, ROBOT, PlannerParams(gap_report_max_m=0.6))[0]
+    assert (gap.boundary, gap.width_m) == ("left", 0.6)
+
+
+@pytest.mark.parametrize("upper_first", [True, False])
+def test_a_vertical_pair_far_from_the_origin_in_x_is_found(upper_first: bool) -> None:
+    # x and y bounds must not be mixed in the prune: x is small, y large, the gap 0.15 m in y
+    low = Obstacle(1, (0.6, 1.8), (SIDE, SIDE))
+    high = Obstacle(2, (0.6, 1.8 + SIDE + 0.15), (SIDE, SIDE))
+    pair = (high, low) if upper_first else (low, high)
+    (gap,) = _between(compute_gaps(pair, PAIR_MAP, ROBOT, PLANNER)[0])
+    assert (gap.obstacle_a, gap.obstacle_b, round(gap.width_m, 9), gap.passable) == (1, 2, 0.15, False)
+
+
+def test_a_vertex_exactly_at_the_limit_plus_tolerance_joins_the_bridge() -> None:
+    # a 0.16 m gap; the far corners are 0.36 m from the other box: a robot whose M + margin +
+    # GEOM_EPS_M equals that distance exactly takes them into the bridge, one an ulp smaller does not
+    a, b = _pair(0.16)
+    ca, cb = a.corners_m(), b.corners_m()
+    far = ca[0]  # (1.2, 1.1): the far lower corner of a
+    _, foot = closest_points_m(far[None, :], cb)
+    reach = float(np.hypot(*(foot - far)))
+    side = reach - GEOM_EPS_M
+    for _ in range(100):
+        if side + GEOM_EPS_M == reach:
+            break
+        side = math.nextafter(side, 1.0 if side + GEOM_EPS_M < reach else 0.0)
+    assert side + GEOM_EPS_M == reach
+    at = RobotParams(length_m=side, breadth_m=side)
+    _, (bridge,) = compute_gaps((a, b), PAIR_MAP, at, PlannerParams(margin_m=0.0))
+    assert Polygon(bridge.polygon_m).area == pytest.approx(0.56 * 0.2, rel=1e-9)  # both boxes and the gap
+    short = RobotParams(length_m=math.nextafter(side, 0.0), breadth_m=side / 2)
+    _, (bridge,) = compute_gaps((a, b), PAIR_MAP, short, PlannerParams(margin_m=0.0))
+    assert Polygon(bridge.polygon_m).area == pytest.approx(0.16 * 0.2, rel=1e-9)  # the gap alone
