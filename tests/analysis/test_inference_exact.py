@@ -15,6 +15,7 @@ import pytest
 from scipy import stats as sps
 
 from analysis.inference import (
+    _dz_interval,
     geometric_mean,
     paired_trial_tests,
     positive_interval,
@@ -52,6 +53,9 @@ def test_positive_interval_is_the_exponentiated_log_t_interval() -> None:
     assert positive_interval(X, 0.9) == pytest.approx(tuple(math.exp(v) for v in _scipy_t(np.log(X), 0.9)),
                                                       rel=1e-12)
     assert geometric_mean(X) == pytest.approx(float(sps.gmean(X)), rel=1e-12)
+    two = np.array([1.0, 4.0])  # the smallest sample with an interval
+    assert positive_interval(two) == pytest.approx(tuple(math.exp(v) for v in _scipy_t(np.log(two), 0.95)),
+                                                   rel=1e-12)
     assert positive_interval([1.0, 0.0, 2.0]) is None and positive_interval([1.0, -1.0]) is None
     assert positive_interval([2.0]) is None
     assert positive_interval([2.0, math.nan]) is None
@@ -181,3 +185,32 @@ def test_merged_summaries_equal_the_summary_of_the_union() -> None:
     assert a.merge(Summary(n=0)) is a and Summary(n=0).merge(b) is b
     one = summarize([2.0]).merge(summarize([4.0]))
     assert one.std == pytest.approx(math.sqrt(2.0), rel=1e-12)
+
+
+@pytest.mark.parametrize("n", [3, 5, 30])
+@pytest.mark.parametrize("t_obs", [0.0, 0.5, 3.0, 10.0, 30.0, 60.0, -40.0])
+def test_the_dz_interval_is_found_for_small_and_huge_effects(n: int, t_obs: float) -> None:
+    # the root search's bracket must reach the noncentrality of a huge effect with few trials
+    ci = _dz_interval(t_obs, n, 0.95)
+    assert ci is not None
+    lo, hi = ci
+    assert float(sps.nct.cdf(t_obs, n - 1, lo * math.sqrt(n))) == pytest.approx(0.975, abs=1e-9)
+    assert float(sps.nct.cdf(t_obs, n - 1, hi * math.sqrt(n))) == pytest.approx(0.025, abs=1e-9)
+    assert lo < t_obs / math.sqrt(n) < hi
+
+
+def test_two_trials_have_an_interval_of_the_mean_difference() -> None:
+    r = paired_trial_tests([4.0, 5.5], [3.0, 3.5])
+    assert r.n == 2 and r.ci_d == pytest.approx(_scipy_t(np.array([1.0, 2.0]), 0.95), rel=1e-12)
+
+
+@pytest.mark.parametrize("n", [50, 51])
+def test_wilcoxon_is_exact_up_to_50_trials_then_scipys_auto(n: int) -> None:
+    rng = np.random.default_rng(n)
+    kf = rng.uniform(2.0, 4.0, n)
+    klt = kf + rng.normal(0.3, 1.0, n)
+    r = paired_trial_tests(klt, kf)
+    want = sps.wilcoxon(klt - kf, method="exact" if n <= 50 else "auto")
+    assert r.wilcoxon_pvalue == pytest.approx(float(want.pvalue), rel=1e-12)
+    if n > 50:  # scipy's auto is its normal approximation there, not the exact distribution
+        assert abs(float(want.pvalue) - float(sps.wilcoxon(klt - kf, method="exact").pvalue)) > 1e-9

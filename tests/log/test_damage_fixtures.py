@@ -13,12 +13,14 @@ from __future__ import annotations
 import json
 import struct
 from pathlib import Path
+from typing import BinaryIO
 
 import pytest
 from mcap.writer import CompressionType, Writer
 
 from sanav_replay.errors import CorruptLogError, NotMcapError, TruncatedLogError
 from sanav_replay.log import messages as m
+from sanav_replay.log import remote
 from sanav_replay.log import topics as t
 from sanav_replay.log.reader import LogReader
 from sanav_replay.log.writer import MAGIC, LogWriter
@@ -293,3 +295,138 @@ def test_a_data_section_that_cannot_be_walked_to_its_data_end(tmp_path: Path) ->
                                   f"{loose[1][0]}..{fpos} are damaged: 1 records of messages no other CRC")
     with LogReader(path) as r:
         assert r.status.complete and r.status.bytes_readable == loose[1][0]
+
+
+# ------------------------------------------------------------------------------ ranged reads
+
+
+def _damaged_set(tmp_path: Path) -> list[Path]:
+    """One file per damage path above (and two intact ones)."""
+    ours = write_sample_log(tmp_path / "ours.mcap", n_frames=5)
+    pkg = mcap_package_log(tmp_path / "pkg.mcap")
+    out = [ours, pkg]
+    for good in (ours, pkg):
+        bad, _ = _flip_a_summary_topic(good.read_bytes())
+        out.append(_write(tmp_path / f"summary-{good.name}", bad))
+    data = pkg.read_bytes()
+    _, _, at = _attachment_data_at(data, PAYLOAD)
+    out.append(_write(tmp_path / "attachment.mcap", _flip(data, at + 3)))
+    nocrc = mcap_package_log(tmp_path / "nocrc.mcap", compression=CompressionType.LZ4, enable_crcs=False,
+                             enable_data_crcs=False)
+    raw = bytearray(nocrc.read_bytes())
+    s, _ = [(s, e) for op, s, e in _records(bytes(raw)) if op == OP_CHUNK][1]
+    struct.pack_into("<Q", raw, s + 9 + 16, struct.unpack_from("<Q", raw, s + 9 + 16)[0] + 1)
+    out.append(_write(tmp_path / "size.mcap", bytes(raw)))
+    killed = _killed_recording(tmp_path / "live.mcap")
+    out.append(_write(tmp_path / "killed.mcap", killed[:len(killed) - 40]))
+    loose = mcap_package_log(tmp_path / "loose.mcap", use_chunking=False, n=4)
+    raw2 = loose.read_bytes()
+    last = [(s, e) for op, s, e in _records(raw2) if op == OP_MESSAGE][2]
+    out.append(_write(tmp_path / "loose-bad.mcap", _flip(raw2, last[1] - 3)))
+    data_end = _flip(ours.read_bytes(), ours.read_bytes().index(b"simulator"))
+    out.append(_write(tmp_path / "data-section.mcap", data_end))
+    return out
+
+
+def _reading(source: Path | BinaryIO, verify: bool) -> tuple[object, ...]:
+    with LogReader(source, verify=verify) as r:
+        msgs = [(x.channel_id, x.log_time_ns, bytes(x.data)) for x in r.raw_messages()]
+        atts = {a.name: r.attachment(a.name) if "attachment" not in str(source) else None for a in r.attachments()}
+        st = r.status
+        return (msgs, atts, st.complete, st.message_count, st.bytes_readable, st.problems, r.metadata())
+
+
+def test_every_fixture_reads_the_same_through_tiny_ranged_reads(tmp_path: Path,
+                                                                monkeypatch: pytest.MonkeyPatch) -> None:
+    # a file object is read in blocks on demand (as s3:// is): every byte the reader looks at
+    # must have been asked for; 16-byte blocks leave any byte it did not ask for as zeros
+    # (without verify a ranged open checks a chunk's header when it reads it, a local one at open:
+    # the same messages come back, the status may differ until then)
+    monkeypatch.setattr(remote, "BLOCK_SIZE_BYTES", 16)
+    for path in _damaged_set(tmp_path):
+        for verify in (False, True):
+            local = _reading(path, verify)
+            with path.open("rb") as f:
+                ranged = _reading(f, verify)
+            if verify:  # the problems' wording may differ (which check found a chunk first), not their presence
+                assert ranged[:5] + ranged[6:] == local[:5] + local[6:], path.name
+                assert bool(ranged[5]) == bool(local[5]), path.name
+            else:
+                assert (ranged[0], ranged[1], ranged[-1]) == (local[0], local[1], local[-1]), path.name
+
+
+# ------------------------------------------------------------------------------ the footer
+
+
+def _with_footer(data: bytes, *, op: int | None = None, length: int | None = None,
+                 summary_start: int | None = None, crc: int | None = None) -> bytes:
+    buf = bytearray(data)
+    fpos = len(buf) - _FOOTER
+    if op is not None:
+        buf[fpos] = op
+    if length is not None:
+        struct.pack_into("<Q", buf, fpos + 1, length)
+    if summary_start is not None:
+        struct.pack_into("<Q", buf, fpos + 9, summary_start)
+    if crc is not None:
+        struct.pack_into("<I", buf, fpos + 9 + 16, crc)
+    return bytes(buf)
+
+
+@pytest.mark.parametrize("damage", [{"op": 0x01}, {"length": 21}, {"length": 19}])
+def test_a_damaged_footer_is_named_and_the_file_streamed(tmp_path: Path, damage: dict[str, int]) -> None:
+    good = write_sample_log(tmp_path / "ok.mcap", n_frames=5)
+    data = good.read_bytes()
+    fpos = len(data) - _FOOTER
+    path = _write(tmp_path / "bad.mcap", _with_footer(data, **damage))
+    with LogReader(path) as r:
+        assert r.status.problems[0] == f"footer at byte {fpos} is damaged"
+        assert not r.status.complete
+    assert _messages(path)[0] == _messages(good)[0]
+
+
+@pytest.mark.parametrize("where", ["past the footer", "inside the magic", "just past the footer"])
+def test_a_footer_pointing_outside_the_file_is_named(tmp_path: Path, where: str) -> None:
+    data = write_sample_log(tmp_path / "ok.mcap", n_frames=5).read_bytes()
+    fpos = len(data) - _FOOTER
+    start = {"past the footer": len(data) + 100, "inside the magic": 7, "just past the footer": fpos + 1}[where]
+    path = _write(tmp_path / "bad.mcap", _with_footer(data, summary_start=start, crc=0))
+    with LogReader(path) as r:
+        assert r.status.problems[0] == (f"footer at byte {fpos} is damaged (its summary offset {start} is outside "
+                                        "the file); the data section was streamed")
+        assert not r.status.complete  # a footer that points outside the file is no footer
+
+
+@pytest.mark.parametrize("start", ["the first record", "the footer"])
+def test_a_footer_pointing_at_the_edges_of_the_file_is_not_outside_it(tmp_path: Path, start: str) -> None:
+    # 8 (right after the magic) and the footer itself (an empty summary) are inside the file
+    good = write_sample_log(tmp_path / "ok.mcap", n_frames=5)
+    data = good.read_bytes()
+    fpos = len(data) - _FOOTER
+    at = 8 if start == "the first record" else fpos
+    path = _write(tmp_path / "bad.mcap", _with_footer(data, summary_start=at, crc=0))
+    with LogReader(path) as r, LogReader(good) as g:
+        assert not any("outside the file" in p for p in r.status.problems)
+        assert r.status.complete and r.message_count == g.message_count
+
+
+def test_a_footer_without_a_summary_streams_the_file_silently(tmp_path: Path) -> None:
+    good = write_sample_log(tmp_path / "ok.mcap", n_frames=5)
+    data = good.read_bytes()
+    path = _write(tmp_path / "nosummary.mcap", _with_footer(data, summary_start=0, crc=0))
+    with LogReader(path) as r:
+        assert r.status.problems == () and r.status.complete
+    assert _messages(path)[0] == _messages(good)[0]
+
+
+def test_the_smallest_file_with_a_footer(tmp_path: Path) -> None:
+    # magic + footer (no summary) + magic: 45 bytes, complete and empty; one byte less has no footer
+    footer = struct.pack("<BQQQI", 0x02, 20, 0, 0, 0)
+    path = _write(tmp_path / "min.mcap", MAGIC + footer + MAGIC)
+    assert path.stat().st_size == 45
+    with LogReader(path) as r:
+        assert r.status.complete and r.message_count == 0
+        assert r.status.problems == ("the data section could not be walked to its DataEnd record: bytes 8..8 are "
+                                     "damaged; records outside chunks (schemas, channels, metadata) are unverified",)
+    with pytest.raises(TruncatedLogError, match="ends after 44 bytes with no complete chunk"):
+        LogReader(_write(tmp_path / "short.mcap", MAGIC + footer[1:] + MAGIC))
