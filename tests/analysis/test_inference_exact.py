@@ -214,3 +214,10 @@ def test_wilcoxon_is_exact_up_to_50_trials_then_scipys_auto(n: int) -> None:
     assert r.wilcoxon_pvalue == pytest.approx(float(want.pvalue), rel=1e-12)
     if n > 50:  # scipy's auto is its normal approximation there, not the exact distribution
         assert abs(float(want.pvalue) - float(sps.wilcoxon(klt - kf, method="exact").pvalue)) > 1e-9
+
+
+def test_summaries_keep_the_samples_below_five_and_take_any_iterable() -> None:
+    assert summarize(X[:4]).values == tuple(X[:4]) and summarize(X[:5]).values == ()
+    gen = summarize(v for v in X)
+    assert (gen.n, gen.mean, gen.std, gen.ci95_low) == (6, summarize(X).mean, summarize(X).std, summarize(X).ci95_low)
+    assert summarize(list(X)) == summarize(X)

@@ -325,6 +325,10 @@ def _damaged_set(tmp_path: Path) -> list[Path]:
     out.append(_write(tmp_path / "loose-bad.mcap", _flip(raw2, last[1] - 3)))
     data_end = _flip(ours.read_bytes(), ours.read_bytes().index(b"simulator"))
     out.append(_write(tmp_path / "data-section.mcap", data_end))
+    plain = mcap_package_log(tmp_path / "plain.mcap", compression=CompressionType.NONE, enable_data_crcs=False)
+    out.append(plain)
+    chunk = [(s, e) for op, s, e in _records(plain.read_bytes()) if op == OP_CHUNK][1]
+    out.append(_write(tmp_path / "chunk-crc.mcap", _flip(plain.read_bytes(), chunk[1] - 5, 0x01)))
     return out
 
 
@@ -430,3 +434,78 @@ def test_the_smallest_file_with_a_footer(tmp_path: Path) -> None:
                                      "damaged; records outside chunks (schemas, channels, metadata) are unverified",)
     with pytest.raises(TruncatedLogError, match="ends after 44 bytes with no complete chunk"):
         LogReader(_write(tmp_path / "short.mcap", MAGIC + footer[1:] + MAGIC))
+
+
+# ------------------------------------------------------------------------------ chunks without a CRC
+
+
+def test_chunks_without_a_crc_under_a_damaged_data_crc_are_dropped(tmp_path: Path) -> None:
+    # chunk CRCs off, the data-section CRC on: a flipped byte in a chunk is only caught by DataEnd,
+    # which cannot say which chunk: every chunk no CRC covers goes, and the loss is counted
+    good = mcap_package_log(tmp_path / "ok.mcap", compression=CompressionType.NONE, enable_crcs=False,
+                            enable_data_crcs=True)
+    data = good.read_bytes()
+    chunks = [(s, e) for op, s, e in _records(data) if op == OP_CHUNK]
+    data_end = next(s for op, s, _ in _records(data) if op == OP_DATA_END)
+    path = _write(tmp_path / "bad.mcap", _flip(data, chunks[1][1] - 5, 0x01))
+    for verify in (False, True):
+        got, problems = _messages(path, verify=verify)
+        assert got == [], verify
+        spans = [(s, e) for s, e in chunks]
+        shown = ", ".join(f"{s}..{e}" for s, e in spans[:5]) + (" ..." if len(spans) > 5 else "")
+        assert problems == (f"the data section (bytes 0..{data_end}) does not match the CRC in its DataEnd record "
+                            f"(damaged): {len(chunks)} records of messages no other CRC covers (bytes {shown}) "
+                            "cannot be verified and were dropped; lost 30 on /count",), problems
+
+
+def test_the_dropped_byte_ranges_are_listed_up_to_five(tmp_path: Path) -> None:
+    # loose messages with metadata between them: separate spans; five are named, then "..."
+    for groups in (5, 6):
+        path = tmp_path / f"g{groups}.mcap"
+        with path.open("wb") as f:
+            w = Writer(f, use_chunking=False, enable_data_crcs=True)
+            w.start(profile="", library="test")
+            channel = w.register_channel("/count", "json", w.register_schema("C", "jsonschema", b"{}"))
+            for i in range(groups):
+                w.add_message(channel, log_time=i, publish_time=i, sequence=i, data=b'{"i": %d}' % i)
+                w.add_metadata(f"m{i}", {"k": "v"})
+            w.finish()
+        data = path.read_bytes()
+        loose = [(s, e) for op, s, e in _records(data) if op == OP_MESSAGE]
+        bad = _write(tmp_path / f"bad{groups}.mcap", _flip(data, loose[0][1] - 2))
+        (problem,) = _messages(bad)[1]
+        named = ", ".join(f"{s}..{e}" for s, e in loose[:5]) + (" ..." if groups > 5 else "")
+        assert f"{groups} records of messages no other CRC covers (bytes {named}) cannot" in problem
+
+
+def _rewrite_chunk_compression(data: bytes, new: bytes) -> bytes:
+    """The first chunk's compression name replaced by one of the same length (index and CRCs untouched)."""
+    s = next(s for op, s, _ in _records(data) if op == OP_CHUNK)
+    (n,) = struct.unpack_from("<I", data, s + 9 + 28)
+    assert n == len(new)
+    return data[:s + 9 + 32] + new + data[s + 9 + 32 + n:]
+
+
+def test_an_unsupported_or_undecompressable_chunk_is_named(tmp_path: Path) -> None:
+    good = mcap_package_log(tmp_path / "ok.mcap", compression=CompressionType.LZ4, enable_data_crcs=False)
+    data = good.read_bytes()
+    bz = _write(tmp_path / "bz.mcap", _rewrite_chunk_compression(data, b"bz2"))
+    got, problems = _messages(bz, verify=True)
+    assert any("unsupported compression 'bz2'" in p for p in problems), problems
+    s, e = [(s, e) for op, s, e in _records(data) if op == OP_CHUNK][0]
+    broken = bytearray(data)
+    broken[s + 9 + 32 + 3 + 8 + 4:s + 9 + 32 + 3 + 8 + 12] = b"\xff" * 8  # the lz4 frame's header
+    got, problems = _messages(_write(tmp_path / "lz.mcap", bytes(broken)), verify=True)
+    assert any("cannot decompress" in p for p in problems), problems
+
+
+def test_a_summary_record_running_past_the_footer_is_named(tmp_path: Path) -> None:
+    good = write_sample_log(tmp_path / "ok.mcap", n_frames=5)
+    data = bytearray(good.read_bytes())
+    start = _summary_start(bytes(data))
+    struct.pack_into("<Q", data, start + 1, 10 ** 6)  # the first summary record's length
+    path = _write(tmp_path / "bad.mcap", _with_footer(bytes(data), crc=0))
+    with LogReader(path) as r:
+        assert r.status.problems[0] == ("summary section is damaged (summary record runs past the footer); "
+                                        "data section was streamed")
+    assert _messages(path)[0] == _messages(good)[0]
