@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint bench sample-logs clean kernels native
+.PHONY: demo test lint bench sample-logs clean kernels native mutation
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -58,6 +58,12 @@ demo: $(BUILT)
 test: $(BUILT)
 	$(BIN)/python -m pytest -q -n 2 -m "not slow and not realtime"
 	$(BIN)/python -m pytest -q -p no:xdist -m "realtime and not slow"
+
+# Mutation testing of the chapter's rules and the published numbers (docs/mutation.md): tens of
+# minutes on a loaded machine, so not part of `make test` or CI. `make mutation ARGS=reader`
+# runs one target; ARGS=--list lists the mutants.
+mutation: $(BUILT)
+	nice $(BIN)/python scripts/mutation.py $(ARGS)
 
 lint: $(STAMP)
 	$(BIN)/ruff check sanav_replay recorder analysis tests benchmarks

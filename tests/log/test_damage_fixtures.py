@@ -325,7 +325,9 @@ def _damaged_set(tmp_path: Path) -> list[Path]:
     out.append(_write(tmp_path / "loose-bad.mcap", _flip(raw2, last[1] - 3)))
     data_end = _flip(ours.read_bytes(), ours.read_bytes().index(b"simulator"))
     out.append(_write(tmp_path / "data-section.mcap", data_end))
-    plain = mcap_package_log(tmp_path / "plain.mcap", compression=CompressionType.NONE, enable_data_crcs=False)
+    # uncompressed chunks larger than the 512 bytes the walk reads of a chunk's header
+    plain = mcap_package_log(tmp_path / "plain.mcap", compression=CompressionType.NONE, enable_data_crcs=False,
+                             chunk_size=4000, n=200)
     out.append(plain)
     chunk = [(s, e) for op, s, e in _records(plain.read_bytes()) if op == OP_CHUNK][1]
     out.append(_write(tmp_path / "chunk-crc.mcap", _flip(plain.read_bytes(), chunk[1] - 5, 0x01)))
