@@ -277,6 +277,16 @@ def _left_of(width_m: float) -> Obstacle:
     raise AssertionError(f"no placement gives exactly {width_m!r}")
 
 
+def _side_reaching(d: float) -> float:
+    """The robot side M (margin 0) with M + GEOM_EPS_M == d exactly, searched over ulps."""
+    side = d - GEOM_EPS_M
+    for _ in range(100):
+        if side + GEOM_EPS_M == d:
+            return side
+        side = math.nextafter(side, 1.0 if side + GEOM_EPS_M < d else 0.0)
+    raise AssertionError(f"no side gives exactly {d!r}")
+
+
 def test_comparisons_at_exact_equality() -> None:
     # contact: d == CONTACT_M touches the wall (no gap); an ulp more is a gap
     assert compute_gaps((_left_of(CONTACT_M),), MAP, ROBOT, PLANNER) == ((), ())
@@ -291,12 +301,7 @@ def test_comparisons_at_exact_equality() -> None:
     # passable iff d > M + margin + GEOM_EPS_M: a robot whose limit plus the tolerance is exactly d
     pair = _pair(0.4)
     d = polygon_distance_m(pair[0].corners_m(), pair[1].corners_m())
-    side = d - GEOM_EPS_M
-    for _ in range(100):
-        if side + GEOM_EPS_M == d:
-            break
-        side = math.nextafter(side, 1.0 if side + GEOM_EPS_M < d else 0.0)
-    assert side + GEOM_EPS_M == d
+    side = _side_reaching(d)
     at = RobotParams(length_m=side, breadth_m=side / 2)
     (gap,) = _between(compute_gaps(pair, PAIR_MAP, at, PlannerParams(margin_m=0.0))[0])
     assert not gap.passable
@@ -356,12 +361,7 @@ def test_a_vertex_exactly_at_the_limit_plus_tolerance_joins_the_bridge() -> None
     far = ca[0]  # (1.2, 1.1): the far lower corner of a
     _, foot = closest_points_m(far[None, :], cb)
     reach = float(np.hypot(*(foot - far)))
-    side = reach - GEOM_EPS_M
-    for _ in range(100):
-        if side + GEOM_EPS_M == reach:
-            break
-        side = math.nextafter(side, 1.0 if side + GEOM_EPS_M < reach else 0.0)
-    assert side + GEOM_EPS_M == reach
+    side = _side_reaching(reach)
     at = RobotParams(length_m=side, breadth_m=side)
     _, (bridge,) = compute_gaps((a, b), PAIR_MAP, at, PlannerParams(margin_m=0.0))
     assert Polygon(bridge.polygon_m).area == pytest.approx(0.56 * 0.2, rel=1e-9)  # both boxes and the gap
