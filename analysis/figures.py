@@ -33,6 +33,7 @@ from analysis.tables import (
     TableName,
     Tracker,
     TrackStatus,
+    scored_mask,
     validate_table,
 )
 from sanav_replay.errors import BadInputError
@@ -137,10 +138,12 @@ def fig_error_vs_node(node_errors: pd.DataFrame, out_path: Path | str, *, scenar
             style = TRACKER_STYLE[tracker]
             ax.plot(t[NodeErrorsCol.NODE], t[NodeErrorsCol.ERROR_PCT], color=style["color"],
                     marker=style["marker"], markersize=4, linewidth=1.5, label=style["label"])
-            means.append(f"{style['label'].split(' ')[0]} {t[NodeErrorsCol.ERROR_PCT].mean():.1f} %")
+            scored = t[scored_mask(t)][NodeErrorsCol.ERROR_PCT]  # the start node is drawn, not averaged
+            means.append(f"{style['label'].split(' ')[0]} "
+                         + (f"{scored.mean():.1f} %" if scored.notna().any() else "-"))
         letter = chr(ord("a") + i) if i < 26 else str(i)
         ax.set_title(f"({letter}) trial {trial}", fontsize=11)
-        ax.text(0.98, 0.97, "mean: " + ", ".join(means), transform=ax.transAxes, ha="right", va="top",
+        ax.text(0.98, 0.97, "mean past the start: " + ", ".join(means), transform=ax.transAxes, ha="right", va="top",
                 fontsize=8, bbox={"facecolor": "white", "edgecolor": "0.8", "alpha": 0.85})
         ax.set_xlabel("node along the shape-aware path (0 = start)")
         ax.xaxis.set_major_locator(MaxNLocator(integer=True))

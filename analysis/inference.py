@@ -113,7 +113,10 @@ def _dz_interval(t_obs: float, n: int, confidence: float) -> tuple[float, float]
             a, b = t_obs - width * scale, t_obs + width * scale
             fa, fb = f(a, q), f(b, q)
             if math.isfinite(fa) and math.isfinite(fb) and fa * fb <= 0:
-                return float(optimize.brentq(f, a, b, args=(q,), xtol=1e-10))
+                try:
+                    return float(optimize.brentq(f, a, b, args=(q,), xtol=1e-10))
+                except ValueError:  # the nct cdf is NaN inside the bracket (huge t, df 1): no CI
+                    return None
         return None
 
     lo, hi = root(lo_q), root(hi_q)

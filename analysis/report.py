@@ -35,7 +35,7 @@ from analysis.stats import (
     VelocityUnit,
     heading_table,
 )
-from analysis.tables import AnalysisTables, RunsCol, Tracker
+from analysis.tables import START_NODE, AnalysisTables, RunsCol, Tracker
 from sanav_replay import __version__
 from sanav_replay.errors import BadInputError
 from sanav_replay.text_table import format_table
@@ -207,8 +207,9 @@ def _node_rows(errors: Sequence[ErrorStat], scenario: str) -> list[list[str]]:
     rows = []
     for node in [*nodes, None]:
         klt, kf = by.get((Tracker.KLT.value, node)), by.get((Tracker.KF.value, node))
+        start = kf is not None and not kf.scored
         rows.append([
-            "overall" if node is None else str(node),
+            "overall" if node is None else (f"{node} (start, not scored)" if start else str(node)),
             NA if kf is None else str(kf.summary.n), NA if kf is None else str(kf.not_reached),
             *(c for e in (klt, kf) for c in (
                 (NA, NA, NA) if e is None else (fmt_mean_std(e.summary), fmt_ci(e.summary), fmt_values(e.summary)))),
@@ -253,7 +254,10 @@ def _blocks(tables: AnalysisTables, stats: AnalysisStats, figures: Sequence[_Fig
         _Heading("sanav-replay analysis report", 1),
         _Para(f"{len(stats.overview)} scenario(s), {len(tables.runs)} run(s); sanav-replay {__version__}. "
               f"Error % is eq. 5.14: 100 * ||p_path - p_track|| / sqrt(U V) at each shape-aware path node. "
-              f"Nodes a run stopped before are 'not reached': counted, never scored. The trial is the "
+              f"Nodes a run stopped before are 'not reached': counted, never scored. The start node "
+              f"(node {START_NODE}) is 0 by construction, since the plan begins at the robot: it is shown "
+              f"in the per-node tables but left out of every mean, test and interval, and a trial that "
+              f"reached no node past the start shows '{NA}'. The trial is the "
               f"experimental unit: error intervals are two-sided {stats.confidence:.0%} Student-t intervals on "
               f"the log scale over the trials (the CI of the geometric mean; errors cannot be negative), with "
               f"the trials' own values listed when fewer than 5; the reported KF-vs-KLT test is the "
@@ -293,7 +297,7 @@ def _blocks(tables: AnalysisTables, stats: AnalysisStats, figures: Sequence[_Fig
             continue
         if reasons:
             b.append(_Para(f"Note: {len(reasons)} of {o.n_trials} trials found no path: " + "; ".join(reasons) + "."))
-        b += [_Heading("Error % per node (over the trials that reached the node)", 3),
+        b += [_Heading("Error % per node (over the trials that reached the node; the start is not scored)", 3),
               _table(NODE_HEADERS, _node_rows(stats.errors, s))]
         b += _paired_blocks(stats.paired_for(s), o)
         p = stats.paired_for(s)

@@ -3,7 +3,10 @@
 What is computed, per scenario (``compute_stats``):
 
 - **Tracking error** (eq. 5.14, percent of sqrt(U V)) for KLT and KF, over the nodes each run
-  REACHED (nodes a stopped run never got to are "not reached": counted, never scored):
+  REACHED (nodes a stopped run never got to are "not reached": counted, never scored). The
+  start node (``analysis.tables.START_NODE``) is 0 by construction -- the plan begins at the
+  robot -- so it is shown (its per-node row keeps n, min, max and the values) but left out of
+  every mean, test and interval; a trial that reached no node past the start has no mean:
   *per node* -- over the trials that reached that node (``n`` says how many); *overall* -- each
   trial's mean error over its reached nodes is one sample, summarised over the trials (the trial
   is the independent unit). Errors cannot be negative, so their 95 % interval is the Student-t
@@ -49,6 +52,7 @@ from analysis.inference import (
     within_trial_permutation,
 )
 from analysis.tables import (
+    START_NODE,
     AnalysisTables,
     FramesCol,
     HeadingsCol,
@@ -58,6 +62,7 @@ from analysis.tables import (
     RunsCol,
     TableName,
     Tracker,
+    scored_mask,
     validate_table,
 )
 from sanav_replay.errors import BadInputError
@@ -201,22 +206,25 @@ class ErrorStat:
     summary: Summary
     not_reached: int = 0
     """Trials whose plan has the node but that stopped before it (overall: such (trial, node) pairs)."""
+    scored: bool = True
+    """False for the start node: its error is 0 by construction, so its summary has n, min, max
+    and the values but no mean, std or interval, and no overall mean or test counts it."""
 
     def to_dict(self) -> dict[str, Any]:
         return {"scenario": self.scenario, "tracker": self.tracker, "node": self.node,
-                "summary": self.summary.to_dict(), "not_reached": self.not_reached}
+                "summary": self.summary.to_dict(), "not_reached": self.not_reached, "scored": self.scored}
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> ErrorStat:
         return cls(str(d["scenario"]), str(d["tracker"]), None if d["node"] is None else int(d["node"]),
-                   Summary.from_dict(d["summary"]), int(d.get("not_reached", 0)))
+                   Summary.from_dict(d["summary"]), int(d.get("not_reached", 0)), bool(d.get("scored", True)))
 
 
 @dataclass(frozen=True)
 class PairedComparison:
     """KF against KLT with the trial as the unit; d_j = KLT mean - KF mean of trial j, percent points.
 
-    Trial means are over the nodes the trial reached. ``improvement`` summarises d over the
+    Trial means are over the nodes the trial reached past the start. ``improvement`` summarises d over the
     trials (positive mean = KF better) with its 95 % t-CI and, for n < 5, the trials' values.
     ``relative_improvement_pct`` = 100 * mean(d) / mean(KLT trial means). Tests are two-sided:
     ``t_*`` paired t over trials, ``wilcoxon_*`` exact signed-rank over trials, ``effect_dz*``
@@ -612,46 +620,68 @@ class AnalysisStats:
 # computations
 
 
-def _reached_rows(node_errors: pd.DataFrame, scenario: str) -> pd.DataFrame:
-    """The scenario's node errors at reached nodes (tables without the column count every node)."""
+def _scored_rows(node_errors: pd.DataFrame, scenario: str) -> pd.DataFrame:
+    """The scenario's node errors that count: reached nodes past the start (``scored_mask``)."""
     ne = validate_table(node_errors, TableName.NODE_ERRORS)
     ne = ne[ne[NodeErrorsCol.SCENARIO] == scenario]
-    if NodeErrorsCol.REACHED.value in ne.columns:
-        ne = ne[ne[NodeErrorsCol.REACHED]]
-    return ne
+    return ne[scored_mask(ne)]
+
+
+START_NOTE = "start node: 0 by construction (the plan begins at the robot); shown, not scored"
+
+
+def _start_summary(errors: pd.Series) -> Summary:
+    """The start node's row: n, min, max and the values, no mean / std / interval (not scored)."""
+    x = errors.to_numpy(dtype=float)
+    x = x[np.isfinite(x)]
+    if x.size == 0:
+        return Summary(n=0, note=START_NOTE)
+    return Summary(n=int(x.size), min=float(x.min()), max=float(x.max()), note=START_NOTE,
+                   values=tuple(float(v) for v in x) if x.size < SHOW_VALUES_BELOW else ())
 
 
 def error_stats(node_errors: pd.DataFrame, scenario: str) -> tuple[ErrorStat, ...]:
     """Per-node and overall error summaries of one scenario, KLT then KF (nodes ascending).
 
     Only reached nodes count; the per-node n is the number of trials that reached the node.
+    The start node is listed (``scored`` False, no mean or interval) and counts in no overall row.
     """
     every = validate_table(node_errors, TableName.NODE_ERRORS)
     every = every[every[NodeErrorsCol.SCENARIO] == scenario]
-    missed = (every[~every[NodeErrorsCol.REACHED]] if NodeErrorsCol.REACHED.value in every.columns
-              else every.iloc[:0])
-    ne = _reached_rows(node_errors, scenario)
+    reached = (every[NodeErrorsCol.REACHED].astype(bool) if NodeErrorsCol.REACHED.value in every.columns
+               else pd.Series(True, index=every.index))
+    missed = every[~reached]
+    ne = _scored_rows(node_errors, scenario)
+    start = every[reached & (every[NodeErrorsCol.NODE] == START_NODE)]
     out: list[ErrorStat] = []
     for tracker in Tracker:
         rows = ne[ne[NodeErrorsCol.TRACKER] == tracker.value]
+        start_rows = start[start[NodeErrorsCol.TRACKER] == tracker.value]
         miss = missed[missed[NodeErrorsCol.TRACKER] == tracker.value]
         miss_by_node = miss.groupby(NodeErrorsCol.NODE.value).size()
-        for node in sorted(set(rows[NodeErrorsCol.NODE]) | set(miss[NodeErrorsCol.NODE])):
+        for node in sorted(set(rows[NodeErrorsCol.NODE]) | set(miss[NodeErrorsCol.NODE])
+                           | set(start_rows[NodeErrorsCol.NODE])):
+            if node == START_NODE:
+                out.append(ErrorStat(scenario, tracker.value, int(node),
+                                     _start_summary(start_rows[NodeErrorsCol.ERROR_PCT]),
+                                     int(miss_by_node.get(node, 0)), scored=False))
+                continue
             grp = rows[rows[NodeErrorsCol.NODE] == node]
             out.append(ErrorStat(scenario, tracker.value, int(node),
                                  summarize(grp[NodeErrorsCol.ERROR_PCT], unit="trial", positive=True),
                                  int(miss_by_node.get(node, 0))))
-        # overall: one sample per trial = that trial's mean over its reached nodes
+        # overall: one sample per trial = that trial's mean over its scored nodes (start excluded)
         trial_means = rows.groupby(NodeErrorsCol.TRIAL.value, sort=True)[NodeErrorsCol.ERROR_PCT.value].mean()
         out.append(ErrorStat(scenario, tracker.value, None,
-                             summarize(trial_means.to_numpy(), unit="trial", positive=True), len(miss)))
+                             summarize(trial_means.to_numpy(), unit="trial", positive=True),
+                             int((miss[NodeErrorsCol.NODE] != START_NODE).sum())))
     return tuple(out)
 
 
 def trial_pairs(node_errors: pd.DataFrame, scenario: str) -> pd.DataFrame:
-    """(trial, node) rows with both trackers' errors at reached nodes: columns run_id, trial,
-    node, error_pct_klt, error_pct_kf."""
-    ne = _reached_rows(node_errors, scenario)
+    """(trial, node) rows with both trackers' errors at scored nodes (reached, not the start):
+    columns run_id, trial, node, error_pct_klt, error_pct_kf."""
+    ne = _scored_rows(node_errors, scenario)
     keys = [NodeErrorsCol.RUN_ID.value, NodeErrorsCol.TRIAL.value, NodeErrorsCol.NODE.value]
     klt = ne[ne[NodeErrorsCol.TRACKER] == Tracker.KLT.value][[*keys, NodeErrorsCol.ERROR_PCT.value]]
     kf = ne[ne[NodeErrorsCol.TRACKER] == Tracker.KF.value][[*keys, NodeErrorsCol.ERROR_PCT.value]]

@@ -3,7 +3,8 @@
 Five tables flow from the per-run metrics into the statistics, figures and reports. Every
 table is a pandas DataFrame in long ("tidy") form, one observation a row:
 
-- ``node_errors``: run x node x tracker -- the eq. 5.14 error at each shape-aware path node;
+- ``node_errors``: run x node x tracker -- the eq. 5.14 error at each shape-aware path node
+  (node 0, the start, is 0 by construction and never scored: ``START_NODE``, ``scored_mask``);
 - ``frames``: run x frame -- tracked and true positions, velocity, tracker status;
 - ``paths``: run x path kind x sample -- planned, smoothed, executed and true paths;
 - ``headings``: scenario x node -- the signed heading change at each node (Table 5.1);
@@ -81,6 +82,22 @@ class NodeErrorsCol(StrEnum):
     ERROR_PCT = "error_pct"
     ERROR_M = "error_m"
     REACHED = "reached"
+
+
+START_NODE = 0
+"""The path node the robot starts on. The shape-aware plan begins at the robot's tracked
+position, so its eq. 5.14 error is 0 by construction: it is shown (per-node tables, figures)
+but scored nowhere (no mean, test or interval counts it; see :func:`scored_mask`)."""
+
+
+def scored_mask(node_errors: pd.DataFrame) -> pd.Series:
+    """Rows of a node_errors table that count in statistics: reached nodes except the start.
+
+    Tables without the ``reached`` column count every node they hold (still not the start)."""
+    mask = node_errors[NodeErrorsCol.NODE] != START_NODE
+    if NodeErrorsCol.REACHED.value in node_errors.columns:
+        mask &= node_errors[NodeErrorsCol.REACHED].astype(bool)
+    return mask
 
 
 class FramesCol(StrEnum):

@@ -292,6 +292,12 @@ class NodeErrors:
     def nodes_reached(self) -> int:
         return self.first_node + len(self.kf_pct)
 
+    def scored_pct(self, tracker: str) -> tuple[float, ...]:
+        """The errors that count ('klt' or 'kf'): without node 0, which is 0 by construction (the
+        plan begins at the robot); a window replay's first node is not the start and counts."""
+        values = self.klt_pct if tracker == "klt" else self.kf_pct
+        return values[1:] if self.first_node == 0 else values
+
 
 @dataclass(frozen=True)
 class ReplayReport:

@@ -72,6 +72,11 @@ def _fmt(x: float | None, digits: int = 3) -> str:
     return "-" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.{digits}f}"
 
 
+def _mean_max(errors: tuple[float, ...]) -> str:
+    """'mean/max' of the scored node errors (the start node is not scored), '-' when none."""
+    return f"{_fmt(sum(errors) / len(errors), 2)}/{_fmt(max(errors), 2)}" if errors else "-"
+
+
 def summary_table(reports: list[Any], failures: list[tuple[Any, Any]] | None = None) -> str:
     """The results table; ``failures`` ((log, SanavError) pairs) add one row each with the reason."""
     from sanav_replay.batch import log_name
@@ -91,8 +96,7 @@ def summary_table(reports: list[Any], failures: list[tuple[Any, Any]] | None = N
             _fmt(max((p.hausdorff_m for p in r.plans if math.isfinite(p.hausdorff_m)), default=float("nan"))),
             _fmt(series["wheel_commands"].max_abs_diff, 4),
             _fmt(series["kf_track"].rms_diff, 6),
-            f"{_fmt(float(sum(ne.klt_pct) / len(ne.klt_pct)), 2)}/{_fmt(max(ne.klt_pct), 2)}" if ne and ne.klt_pct else "-",
-            f"{_fmt(float(sum(ne.kf_pct) / len(ne.kf_pct)), 2)}/{_fmt(max(ne.kf_pct), 2)}" if ne and ne.kf_pct else "-",
+            *(_mean_max(ne.scored_pct(tracker) if ne else ()) for tracker in ("klt", "kf")),
             _fmt(r.timing.get("frames_per_s"), 0),
         ])
     headers = ["log", "frames", "state", "nodes reached", "obstacles rec/rep IoU", "plans same", "Hausdorff m",

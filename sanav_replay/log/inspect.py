@@ -2,16 +2,17 @@
 
 Frame intervals are measured on the image topics (sensor_msgs CompressedImage / Image)
 from the message publish time — the capture stamp in sanav logs — or the log time when a
-file has no publish times. Dropped frames are estimated against the nominal frame interval
-1 / fps (``camera.fps_nominal`` of ``sanav.config``, else the median interval): an interval
-of k nominal periods (rounded) means k - 1 frames were lost.
+file has no publish times. Frames missing from the stamps are estimated against the nominal
+frame interval 1 / fps (``camera.fps_nominal`` of ``sanav.config``, else the median interval)
+over the whole span, so a late frame (one long interval, one short) is not a lost one. What
+the recorder itself dropped is its own count (``sanav.recorder`` metadata), shown as such.
 """
 
 from __future__ import annotations
 
 import datetime as dt
 import os
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -49,8 +50,12 @@ class FrameStats:
     nominal_from: str
     """"metadata" (camera.fps_nominal) or "median" (of the intervals)."""
     dropped_frames_est: int
+    """Frames the stamps miss: round(span x nominal fps) + 1 - frames, at least 0 (jitter of
+    single intervals does not count; a frame stamped 1.5 periods late is not a lost frame)."""
     time_basis: str
     """"publish" (capture stamps) or "log"."""
+    recorder_dropped: int | None = None
+    """Messages of this topic the recorder dropped (its ``sanav.recorder`` metadata), if recorded."""
 
 
 @dataclass(frozen=True)
@@ -99,8 +104,9 @@ def summarize_reader(reader: LogReader) -> LogSummary:
         fps_meta = float(fps_text) if fps_text else None
     except ValueError:
         fps_meta = None
+    recorder = metadata.get(t.METADATA_RECORDER, {})
     frames = tuple(
-        _frame_stats(reader, info.name, fps_meta)
+        replace(_frame_stats(reader, info.name, fps_meta), recorder_dropped=_recorder_dropped(recorder, info.name))
         for info in reader.topics() if info.msgtype in IMAGE_TYPES and info.count
     )
     status = reader.status
@@ -135,10 +141,29 @@ def _frame_stats(reader: LogReader, topic: str, fps_meta: float | None) -> Frame
         nominal, source = (1.0 / median if median > 0 else None), "median"
     dropped = 0
     if nominal:
-        periods = np.rint(intervals_s * nominal)
-        dropped = int(np.clip(periods - 1, 0, None).sum())
+        span_periods = (times[-1] - times[0]) / 1e9 * nominal
+        dropped = max(0, int(np.rint(span_periods)) + 1 - len(times))
     return FrameStats(topic, len(times), float(intervals_s.mean()), float(intervals_s.min()),
                       float(intervals_s.max()), nominal, source, dropped, basis)
+
+
+def _recorder_dropped(recorder: dict[str, str], topic: str) -> int | None:
+    """The recorder's drop count of ``topic`` (0 when it recorded a total but none for the topic)."""
+    if "dropped_total" not in recorder:
+        return None
+    try:
+        return int(recorder.get(f"dropped.{topic}", "0"))
+    except ValueError:
+        return None
+
+
+def _drops_text(f: FrameStats) -> str:
+    """'0 dropped (recorder)', plus the stamps' count when they miss frames; '~N dropped (stamps)'
+    for a log without the recorder's count."""
+    if f.recorder_dropped is None:
+        return f"~{f.dropped_frames_est} dropped (from the stamps)"
+    source = f"; ~{f.dropped_frames_est} missing by the stamps" if f.dropped_frames_est else ""
+    return f"{f.recorder_dropped} dropped (recorder){source}"
 
 
 def _when(ns: int | None) -> str:
@@ -196,7 +221,7 @@ def format_summary(s: LogSummary) -> str:
         lines.append(
             f"frames {f.topic}: {f.frames} frames; interval mean {1e3 * f.mean_interval_s:.1f} ms "
             f"(min {1e3 * f.min_interval_s:.1f}, max {1e3 * f.max_interval_s:.1f}) on {f.time_basis} "
-            f"time; nominal {nominal}; ~{f.dropped_frames_est} dropped")
+            f"time; nominal {nominal}; {_drops_text(f)}")
     if s.metadata:
         lines += ["", "metadata"]
         for name, values in s.metadata.items():

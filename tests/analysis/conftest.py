@@ -1,6 +1,8 @@
 """Synthetic analysis tables: 2 scenarios x 3 trials plus a 1-trial scenario, unequal node counts.
 
-Error numbers follow closed forms so tests can state expected statistics by hand:
+Error numbers follow closed forms so tests can state expected statistics by hand; node 0, the
+start, has error 0 as in a real run (the plan begins at the robot) and is never scored, so the
+statistics below are over nodes 1 and up:
 
 - case1 (3 trials, 10 nodes each):  KLT = 30 + node + (trial - 1),  KF = 6 + node % 3 + 2 (trial - 1)
   -> per node: KLT mean 31 + node, std 1; KF mean 8 + node % 3, std 2; every d = KLT - KF > 0.
@@ -47,7 +49,9 @@ TRIALS = {"case1": (1, 2, 3), "case2": (1, 2, 3), "widegap": (1,)}
 
 
 def error_pct(scenario: str, tracker: str, trial: int, node: int) -> float:
-    """The closed-form synthetic errors of the module docstring, percent."""
+    """The closed-form synthetic errors of the module docstring, percent (0 at the start node)."""
+    if node == 0:
+        return 0.0
     if scenario == "case1":
         return 30.0 + node + (trial - 1) if tracker == "klt" else 6.0 + node % 3 + 2.0 * (trial - 1)
     if scenario == "case2":

@@ -123,3 +123,10 @@ def test_positive_interval_is_positive_and_brackets_the_geometric_mean(values: l
 def test_intervals_need_two_samples() -> None:
     assert t_interval([1.0]) is None and positive_interval([1.0]) is None
     assert positive_interval([0.0, 1.0]) is None
+
+
+def test_an_effect_too_large_for_the_nct_cdf_gets_no_dz_interval_not_an_error() -> None:
+    # two trials, d = 28 and 27: t = 55 on 1 df, where scipy's noncentral t cdf turns NaN
+    tests = paired_trial_tests(np.array([35.0, 36.0]), np.array([7.0, 9.0]))
+    assert tests.n == 2 and tests.effect_dz is not None and tests.effect_dz > 30
+    assert tests.effect_dz_ci is None or all(math.isfinite(v) for v in tests.effect_dz_ci)

@@ -102,11 +102,16 @@ def _log_t(values: list[float], t975: float) -> tuple[float, float]:
 
 
 def test_per_node_error_case1(stats: AnalysisStats) -> None:
-    klt = stats.error("case1", "klt", 0).summary  # trials: 30, 31, 32
-    assert (klt.n, klt.mean, klt.std, klt.min, klt.max) == (3, 31.0, 1.0, 30.0, 32.0)
+    klt = stats.error("case1", "klt", 1).summary  # trials: 31, 32, 33
+    assert (klt.n, klt.mean, klt.std, klt.min, klt.max) == (3, 32.0, 1.0, 31.0, 33.0)
     # errors cannot be negative: the interval is on the log scale, and n < 5 keeps the values
-    assert (klt.ci95_low, klt.ci95_high) == pytest.approx(_log_t([30, 31, 32], T975_DF2), rel=1e-12)
-    assert klt.ci_method == "log-t" and klt.values == (30.0, 31.0, 32.0)
+    assert (klt.ci95_low, klt.ci95_high) == pytest.approx(_log_t([31, 32, 33], T975_DF2), rel=1e-12)
+    assert klt.ci_method == "log-t" and klt.values == (31.0, 32.0, 33.0)
+    # the start node is shown (n, min, max, the values) but has no mean, std or interval
+    start = stats.error("case1", "klt", 0)
+    assert not start.scored and start.summary.n == 3 and start.summary.values == (0.0, 0.0, 0.0)
+    assert (start.summary.mean, start.summary.std, start.summary.ci95_low) == (None, None, None)
+    assert "not scored" in start.summary.note
     kf = stats.error("case1", "kf", 4).summary  # 6 + 4 % 3 + 2 (t - 1): 7, 9, 11
     assert (kf.n, kf.mean, kf.std) == (3, 9.0, 2.0)
     assert kf.ci95_high == approx(_log_t([7, 9, 11], T975_DF2)[1])
@@ -125,9 +130,9 @@ def test_error_intervals_stay_positive_where_the_t_interval_would_not() -> None:
 
 
 def test_overall_error_is_over_trial_means(stats: AnalysisStats) -> None:
-    # case1 KLT trial means over nodes 0..9 of 30 + n + (t - 1): 34.5, 35.5, 36.5
+    # case1 KLT trial means over nodes 1..9 (the start is not scored) of 30 + n + (t - 1): 35, 36, 37
     s = stats.error("case1", "klt").summary
-    assert (s.n, s.mean, s.std, s.min, s.max) == (3, 35.5, 1.0, 34.5, 36.5)
+    assert (s.n, s.mean, s.std, s.min, s.max) == (3, 36.0, 1.0, 35.0, 37.0)
 
 
 def test_unequal_node_counts_per_node_n(stats: AnalysisStats) -> None:
@@ -136,9 +141,9 @@ def test_unequal_node_counts_per_node_n(stats: AnalysisStats) -> None:
     assert node9.std == approx(math.sqrt(2.0))
     assert node9.ci95_low == approx(_log_t([39.5, 41.5], T975_DF1)[0])
     assert stats.error("case2", "klt", 8).summary.n == 3
-    # overall: trial means 37.25, 39.25 and (trial 3, nodes 0..8) 41.0
+    # overall: trial means over nodes 1..9: 37.5, 39.5 and (trial 3, nodes 1..8) 41.25
     s = stats.error("case2", "klt").summary
-    means = [37.25, 39.25, 41.0]
+    means = [37.5, 39.5, 41.25]
     m = sum(means) / 3
     assert s.mean == approx(m)
     assert s.std == approx(math.sqrt(sum((x - m) ** 2 for x in means) / 2))
@@ -147,25 +152,26 @@ def test_unequal_node_counts_per_node_n(stats: AnalysisStats) -> None:
 
 
 def test_one_trial_scenario_has_no_ci_and_says_so(stats: AnalysisStats) -> None:
-    for node in (0, 7, None):
+    for node in (1, 7, None):
         s = stats.error("widegap", "kf", node).summary
         assert s.n == 1 and s.ci95_low is None and s.ci95_high is None and s.std is None
         assert "no standard deviation or confidence interval" in s.note
-    assert stats.error("widegap", "klt").summary.mean == 36.5  # mean of 33..40
+    assert stats.error("widegap", "klt").summary.mean == 37.0  # mean of 34..40 (nodes 1..7)
     assert any("1 trial" in n for n in stats.scenario_overview("widegap").notes)
     assert stats.plan_for("widegap").identical is None
     assert stats.trajectory_for("widegap").summary.n == 0
 
 
 def test_paired_comparison_case1_by_hand(stats: AnalysisStats) -> None:
-    """The trial is the unit: one difference per trial, d_t = mean_n (24 + n - n % 3 - (t - 1))."""
+    """The trial is the unit: one difference per trial, d_t = mean_n (24 + n - n % 3 - (t - 1)),
+    over nodes 1..9 (the start node is not scored)."""
     p = stats.paired_for("case1")
-    d = np.array([np.mean([24 + n - n % 3 - (t - 1) for n in range(10)]) for t in (1, 2, 3)])
-    assert d == pytest.approx([27.6, 26.6, 25.6])
-    assert p.n_trials == 3 and p.n_pairs == 30 and p.trials == (1, 2, 3)
-    assert p.klt_mean_pct == approx(35.5) and p.kf_mean_pct == approx(8.9)
-    assert p.improvement.mean == approx(26.6) and p.improvement.values == pytest.approx(tuple(d))
-    assert p.relative_improvement_pct == approx(100 * 26.6 / 35.5)
+    d = np.array([np.mean([24 + n - n % 3 - (t - 1) for n in range(1, 10)]) for t in (1, 2, 3)])
+    assert d == pytest.approx([28.0, 27.0, 26.0])
+    assert p.n_trials == 3 and p.n_pairs == 27 and p.trials == (1, 2, 3)
+    assert p.klt_mean_pct == approx(36.0) and p.kf_mean_pct == approx(9.0)
+    assert p.improvement.mean == approx(27.0) and p.improvement.values == pytest.approx(tuple(d))
+    assert p.relative_improvement_pct == approx(100 * 27.0 / 36.0)
     t_by_hand = d.mean() / (d.std(ddof=1) / math.sqrt(3))
     assert p.t_statistic == pytest.approx(t_by_hand, rel=1e-9)
     assert p.effect_dz == pytest.approx(d.mean() / d.std(ddof=1), rel=1e-9)
@@ -173,13 +179,13 @@ def test_paired_comparison_case1_by_hand(stats: AnalysisStats) -> None:
     assert p.wilcoxon_statistic == 0.0  # every difference is positive: no negative ranks
     assert p.wilcoxon_pvalue == pytest.approx(0.25)  # exact, 3 trials: the smallest possible p
     assert p.reported_test == "t" and p.reported_pvalue == p.t_pvalue
-    # within-trial label flips: 30 positive node differences, Monte Carlo floor 1 / (B + 1)
+    # within-trial label flips: 27 positive node differences, Monte Carlo floor 1 / (B + 1)
     assert p.permutation_pvalue is not None and p.permutation_pvalue < 1e-3
 
 
 def test_paired_comparison_with_one_pair_reports_no_test(synthetic: Synthetic) -> None:
     ne = synthetic.tables.node_errors
-    one = ne[(ne[NodeErrorsCol.SCENARIO] == "widegap") & (ne[NodeErrorsCol.NODE] == 0)]
+    one = ne[(ne[NodeErrorsCol.SCENARIO] == "widegap") & (ne[NodeErrorsCol.NODE] == 1)]
     p = paired_comparison(one, "widegap")
     assert p.n_pairs == 1 and p.n_trials == 1 and p.t_pvalue is None and p.wilcoxon_pvalue is None
     assert "no paired test" in p.note

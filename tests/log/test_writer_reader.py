@@ -121,6 +121,34 @@ def test_foreign_mcap_is_listed_and_readable(tmp_path: Path, capsys: pytest.Capt
     assert code == 0 and json.loads(out)["topics"][0]["name"] == "/pose"
 
 
+def test_info_drop_count_is_the_recorders_and_jitter_is_no_drop(tmp_path: Path,
+                                                                  capsys: pytest.CaptureFixture[str]) -> None:
+    """A live source's capture stamps jitter (one interval 1.6 periods, the next 0.4): no frame is
+    lost, and the recorder counted 0 drops; ``info`` must say 0, not one per long interval."""
+    path = tmp_path / "jitter.mcap"
+    offsets = [0.0, 1.0, 2.6, 3.0, 4.0, 5.6, 6.0, 7.0, 8.55, 9.0]  # 10 frames over 9 periods
+    with LogWriter(path) as w:
+        w.write_config(PipelineConfig())
+        for k in offsets:
+            stamp = EPOCH_NS + int(k * FRAME_NS)
+            w.write_frame(m.CompressedFrame(stamp, b"jpg"), stamp + 3_000_000)
+        w.add_metadata(t.METADATA_RECORDER, {"frames": "10", "dropped_total": "0"})
+    code, out, _ = run_cli(["info", str(path)], capsys)
+    assert code == 0 and "0 dropped (recorder)" in out and "~" not in out.split("nominal")[1].split("\n")[0]
+    (frames,) = json.loads(run_cli(["info", str(path), "--json"], capsys)[1])["frames"]
+    assert frames["dropped_frames_est"] == 0 and frames["recorder_dropped"] == 0
+    # what the recorder dropped is its count, the stamps' shortfall beside it
+    path2 = tmp_path / "drops_recorded.mcap"
+    with LogWriter(path2) as w:
+        w.write_config(PipelineConfig())
+        for i in [0, 1, 2, 3, 5, 6, 9, 10]:
+            stamp = EPOCH_NS + i * FRAME_NS
+            w.write_frame(m.CompressedFrame(stamp, b"jpg"), stamp + 3_000_000)
+        w.add_metadata(t.METADATA_RECORDER, {"dropped_total": "2", f"dropped.{t.CAMERA_IMAGE}": "2"})
+    out = run_cli(["info", str(path2)], capsys)[1]
+    assert "2 dropped (recorder); ~3 missing by the stamps" in out
+
+
 def test_info_reports_frames_rates_and_drops(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     path = tmp_path / "drops.mcap"
     with LogWriter(path) as w:
