@@ -23,7 +23,7 @@ from sanav_replay.calibration import Calibration
 from sanav_replay.config import PipelineConfig
 from sanav_replay.control import PathFollower, WheelCommand
 from sanav_replay.errors import ImageSizeError, NoPathError
-from sanav_replay.planning.shape_aware import PlanResult, plan_paths
+from sanav_replay.planning.shape_aware import ClosedGaps, PlanResult, closed_gaps_view, plan_paths
 from sanav_replay.planning.smoothing import SmoothedPath, smooth_path
 from sanav_replay.tracking.detector import RobotDetector
 from sanav_replay.tracking.tracker import RobotTracker, TrackStep
@@ -76,6 +76,8 @@ class PlanOutcome:
     plan: PlanResult | None
     smoothed: SmoothedPath | None
     no_path_reason: str = ""
+    closed_gaps: ClosedGaps | None = None
+    """Without a plan: the grid and the closed gaps that show why (viewers draw them)."""
 
 
 @dataclass(frozen=True)
@@ -198,7 +200,8 @@ class Pipeline:
             self._plan_state = "no_path"
             self._follower = None
             events.append(Event("no_path", str(err), "error"))
-            return PlanOutcome(None, None, str(err))
+            why = closed_gaps_view(self._obstacles, self.task.map_size_m, self.config.robot, self.config.planner)
+            return PlanOutcome(None, None, str(err), why)
         nodes = plan.shape_aware_xy_m
         smoothed = smooth_path(
             nodes, self._obstacles, self.task.map_size_m,

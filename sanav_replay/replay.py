@@ -74,6 +74,13 @@ class RecordedRun:
     complete: bool
     damage: str
     """Empty for a complete log; otherwise what is missing."""
+    detections_px: np.ndarray | None = None
+    """(T, 4) recorded detection box x, y, w, h per frame, raw pixels (NaN: none); only when
+    read for a viewer (``view``), else None."""
+    klt_points_px: list[np.ndarray] | None = None
+    """Per frame the recorded (n, 2) KLT feature points, raw pixels (``view`` only)."""
+    grids: tuple[tuple[int, np.ndarray, np.ndarray, float], ...] = ()
+    """Per recorded planning (``view`` only): (stamp ns, occupied, blocked-gap cells, cell m)."""
 
     @property
     def scenario(self) -> str:
@@ -129,12 +136,21 @@ class _Recorded:
     while streaming: more than the reorder window holds, so a frame's pose is still there when
     the frame is replayed."""
 
-    def __init__(self, *, keep_truth: bool = False, truth_limit: int | None = RECENT_TRUTH) -> None:
+    _VIEW = (t.TRACKING_DETECTION, t.MAP_GRID, t.MAP_BLOCKED_GAPS)
+    """Read only for a viewer (``view``): what the ``recorded`` side of an .rrd shows besides."""
+
+    def __init__(self, *, keep_truth: bool = False, truth_limit: int | None = RECENT_TRUTH,
+                 view: bool = False) -> None:
         """``keep_truth``: keep ground-truth poses by stamp for :meth:`truth_at`, the last
-        ``truth_limit`` of them (None: all)."""
+        ``truth_limit`` of them (None: all). ``view``: also keep the recorded detections, KLT
+        points and grids (:attr:`_VIEW`) for the ``recorded`` side of a viewer."""
+        self.view = view
         self.wheels = _StampSeries(2)
         self.klt = _StampSeries(2)
         self.klt_status: list[str] = []
+        self.klt_points: list[np.ndarray] = []
+        self.detection = _StampSeries(4)
+        self.grid_msgs: dict[str, list[m.GridMsg]] = {t.MAP_GRID: [], t.MAP_BLOCKED_GAPS: []}
         self.kf = _StampSeries(2)
         self.truth = _StampSeries(3)
         self.first: dict[str, Any] = {}
@@ -142,9 +158,9 @@ class _Recorded:
         self._recent_truth: dict[int, Pose2D] | None = {} if keep_truth else None
         self._truth_limit = truth_limit
 
-    @classmethod
-    def topics(cls) -> list[str]:
-        return [t.CAMERA_IMAGE, t.OBSTACLES, t.OBSTACLES_TRUTH, *_PLAN_TOPICS.values(), *cls._PER_FRAME, t.EVENTS]
+    def topics(self) -> list[str]:
+        return [t.CAMERA_IMAGE, t.OBSTACLES, t.OBSTACLES_TRUTH, *_PLAN_TOPICS.values(), *self._PER_FRAME, t.EVENTS,
+                *(self._VIEW if self.view else ())]
 
     def add(self, topic: str, msg: Any) -> None:
         if topic == t.WHEELS_COMMAND:
@@ -152,6 +168,12 @@ class _Recorded:
         elif topic == t.TRACKING_KLT:
             self.klt.add(msg.stamp_ns, msg.position_floor_m if msg.valid else (np.nan, np.nan))
             self.klt_status.append(msg.status)
+            if self.view:
+                self.klt_points.append(msg.points_px)
+        elif topic == t.TRACKING_DETECTION:
+            self.detection.add(msg.stamp_ns, msg.bbox_px if msg.found else (np.nan,) * 4)
+        elif topic in self.grid_msgs:
+            self.grid_msgs[topic].append(msg)
         elif topic == t.TRACKING_KF:
             self.kf.add(msg.stamp_ns, (msg.x_m, msg.y_m))
         elif topic == t.GROUND_TRUTH_POSE:
@@ -174,6 +196,17 @@ class _Recorded:
     def status_at(self, stamps_ns: np.ndarray) -> list[str]:
         idx = self.klt.last_index_per_stamp(stamps_ns)
         return [self.klt_status[i] if i >= 0 else "" for i in idx]
+
+    def view_streams(self, stamps_ns: np.ndarray) -> dict[str, Any]:
+        """The viewer-only streams aligned to the frames (RecordedRun fields; empty unless ``view``)."""
+        if not self.view:
+            return {}
+        idx = self.klt.last_index_per_stamp(stamps_ns)
+        none = np.zeros((0, 2), np.float32)
+        grids = tuple((g.stamp_ns, g.occupied, b.occupied, g.cell_size_m) for g, b in zip(
+            self.grid_msgs[t.MAP_GRID], self.grid_msgs[t.MAP_BLOCKED_GAPS], strict=False))
+        return {"detections_px": self.detection.aligned(stamps_ns),
+                "klt_points_px": [self.klt_points[i] if i >= 0 else none for i in idx], "grids": grids}
 
     def plans(self) -> dict[str, np.ndarray]:
         return {kind: np.asarray(self.first[topic].xy_m) for kind, topic in _PLAN_TOPICS.items() if topic in self.first}
@@ -230,15 +263,15 @@ def load_log(path: str | Path, *, start_ns: int | None = None, end_ns: int | Non
 
 
 def _read_all(reader: LogReader, *, start_ns: int | None = None, end_ns: int | None = None,
-              keep_truth: bool = False, images: bool = True,
+              keep_truth: bool = False, images: bool = True, view: bool = False,
               ) -> tuple[list[m.CompressedFrame], list[int], np.ndarray, _Recorded]:
     """Every frame (sorted by capture stamp, stable; none when not ``images``) with its log
     time and capture stamp, and the other streams."""
     frames: list[m.CompressedFrame] = []
     frame_times: list[int] = []
     stamps = array("q")
-    rec = _Recorded(keep_truth=keep_truth, truth_limit=None)
-    for item in reader.messages(topics=_Recorded.topics(), start_ns=start_ns, end_ns=end_ns):
+    rec = _Recorded(keep_truth=keep_truth, truth_limit=None, view=view)
+    for item in reader.messages(topics=rec.topics(), start_ns=start_ns, end_ns=end_ns):
         if item.topic == t.CAMERA_IMAGE:
             if images:
                 frames.append(item.msg)
@@ -261,6 +294,7 @@ def _recorded_run(path: str, head: _LogHead, rec: _Recorded, frames: list[m.Comp
         plans=rec.plans(), wheels_rad_s=rec.wheels.aligned(stamps), klt_xy_m=rec.klt.aligned(stamps),
         kf_xy_m=rec.kf.aligned(stamps), truth=rec.truth.aligned(stamps) if len(rec.truth) else None,
         klt_status=rec.status_at(stamps), events=rec.events, complete=complete, damage=damage,
+        **rec.view_streams(stamps),
     )
 
 
@@ -642,24 +676,24 @@ def _replay(log: str | Path, path: str | Path, t0: float, *, overrides: Sequence
     """Replay the log file ``log``; ``path`` is what the report and the messages call it (the
     bag a temporary log was imported from)."""
     publish = viewers is not None and viewers.foxglove is not None
-    rec = _Recorded(keep_truth=publish)
     with LogReader(log) as reader:
         head = _read_head(reader, path)
         truth_obstacles = _first_truth_obstacles(reader)
         sink = _open_sink(rrd_path, viewers, path, head, truth_obstacles)
+        rec = _Recorded(keep_truth=publish, view=sink is not None)
         with _closed_on_error(sink):
             replayer = _Replayer(head, overrides=overrides, from_s=from_s, to_s=to_s, sink=sink, realtime=realtime,
                                  on_frame=on_frame, on_step=on_step, replan=replan,
                                  expected_frames=reader.counts().get(t.CAMERA_IMAGE),
                                  truth_obstacles=truth_obstacles, viewers=viewers, recorded=rec)
             if in_memory:
-                frames, frame_times, _, replayer.recorded = _read_all(reader, keep_truth=publish)
+                frames, frame_times, _, replayer.recorded = _read_all(reader, keep_truth=publish, view=rec.view)
                 rec = replayer.recorded
                 for frame, log_time in zip(frames, frame_times, strict=True):
                     replayer.replay(frame, log_time)
                 del frames
             else:
-                for item in reader.messages(topics=_Recorded.topics()):
+                for item in reader.messages(topics=rec.topics()):
                     if item.topic == t.CAMERA_IMAGE:
                         replayer.add(item.msg, item.log_time_ns)
                     else:
@@ -771,19 +805,36 @@ def _node_errors(nodes: np.ndarray, klt: np.ndarray, kf: np.ndarray, truth: np.n
 
 
 def _log_recorded(sink: Any, run: RecordedRun, stamps_ns: np.ndarray, replayed: np.ndarray) -> None:
-    """The recording's side, after the frames: recorded obstacles and plans, the
-    recorded per-frame streams of every frame (each one column-wise send: one chunk, not
-    one per flush) and the recorded events of the replayed frames (the true obstacles went
-    with the map, before the frames)."""
+    """The recording's side, after the frames: recorded obstacles, plans, grids and the closed
+    gaps of the recorded obstacles (a run without a path: the grid too), the recorded per-frame
+    streams of every frame (each one column-wise send: one chunk, not one per flush) and the
+    recorded events of the replayed frames (the true obstacles went with the map, before the
+    frames)."""
+    from sanav_replay.planning.shape_aware import closed_gaps_view
     from sanav_replay.rerun_adapter import RECORDED as side
     times = run.frame_log_times_ns
     sink.set_frame(0, times[0])
     if run.obstacles is not None:
         sink.log_obstacles(side, run.obstacles)
+        why = closed_gaps_view(run.obstacles, run.task.map_size_m, run.config.robot, run.config.planner)
+        sink.log_closed_gaps(side, why.bridges)
+        if not run.grids:  # no plan was recorded: the grid shows why
+            sink.log_grid(side, why.grid.occupied, why.blocked_gaps, why.grid.cell_size_m)
     for kind, xy in run.plans.items():
         sink.log_path(side, kind, xy)
+    frame_of = {int(s): i for i, s in enumerate(stamps_ns)}
+    for stamp, occupied, blocked, cell in run.grids:
+        i = frame_of.get(int(stamp), 0)
+        sink.set_frame(i, times[i])
+        sink.log_grid(side, occupied, blocked, cell)
     frames = np.arange(len(times))
     times_ns = np.asarray(times, dtype=np.int64)
+    ok = np.all(np.isfinite(run.klt_xy_m), axis=1)
+    sink.log_klt_series(side, frames[ok], times_ns[ok], run.klt_xy_m[ok])
+    if run.detections_px is not None:
+        sink.log_detection_series(side, frames, times_ns, run.detections_px)
+    if run.klt_points_px is not None:
+        sink.log_klt_points_series(side, frames, times_ns, run.klt_points_px)
     ok = np.all(np.isfinite(run.wheels_rad_s), axis=1)
     sink.log_wheels_series(side, frames[ok], times_ns[ok], run.wheels_rad_s[ok])
     ok = np.all(np.isfinite(run.kf_xy_m), axis=1)

@@ -9,7 +9,9 @@ Entity paths are the contract with the viewer::
     {side}/camera/klt_points            KLT feature points
     world/map                           map boundary
     world/ground_truth                  simulator pose, when the log has it
-    {side}/world/grid | blocked_gaps    occupied cells and closed gaps
+    {side}/world/grid | blocked_gaps    occupied cells and the cells closed gaps fill
+    {side}/world/closed_gaps            each closed gap's bridge, labelled with its width (m);
+                                        a run without a path shows these and the grid too
     {side}/world/obstacles              obstacle rectangles, floor metres
     {side}/world/plan/astar | shape_aware | smoothed
     {side}/world/track/klt | kf | kf_covariance | pose_estimate
@@ -17,7 +19,9 @@ Entity paths are the contract with the viewer::
     {side}/plots/error_pct/klt | kf     cross-track error vs the smoothed plan (eq. 5.14 scale)
     {side}/events                       re-plans, no path, lost tracks
 
-``side`` is ``recorded`` or ``replayed``. Timelines: ``frame`` (sequence) and ``log_time``.
+``side`` is ``recorded`` or ``replayed``; a replay's ``recorded`` side holds what the log
+recorded (detections, KLT points and track, grid and blocked cells, plans, KF track, wheels;
+its closed gaps are recomputed from the recorded obstacles). Timelines: ``frame`` (sequence) and ``log_time``.
 A live run (``--view`` on record/simulate) streams the ``recorded`` side in full (what the
 live pipeline computed, as it is recorded); a replay streams exactly what its ``.rrd`` holds.
 The world views draw the floor frame with y flipped (Rerun's 2D y axis points down), so
@@ -71,7 +75,9 @@ def blueprint(*, live: bool = False) -> rrb.Blueprint:
     ``live``: a live run's stream, whose ``recorded`` side carries every layer (a replay file
     shows the replayed layers and only the recorded plans and tracks on top of them)."""
     recorded_camera = ["recorded/camera/**"] if live else ["recorded/camera/detection", "recorded/camera/klt_points"]
-    recorded_world = ["recorded/world/**"] if live else ["recorded/world/plan/**", "recorded/world/track/**"]
+    recorded_world = ["recorded/world/**"] if live else ["recorded/world/plan/**", "recorded/world/track/**",
+                                                         "recorded/world/grid", "recorded/world/blocked_gaps",
+                                                         "recorded/world/closed_gaps"]
     history = rrb.VisibleTimeRange(
         "frame", start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.cursor_relative()
     )
@@ -214,6 +220,14 @@ class RerunSink:
                 centers=floor_view(centres), half_sizes=np.full((len(rows), 2), cell_size_m * 0.45),
                 colors=[(*color, 90)], draw_order=0.5))
 
+    def log_closed_gaps(self, side: str, bridges: Sequence[Any]) -> None:
+        """``{side}/world/closed_gaps``: each bridge polygon (``planning.shape_aware.Bridge``, floor
+        metres) labelled with its gap's width, e.g. '0.28 m (1-2)'."""
+        strips = [floor_view(np.vstack([b.polygon_m, b.polygon_m[:1]])) for b in bridges]
+        labels = [f"{b.gap.width_m:.2f} m ({b.gap.obstacle_a}-{b.gap.boundary or b.gap.obstacle_b})" for b in bridges]
+        self.rec.log(f"{side}/world/closed_gaps", rr.LineStrips2D(
+            strips, colors=[_COLORS["gap"]], radii=0.006, labels=labels, show_labels=True, draw_order=0.6))
+
     def log_path(self, side: str, kind: str, xy_m: np.ndarray | None) -> None:
         path = f"{side}/world/plan/{kind}"
         if xy_m is None or len(xy_m) == 0:
@@ -297,6 +311,43 @@ class RerunSink:
         """Kalman track points (N x 2, floor m) of ``frames``, as :meth:`log_kf_point` frame by frame."""
         self._send_points(f"{side}/world/track/kf", frames, log_times_ns, kf_xy_m, 0.01, _COLORS["kf"])
 
+    def log_klt_series(self, side: str, frames: np.ndarray, log_times_ns: np.ndarray, klt_xy_m: np.ndarray) -> None:
+        """KLT track points (N x 2, floor m) of ``frames``, as :meth:`log_track` draws them."""
+        self._send_points(f"{side}/world/track/klt", frames, log_times_ns, klt_xy_m, 0.008, _COLORS["klt"])
+
+    def log_detection_series(self, side: str, frames: np.ndarray, log_times_ns: np.ndarray,
+                             boxes_px: np.ndarray) -> None:
+        """Detection boxes (N x 4 x, y, w, h raw pixels; a NaN row: no detection, the box is
+        cleared) of ``frames``, as :meth:`log_track` draws them."""
+        b = np.asarray(boxes_px, dtype=np.float64).reshape(-1, 4)
+        found = np.all(np.isfinite(b), axis=1)
+
+        def columns(s: slice) -> Iterable[rr.ComponentColumn]:
+            rows = b[s][found[s]].astype(np.float32)
+            half = rows[:, 2:] / 2.0
+            n = len(rows)
+            return [*rr.Boxes2D.columns(centers=rows[:, :2] + half, half_sizes=half).partition(
+                found[s].astype(np.int64)),
+                *rr.Boxes2D.columns(colors=np.tile(np.array([*_COLORS["detection"], 255], np.uint8), (n, 1))
+                                    ).partition(found[s].astype(np.int64))]
+        self._send_series(f"{side}/camera/detection", frames, log_times_ns, columns)
+
+    def log_klt_points_series(self, side: str, frames: np.ndarray, log_times_ns: np.ndarray,
+                              points_px: Sequence[np.ndarray]) -> None:
+        """KLT feature points (one (n, 2) raw-pixel array per frame) of ``frames``."""
+        counts = np.array([len(p) for p in points_px], dtype=np.int64)
+        flat = (np.concatenate([np.asarray(p, np.float64).reshape(-1, 2) for p in points_px])
+                if len(points_px) else np.zeros((0, 2)))
+        starts = np.concatenate([[0], np.cumsum(counts)])
+
+        def columns(s: slice) -> Iterable[rr.ComponentColumn]:
+            lo, hi = int(starts[s.start]), int(starts[min(s.stop, len(counts))])
+            return [*rr.Points2D.columns(positions=flat[lo:hi]).partition(counts[s]),
+                    *rr.Points2D.columns(radii=np.full(len(counts[s]), 1.5, np.float32),
+                                         colors=np.tile(np.array([*_COLORS["klt"], 255], np.uint8),
+                                                        (len(counts[s]), 1)))]
+        self._send_series(f"{side}/camera/klt_points", frames, log_times_ns, columns)
+
     def log_truth_series(self, frames: np.ndarray, log_times_ns: np.ndarray, xy_m: np.ndarray) -> None:
         """Simulator positions (N x 2, floor m) of ``frames``, as :meth:`log_truth` frame by frame."""
         self._send_points("world/ground_truth", frames, log_times_ns, xy_m, 0.015, _COLORS["truth"])
@@ -341,8 +392,11 @@ class RerunSink:
                                np.array([d.bbox_px for d in det.obstacles if d.floor is not None]).reshape(-1, 4))
         if step.planning is not None:
             plan = step.planning.plan
+            why = plan if plan is not None else step.planning.closed_gaps
+            if why is not None:
+                self.log_grid(side, why.grid.occupied, why.blocked_gaps, why.grid.cell_size_m)
+                self.log_closed_gaps(side, why.bridges)
             if plan is not None:
-                self.log_grid(side, plan.grid.occupied, plan.blocked_gaps, plan.grid.cell_size_m)
                 self.log_path(side, "astar", plan.astar_xy_m)
                 self.log_path(side, "shape_aware", plan.shape_aware_xy_m)
                 self.log_path(side, "smoothed", step.planning.smoothed.xy_m if step.planning.smoothed else None)

@@ -141,6 +141,27 @@ class Bridge:
     polygon_m: np.ndarray
 
 
+def closed_gaps_view(obstacles: Sequence[Obstacle], map_size_m: tuple[float, float], robot: RobotParams,
+                     planner: PlannerParams) -> ClosedGaps:
+    """What shows why a map has no path (the layers a plan carries, without planning)."""
+    grid = grid_from_obstacles(obstacles, map_size_m, planner.cell_size_m)
+    _, bridges = compute_gaps(obstacles, grid.map_size_m, robot, planner)
+    blocked = rasterize_overlap([b.polygon_m for b in bridges], grid.shape, grid.cell_size_m)
+    return ClosedGaps(grid, blocked, bridges)
+
+
+@dataclass(frozen=True)
+class ClosedGaps:
+    """A map's occupancy grid, the cells its closed gaps fill and their bridges, as a plan
+    (:class:`PlanResult`) would carry them: ``grid``, ``blocked_gaps``, ``bridges``."""
+
+    grid: Grid
+    blocked_gaps: np.ndarray
+    """(rows, cols) bool: cells filled by bridges over closed gaps."""
+    bridges: tuple[Bridge, ...]
+    """One per gap narrower than ``M + margin``: its polygon and its gap (width, obstacles)."""
+
+
 def _bridge_polygon(a: np.ndarray, b: np.ndarray, reach_m: float) -> np.ndarray:
     """Fill between convex polygons a and b: hull of each one's vertices within reach of
     the other together with their closest points on the other."""

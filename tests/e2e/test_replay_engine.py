@@ -65,6 +65,72 @@ def test_rrd_holds_expected_entities_and_verifies(case1_log: Path, tmp_path: Pat
     assert proc.returncode == 0, proc.stderr
 
 
+def _rrd_components(rrd: Path, entity: str) -> dict[str, list[object]]:
+    """Every component column of one entity of an .rrd, rows in file order (frame sorted)."""
+    import rerun.chunk as rc
+
+    out: dict[str, list[tuple[int, object]]] = {}
+    for chunk in rc.RrdReader(rrd).stream():
+        if str(chunk.entity_path) != entity:
+            continue
+        batch = chunk.to_record_batch()
+        frames = batch.column("frame").to_pylist() if "frame" in batch.schema.names else [0] * batch.num_rows
+        for name in batch.schema.names:
+            out.setdefault(name, []).extend(zip(frames, batch.column(name).to_pylist(), strict=True))
+    return {name: [v for _, v in sorted(rows, key=lambda fv: fv[0])] for name, rows in out.items()}
+
+
+def test_rrd_recorded_side_holds_what_the_log_recorded(case1_log: Path, tmp_path: Path) -> None:
+    """The ``recorded/`` side beside the replayed one: the log's own detection boxes, KLT points
+    and track, grid and blocked cells, read back from the .rrd and compared with the log."""
+    rrd = tmp_path / "case1.rrd"
+    replay_log(case1_log, rrd_path=rrd)
+    with LogReader(case1_log) as reader:
+        det = [msg for _, msg in sorted((i.msg.stamp_ns, i.msg) for i in reader.messages(topics=[t.TRACKING_DETECTION]))]
+        klt = [msg for _, msg in sorted((i.msg.stamp_ns, i.msg) for i in reader.messages(topics=[t.TRACKING_KLT]))]
+        grid = next(i.msg for i in reader.messages(topics=[t.MAP_GRID]))
+        blocked = next(i.msg for i in reader.messages(topics=[t.MAP_BLOCKED_GAPS]))
+    boxes = _rrd_components(rrd, "/recorded/camera/detection")["Boxes2D:half_sizes"]
+    assert len(boxes) == len(det) == 246
+    for got, msg in zip(boxes, det, strict=True):
+        assert (len(got) if got else 0) == int(msg.found)  # no detection: the box is cleared
+        if msg.found:
+            assert np.allclose(np.asarray(got[0]) * 2, msg.bbox_px[2:])
+    points = _rrd_components(rrd, "/recorded/camera/klt_points")["Points2D:positions"]
+    assert [len(p or ()) for p in points] == [len(k.points_px) for k in klt]
+    assert np.allclose(np.asarray(points[100]), klt[100].points_px)
+    track = _rrd_components(rrd, "/recorded/world/track/klt")["Points2D:positions"]
+    valid = [k for k in klt if k.valid]
+    assert len(track) == len(valid) and np.allclose(np.asarray(track[50][0]) * [1, -1], valid[50].position_floor_m)
+    for entity, msg in (("grid", grid), ("blocked_gaps", blocked)):
+        (cells,) = _rrd_components(rrd, f"/recorded/world/{entity}")["Boxes2D:centers"]
+        assert len(cells) == int(msg.occupied.sum()) > 0, entity
+    (rec_gaps,) = _rrd_components(rrd, "/recorded/world/closed_gaps")["LineStrips2D:labels"]
+    (rep_gaps,) = _rrd_components(rrd, "/replayed/world/closed_gaps")["LineStrips2D:labels"]
+    widths = [sorted(label.split(" (")[0] for label in labels) for labels in (rec_gaps, rep_gaps)]
+    assert widths[0] == widths[1] and all(w.endswith(" m") for w in widths[0]) and widths[0]
+
+
+def test_rrd_of_a_run_without_a_path_shows_why(sample_logs: Path, tmp_path: Path) -> None:
+    """No plan, so no grid in the log: both sides still draw the grid, the cells the closed gaps
+    fill and each closed gap labelled with its width -- the gaps the report names."""
+    from analysis.collect import tables_from_log
+
+    log = sample_logs / "nopath_trial1.mcap"
+    rrd = tmp_path / "nopath.rrd"
+    report = replay_log(log, rrd_path=rrd)
+    assert report.no_path_reason
+    _, geometry = tables_from_log(log)
+    widths = sorted(f"{g.width_m:.2f} m" for g in geometry.blocked_gaps)
+    assert widths
+    for side in ("recorded", "replayed"):
+        for entity in ("grid", "blocked_gaps"):
+            (cells,) = _rrd_components(rrd, f"/{side}/world/{entity}")["Boxes2D:centers"]
+            assert len(cells) > 0, (side, entity)
+        (labels,) = _rrd_components(rrd, f"/{side}/world/closed_gaps")["LineStrips2D:labels"]
+        assert sorted(label.split(" (")[0] for label in labels) == widths, side
+
+
 def _rrd_rows(rrd: Path) -> tuple[Counter[str], dict[int, set[int]]]:
     """Rows per entity of an .rrd's recording, and the ``log_time`` values (ns) seen per frame."""
     import rerun.chunk as rc
@@ -94,16 +160,16 @@ def test_rrd_rows_per_entity_are_exact_and_log_time_is_the_logs_clock(case1_log:
     n = report.frames
     assert n == len(frame_log_times) == 246
     per_frame = ["/camera/image", "/world/ground_truth",
-                 *(f"/replayed/camera/{e}" for e in ("detection", "klt_points")),
-                 *(f"/{side}/world/track/kf" for side in ("replayed", "recorded")),
-                 *(f"/replayed/world/track/{e}" for e in ("klt", "kf_covariance", "pose_estimate")),
+                 *(f"/{side}/camera/{e}" for side in ("replayed", "recorded") for e in ("detection", "klt_points")),
+                 *(f"/{side}/world/track/{e}" for side in ("replayed", "recorded") for e in ("kf", "klt")),
+                 *(f"/replayed/world/track/{e}" for e in ("kf_covariance", "pose_estimate")),
                  *(f"/{side}/plots/{e}" for side in ("replayed", "recorded")
                    for e in ("wheels/left_rad_s", "wheels/right_rad_s", "error_pct/kf"))]
     once = ["/world/map", "/world/goal", "/world/obstacles_truth", "/__properties",
             *(f"/replayed/camera/{e}" for e in ("threshold", "eroded", "clusters", "obstacles")),
-            *(f"/replayed/world/{e}" for e in ("grid", "blocked_gaps")),
             *(f"/{side}/world/{e}" for side in ("replayed", "recorded")
-              for e in ("obstacles", "plan/astar", "plan/shape_aware", "plan/smoothed"))]
+              for e in ("obstacles", "plan/astar", "plan/shape_aware", "plan/smoothed", "grid", "blocked_gaps",
+                        "closed_gaps"))]
     expected = {**dict.fromkeys(per_frame, n), **dict.fromkeys(once, 1),
                 "/replayed/plots/velocity_m_per_frame": n - 1, "/recorded/plots/velocity_m_per_frame": n - 1,
                 "/replayed/events": len(report.events), "/recorded/events": recorded_events}
