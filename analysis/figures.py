@@ -23,7 +23,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Polygon, Rectangle
 from matplotlib.ticker import MaxNLocator
 
-from analysis.stats import AnalysisStats, heading_table
+from analysis.stats import AnalysisStats
 from analysis.tables import (
     AnalysisTables,
     FramesCol,
@@ -191,7 +191,8 @@ def fig_velocity_vs_frames(frames: pd.DataFrame, out_path: Path | str, *, scenar
     for ax in (ax_f, ax_s):
         ax.grid(True, alpha=0.3)
         ax.set_ylim(bottom=0.0)
-    ax_f.legend(loc="upper right", fontsize=8, ncols=4)
+    handles, labels = ax_f.get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", fontsize=8, ncols=4, frameon=False)  # off the lines
     fig.suptitle(f"{scenario}: robot velocity vs frames (Kalman-filtered track)", fontsize=12)
     return _save(fig, out_path)
 
@@ -311,31 +312,9 @@ def fig_trial_deviation(paths: pd.DataFrame, out_path: Path | str, *, scenario: 
     ax.set_ylabel("cross-track distance (mm)")
     ax.set_ylim(bottom=0.0)
     ax.grid(True, alpha=0.3)
-    ax.legend(loc="upper left", fontsize=8)
+    handles, labels = ax.get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", fontsize=8, frameon=False)  # off the lines
     ax.set_title(f"{scenario}: executed paths against trial {ref}'s", fontsize=12)
-    return _save(fig, out_path)
-
-
-def fig_heading_table(headings: pd.DataFrame, out_path: Path | str) -> Path:
-    """Table 5.1 as an image: heading change at each node per scenario (CCW / CW shaded)."""
-    wide = heading_table(headings)
-    if wide.empty:
-        raise BadInputError("headings table is empty", hint="nothing to render for Table 5.1")
-    n_cols = wide.shape[1]
-    fig = _new_figure(max(4.0, 1.2 + 0.62 * n_cols), 0.8 + 0.3 * (len(wide) + 1))
-    ax = fig.subplots()
-    ax.axis("off")
-    cells = wide.to_numpy().tolist()
-    colors = [["#dbe9f6" if c.endswith("CCW") else "#fbe0d0" if c.endswith(" CW") else "white"
-               for c in row] for row in cells]
-    table = ax.table(cellText=cells, cellColours=colors, rowLabels=list(wide.index),
-                     colLabels=[c.replace("Node ", "") for c in wide.columns], loc="center",
-                     cellLoc="center")
-    table.auto_set_font_size(False)
-    table.set_fontsize(9)
-    table.scale(1.0, 1.4)
-    ax.set_title("Heading change at each node of the shape-aware path (deg; node number above)\n"
-                 "CCW = counter-clockwise (blue), CW = clockwise (orange)", fontsize=10)
     return _save(fig, out_path)
 
 
@@ -368,9 +347,10 @@ def fig_error_summary(stats: AnalysisStats, out_path: Path | str) -> Path:
                         fontsize=7, color="white")
     ax.set_xticks(x, list(scenarios))
     ax.set_ylabel(ERROR_AXIS_LABEL)
-    ax.set_xlabel("scenario (n = trials; whiskers: 95 % CI over trials, t on the log scale)")
+    ax.set_xlabel("scenario (n = trials)\nwhiskers: 95 % CI over trials, t on the log scale", fontsize=9)
     ax.grid(True, axis="y", alpha=0.3)
-    ax.legend(loc="upper right", fontsize=8)
+    handles, labels = ax.get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncols=2, fontsize=8, frameon=False)  # off the bars
     ax.set_title("Mean tracking error per scenario", fontsize=12)
     return _save(fig, out_path)
 
@@ -394,9 +374,6 @@ def render_figures(tables: AnalysisTables, out_dir: Path | str, *,
     if stats is not None and stats.scenarios:
         figs.append(FigureFile("error_summary", fig_error_summary(stats, out / "error_summary.png"),
                                "Mean tracking error per scenario, KLT vs KF, with the 95 % CI over trials (log-scale t-interval)."))
-    if not tables.headings.empty:
-        figs.append(FigureFile("headings", fig_heading_table(tables.headings, out / "headings.png"),
-                               "Heading change at each node of the shape-aware path (Table 5.1)."))
     node_scen = set(tables.node_errors[NodeErrorsCol.SCENARIO])
     frame_scen = set(tables.frames[FramesCol.SCENARIO])
     path_scen = set(tables.paths[PathsCol.SCENARIO])
@@ -427,7 +404,7 @@ def render_figures(tables: AnalysisTables, out_dir: Path | str, *,
                 f"{scenario}_error_vs_node",
                 fig_error_vs_node(tables.node_errors, out / f"{scenario}_error_vs_node.png", scenario=scenario),
                 f"{scenario}: error % (eq. 5.14) at each node, KLT vs KF, one panel per trial.", scenario))
-        if scenario in frame_scen:
+        if scenario in frame_scen and not tables.never_planned(scenario):  # a robot that never moved
             figs.append(FigureFile(
                 f"{scenario}_velocity",
                 fig_velocity_vs_frames(tables.frames, out / f"{scenario}_velocity.png", scenario=scenario),

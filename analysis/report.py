@@ -35,7 +35,7 @@ from analysis.stats import (
     VelocityUnit,
     heading_table,
 )
-from analysis.tables import START_NODE, AnalysisTables, RunsCol, Tracker
+from analysis.tables import START_NODE, AnalysisTables, Tracker
 from sanav_replay import __version__
 from sanav_replay.errors import BadInputError
 from sanav_replay.text_table import format_table
@@ -268,8 +268,8 @@ def _blocks(tables: AnalysisTables, stats: AnalysisStats, figures: Sequence[_Fig
         _Heading("Summary"),
         _table(SUMMARY_HEADERS, summary_rows(stats)),
     ]
-    # Table 5.1 is a text table below (its image, figures/headings.png, is too wide for the page)
-    b += [f for f in figures if f.scenario not in stats.scenarios and f.name != "headings"]
+    # Table 5.1 is a text table below (an image of it would be too wide for the page)
+    b += [f for f in figures if f.scenario not in stats.scenarios]
     wide = heading_table(tables.headings)
     if not wide.empty:
         # one row per node, one column per scenario: fits the page however many nodes a path has
@@ -284,8 +284,8 @@ def _blocks(tables: AnalysisTables, stats: AnalysisStats, figures: Sequence[_Fig
               _Para(f"Trials {', '.join(map(str, o.trials))} on a {o.map_size_m[0]:g} x {o.map_size_m[1]:g} m map"
                     + ("" if o.n_reached_goal is None else f"; {o.n_reached_goal} of {o.n_trials} reached the goal")
                     + "." + "".join(f" Note: {n}." for n in o.notes))]
-        reasons = _no_path_reasons(tables, s)
-        if reasons and len(reasons) == o.n_trials:
+        reasons = tables.no_path_reasons(s)
+        if tables.never_planned(s):
             # nothing was planned or tracked along a path: say why and show the map, no empty tables
             b += [_Heading("No path", 3),
                   _Para("The planner found no feasible path for the robot"
@@ -329,21 +329,12 @@ def _blocks(tables: AnalysisTables, stats: AnalysisStats, figures: Sequence[_Fig
                      vel_rows)]
         b += [f for f in figures if f.scenario == s]
     # a scenario without any path has said why in its own section; its other notes are noise
-    no_path = {o.scenario for o in stats.overview
-               if len(_no_path_reasons(tables, o.scenario)) == o.n_trials > 0}
+    no_path = {o.scenario for o in stats.overview if tables.never_planned(o.scenario)}
     notes = [n for n in stats.notes() if n.split(" ", 1)[0].rstrip(":") not in no_path]
     if notes:
         b += [_Heading("Notes"), _Para(" ".join(f"{n}." for n in notes))]
     b += [_Heading("Data files"), _Links(tuple(table_links))]
     return b
-
-
-def _no_path_reasons(tables: AnalysisTables, scenario: str) -> list[str]:
-    """The no-path reason of each trial of the scenario that had one (trial order)."""
-    runs = tables.runs[tables.runs[RunsCol.SCENARIO] == scenario].sort_values(RunsCol.TRIAL.value)
-    if RunsCol.NO_PATH_REASON.value not in runs.columns:
-        return []
-    return [str(r) for r in runs[RunsCol.NO_PATH_REASON.value] if str(r)]
 
 
 def _md_escape(text: str) -> str:

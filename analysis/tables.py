@@ -443,6 +443,17 @@ class AnalysisTables:
         runs = self.runs[self.runs[RunsCol.SCENARIO] == scenario]
         return tuple(sorted(int(t) for t in runs[RunsCol.TRIAL]))
 
+    def no_path_reasons(self, scenario: str) -> list[str]:
+        """The no-path reason of each trial of the scenario that had one (trial order)."""
+        runs = self.runs[self.runs[RunsCol.SCENARIO] == scenario].sort_values(RunsCol.TRIAL.value)
+        if RunsCol.NO_PATH_REASON.value not in runs.columns:
+            return []
+        return [str(r) for r in runs[RunsCol.NO_PATH_REASON.value] if str(r)]
+
+    def never_planned(self, scenario: str) -> bool:
+        """Every trial of the scenario found no path (its report section is the map and why)."""
+        return len(self.no_path_reasons(scenario)) == len(self.trials(scenario)) > 0
+
     def map_size_m(self, scenario: str) -> tuple[float, float]:
         """(U, V) of a scenario's map in metres, from its first run."""
         runs = self.runs[self.runs[RunsCol.SCENARIO] == scenario]

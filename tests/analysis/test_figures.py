@@ -19,7 +19,6 @@ from analysis.figures import (
     MapGeometry,
     draw_paths_on_map,
     fig_error_vs_node,
-    fig_heading_table,
     fig_paths_on_map,
 )
 from sanav_replay.errors import BadInputError
@@ -46,7 +45,7 @@ def ink_fraction(path: Path) -> float:
 
 def test_every_figure_is_rendered(rendered: Rendered) -> None:
     names = {f.name for f in rendered.figures}
-    expected = {"error_summary", "headings"} | {
+    expected = {"error_summary"} | {
         f"{s}_{kind}" for s in ("case1", "case2", "widegap") for kind in ("paths", "error_vs_node", "velocity")} | {
         "case1_trial_deviation", "case2_trial_deviation"}  # widegap has one trial: nothing to compare
     assert names == expected
@@ -84,8 +83,6 @@ def test_unknown_scenario_and_bad_geometry(synthetic: Synthetic, tmp_path: Path)
         MapGeometry((3.6, 2.4), (np.zeros((3, 2)),))
     with pytest.raises(BadInputError, match="must be positive"):
         MapGeometry((0.0, 2.4))
-    with pytest.raises(BadInputError, match="headings table is empty"):
-        fig_heading_table(synthetic.tables.headings.iloc[:0], tmp_path / "h.png")
 
 
 def test_map_without_obstacles_still_draws(synthetic: Synthetic, tmp_path: Path) -> None:

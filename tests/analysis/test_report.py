@@ -58,10 +58,8 @@ def test_all_files_exist(report: ReportFiles) -> None:
 def test_html_embeds_figures_and_links_only_existing_files(report: ReportFiles, rendered: Rendered) -> None:
     parser = _Refs()
     parser.feed(report.html.read_text(encoding="utf-8"))
-    # every figure but Table 5.1's image (the page has it as a text table, one row per node)
-    on_page = [f for f in rendered.figures if f.name != "headings"]
-    assert len(on_page) == len(rendered.figures) - 1
-    assert len(parser.src) == len(on_page) == parser.tags.count("img")
+    # every figure rendered is on the page (Table 5.1 is a text table, one row per node)
+    assert len(parser.src) == len(rendered.figures) == parser.tags.count("img")
     for src in parser.src:
         assert src.startswith("data:image/png;base64,")
         assert base64.b64decode(src.split(",", 1)[1])[:8] == b"\x89PNG\r\n\x1a\n"
