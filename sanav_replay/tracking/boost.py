@@ -196,12 +196,28 @@ def train_stage(
 
     Returns ([(feature row, threshold, left, right), ...], stage threshold, hit rate, false alarm).
     """
-    xs_all = np.concatenate([x_pos, x_neg], axis=1)
-    n_pos, n_neg = x_pos.shape[1], x_neg.shape[1]
+    return train_stage_inplace(np.concatenate([x_pos, x_neg], axis=1), x_pos.shape[1], params)
+
+
+SORT_ROWS = 256
+"""Features sorted at a time (the int64 argsort scratch stays ~SORT_ROWS x samples x 8 bytes)."""
+
+
+def train_stage_inplace(xs: np.ndarray, n_pos: int, params: BoostParams,
+                        ) -> tuple[list[tuple[int, float, float, float]], float, float, float]:
+    """:func:`train_stage` on (F, P + Q) float32 values, positives first, sorted IN PLACE (``xs``
+    is consumed): the values and their order are the only (F, N) arrays held, and a stump's
+    left side is the samples sorted before its split (the same set ``x < threshold`` selects:
+    splits lie between distinct values)."""
+    n_neg = xs.shape[1] - n_pos
     y = np.concatenate([np.ones(n_pos), -np.ones(n_neg)])
     w = np.concatenate([np.full(n_pos, 0.5 / n_pos), np.full(n_neg, 0.5 / n_neg)])
-    order = np.argsort(xs_all, axis=1, kind="stable").astype(np.int32)
-    xs_sorted = np.take_along_axis(xs_all, order, axis=1)
+    order = np.empty(xs.shape, dtype=np.int32)
+    for start in range(0, xs.shape[0], SORT_ROWS):
+        rows = slice(start, start + SORT_ROWS)
+        order[rows] = np.argsort(xs[rows], axis=1, kind="stable")
+        xs[rows] = np.take_along_axis(xs[rows], order[rows], axis=1)
+    xs_sorted = xs
     split_ok = xs_sorted[:, 1:] > xs_sorted[:, :-1]
     stumps: list[tuple[int, float, float, float]] = []
     sums = np.zeros(n_pos + n_neg, dtype=np.float64)
@@ -216,7 +232,8 @@ def train_stage(
         thr = np.float32((np.float64(lo) + np.float64(hi)) / 2.0)
         if not thr > lo:  # midpoint rounded onto lo: take the next float32 up (still <= hi)
             thr = np.nextafter(lo, np.float32(np.inf))
-        is_left = xs_all[f] < thr
+        is_left = np.zeros(n_pos + n_neg, dtype=bool)
+        is_left[order[f, :k + 1]] = True  # exactly the samples with value < thr
         wl, wr = w[is_left], w[~is_left]
         left = np.float32(float((wl * y[is_left]).sum() / max(wl.sum(), 1e-300)))
         right = np.float32(float((wr * y[~is_left]).sum() / max(wr.sum(), 1e-300)))
@@ -276,11 +293,14 @@ def train_cascade(
             break
         sample = np.sort(rng.choice(len(full), size=min(params.features_per_stage, len(full)), replace=False))
         feats = full.subset(sample)
-        x_pos = evaluate_features(ii_p[pos_idx], norm_p[pos_idx], feats)
         ii_n, sq_n = integral_images(neg)
         norm_n, _ = window_norm_factors(ii_n, sq_n, params.window_px)
-        x_neg = evaluate_features(ii_n, norm_n, feats)
-        raw, thr, hit, fa = train_stage(x_pos, x_neg, params)
+        xs = np.empty((len(feats), len(pos_idx) + len(neg)), dtype=np.float32)  # one (F, N) matrix
+        xs[:, :len(pos_idx)] = evaluate_features(ii_p[pos_idx], norm_p[pos_idx], feats)
+        xs[:, len(pos_idx):] = evaluate_features(ii_n, norm_n, feats)
+        del ii_n, sq_n
+        raw, thr, hit, fa = train_stage_inplace(xs, len(pos_idx), params)
+        del xs
         stumps = []
         for row, t, left, right in raw:
             gi = int(sample[row])

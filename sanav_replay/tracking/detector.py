@@ -129,6 +129,8 @@ class DetectionQuality:
     """Frames whose best detection matches the robot / frames with the robot."""
     false_positives_per_100_frames: float
     """Detections not matching a robot, per 100 frames (all frames)."""
+    mean_center_error_px: float = float("nan")
+    """Mean distance of the matching best detection's centre from the true centre, px."""
 
 
 def detection_matches(det: Detection, true_center_px: tuple[float, float], marker_diameter_px: float,
@@ -149,6 +151,7 @@ def evaluate_detector(
 ) -> DetectionQuality:
     """Detection rate and false positives over gray frames with known robot centres (None: absent)."""
     with_robot = detected = fps = 0
+    errors: list[float] = []
     for k, (gray, truth, diam) in enumerate(zip(frames, true_centers_px, marker_diameters_px, strict=True)):
         centre = search_centers_px[k] if search_centers_px is not None else None
         dets = detector.detect(gray, diam, center_px=centre)
@@ -159,7 +162,9 @@ def evaluate_detector(
         matched = [detection_matches(d, truth, diam) for d in dets]
         if dets and matched[0]:
             detected += 1
+            errors.append(float(np.hypot(dets[0].center_px[0] - truth[0], dets[0].center_px[1] - truth[1])))
         fps += sum(1 for m in matched if not m)
     n = len(frames)
     return DetectionQuality(with_robot, n - with_robot, detected, fps,
-                            detected / max(with_robot, 1), 100.0 * fps / max(n, 1))
+                            detected / max(with_robot, 1), 100.0 * fps / max(n, 1),
+                            float(np.mean(errors)) if errors else float("nan"))

@@ -246,10 +246,21 @@ def _read_gray(path: Path) -> np.ndarray:
     return img
 
 
-def load_positive_folder(folder: str | Path, window_px: tuple[int, int]) -> np.ndarray:
-    """Positive windows from a folder of crops (each image is one robot, centred, any size)."""
-    out = [cv2.resize(_read_gray(p), window_px, interpolation=cv2.INTER_AREA) for p in _image_files(folder)]
-    return np.array(out, dtype=np.uint8)
+def frame_key(path: Path) -> str:
+    """The frame a label-folder file comes from: 'f000123' for f000123.png and f000123_2.png."""
+    return path.stem.split("_", 1)[0]
+
+
+def load_positive_folder(folder: str | Path, window_px: tuple[int, int],
+                         exclude: frozenset[str] = frozenset()) -> np.ndarray:
+    """Positive windows from a folder of crops (each image is one robot, centred, any size);
+    files of the frames in ``exclude`` (:func:`frame_key`) are left out."""
+    out = np.zeros((0, window_px[1], window_px[0]), dtype=np.uint8)
+    files = [p for p in _image_files(folder) if frame_key(p) not in exclude]
+    if files:
+        out = np.array([cv2.resize(_read_gray(p), window_px, interpolation=cv2.INTER_AREA) for p in files],
+                       dtype=np.uint8)
+    return out
 
 
 ROBOTS_FILE = "robots.json"
@@ -257,13 +268,47 @@ ROBOTS_FILE = "robots.json"
 robot is in that image; windows centred near it are not mined (``exclusion_fraction``)."""
 
 
-def load_negative_folder(folder: str | Path) -> list[np.ndarray]:
-    """Gray images to mine negatives from (robot-free, or with the robots in ``robots.json``)."""
-    return [_read_gray(p) for p in _image_files(folder)]
+def load_negative_folder(folder: str | Path, exclude: frozenset[str] = frozenset()) -> list[np.ndarray]:
+    """Gray images to mine negatives from (robot-free, or with the robots in ``robots.json``);
+    the frames in ``exclude`` are left out."""
+    return [_read_gray(p) for p in _image_files(folder) if frame_key(p) not in exclude]
 
 
-def negative_folder_exclusions(folder: str | Path) -> list[list[tuple[float, float, float]]]:
-    """Per image of :func:`load_negative_folder` (same order): the robots ``robots.json`` lists."""
+HELDOUT_EVERY = 5
+"""Own-robot training (``sanav label`` folders) holds out every this-many-th labelled frame:
+its positives, negative image and negative crops train nothing and judge both cascades."""
+
+
+@dataclass(frozen=True)
+class HeldOutFrames:
+    """Labelled frames of the user's own robot kept out of training (``negatives/`` images with
+    the robot's centre and window side from ``robots.json``)."""
+
+    keys: frozenset[str]
+    """Their :func:`frame_key` s (left out of every training folder)."""
+    frames: list[np.ndarray]
+    centers_px: list[tuple[float, float]]
+    marker_diameters_px: list[float]
+
+
+def heldout_frames(negatives_dir: str | Path, marker_fraction: float,
+                   every: int = HELDOUT_EVERY) -> HeldOutFrames | None:
+    """Every ``every``-th image of a label ``negatives/`` folder that has one robot in its
+    ``robots.json`` (None when there are fewer than 2 such, e.g. a robot-free folder)."""
+    labelled = [(p, robots[0]) for p, robots in zip(_image_files(negatives_dir),
+                                                    negative_folder_exclusions(negatives_dir), strict=True)
+                if len(robots) == 1]
+    chosen = labelled[every - 1::every]
+    if len(chosen) < 2:
+        return None
+    return HeldOutFrames(frozenset(frame_key(p) for p, _ in chosen), [_read_gray(p) for p, _ in chosen],
+                         [(x, y) for _, (x, y, _) in chosen], [side * marker_fraction for _, (_, _, side) in chosen])
+
+
+def negative_folder_exclusions(folder: str | Path, exclude: frozenset[str] = frozenset(),
+                               ) -> list[list[tuple[float, float, float]]]:
+    """Per image of :func:`load_negative_folder` (same order, same ``exclude``): the robots
+    ``robots.json`` lists."""
     path = Path(folder) / ROBOTS_FILE
     robots: dict[str, Any] = {}
     if path.is_file():
@@ -273,7 +318,7 @@ def negative_folder_exclusions(folder: str | Path) -> list[list[tuple[float, flo
             raise BadInputError(f"{path} is not JSON ({exc})") from None
     try:
         return [[(float(x), float(y), float(side)) for x, y, side in robots.get(p.name, [])]
-                for p in _image_files(folder)]
+                for p in _image_files(folder) if frame_key(p) not in exclude]
     except (TypeError, ValueError):
         raise BadInputError(f"{path} must map image names to [[x_px, y_px, side_px], ...]") from None
 
@@ -315,7 +360,9 @@ class WindowMiner:
                 small = cv2.resize(img, size, interpolation=cv2.INTER_LINEAR)
                 step = 1 if scale > 2.0 else 2
                 ys, xs = np.mgrid[0:size[1] - win_h:step, 0:size[0] - win_w:step]
-                offs = np.column_stack([xs.ravel(), ys.ravel()]).astype(np.int64)
+                # int16 window origins (a level is far below 32k px): a quarter of int64's memory
+                # for the millions of windows of a long labelled run; the evaluators widen them
+                offs = np.column_stack([xs.ravel(), ys.ravel()]).astype(np.int16)
                 centre = (offs + (win_w / 2.0, win_h / 2.0)) * scale
                 keep = np.ones(len(offs), dtype=bool)
                 for cx, cy, rside in excl:
@@ -398,6 +445,7 @@ def train_from_recipe(
     only_given: bool = False,
     window_side_px: float | None = None,
     progress: Any = None,
+    exclude: frozenset[str] = frozenset(),
 ) -> tuple[Cascade, list[Any]]:
     """Render (or load) the samples of a recipe and train the cascade. Deterministic.
 
@@ -408,6 +456,7 @@ def train_from_recipe(
     folder required); the user images are then scanned at windows around ``window_side_px``
     (the typical window side of the robot in the user's frames, e.g. from ``sanav label``).
     ``progress`` is called with each :class:`~sanav_replay.tracking.boost.StageReport`.
+    ``exclude``: frames (:func:`frame_key`) of the folders left out (held-out frames).
     """
     from sanav_replay.tracking.boost import train_cascade
 
@@ -426,17 +475,18 @@ def train_from_recipe(
     positives = samples.positives
     images, exclusions = list(samples.images), list(samples.exclusions)
     if positives_dir is not None:
-        positives = np.concatenate([positives, load_positive_folder(positives_dir, window)])
+        positives = np.concatenate([positives, load_positive_folder(positives_dir, window, exclude)])
     if negatives_dir is not None:
-        images += load_negative_folder(negatives_dir)
-        exclusions += negative_folder_exclusions(negatives_dir)
+        images += load_negative_folder(negatives_dir, exclude)
+        exclusions += negative_folder_exclusions(negatives_dir, exclude)
     expected = float(window_side_px) if window_side_px else samples.expected_window_px
     sides = window_sides_px(expected, recipe.samples.size_range, recipe.samples.scale_factor, window)
     miner = WindowMiner(images, exclusions, sides, window, recipe.samples.exclusion_fraction,
                         recipe.samples.max_negatives_per_image) if images else None
+    del images, samples  # the miner keeps the rescaled levels; the full frames are not needed again
     source: Any = miner
     if negative_crops_dir is not None:
-        source = FixedAndMined(load_positive_folder(negative_crops_dir, window), miner)
+        source = FixedAndMined(load_positive_folder(negative_crops_dir, window, exclude), miner)
     metadata = {"marker_fraction": recipe.samples.marker_fraction, "seed": float(recipe.seed)}
     return train_cascade(positives, source, recipe.boost, seed=int(rng.integers(2**31)),
                          progress=progress, metadata=metadata)

@@ -93,9 +93,12 @@ def label_and_train(tmp: Path, native_run: Any, bag_writer: Any, *, frames: int,
                 "--augment", augment).stdout
     assert f"labelled frames 0..{frames - 1}" in out and "end of log" in out
     (tmp / "recipe.json").write_text(json.dumps(recipe))
-    sanav("train-detector", "--only", "--positives", tmp / "label" / "positives", "--negatives",
-          tmp / "label" / "negatives", "--negative-crops", tmp / "label" / "negative_crops", "--recipe",
-          tmp / "recipe.json", "--out", tmp / "cascade.xml", "--no-progress")
+    trained = sanav("train-detector", "--only", "--positives", tmp / "label" / "positives", "--negatives",
+                    tmp / "label" / "negatives", "--negative-crops", tmp / "label" / "negative_crops", "--recipe",
+                    tmp / "recipe.json", "--out", tmp / "cascade.xml", "--no-progress").stdout
+    # every 5th labelled frame was held out and judged both cascades: this marker is new to the shipped one
+    assert f"on {frames // 5} held-out frames of this robot" in trained, trained
+    assert "the new cascade is at least as good" in trained, trained
     test = held_out(120 if frames > 100 else 50)
     shipped = evaluate_detector(RobotDetector.from_params(TrackerParams()), test.frames, test.centers, test.diameters)
     mine = RobotDetector.from_params(TrackerParams(cascade=str(tmp / "cascade.xml")))

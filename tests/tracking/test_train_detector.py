@@ -89,3 +89,38 @@ def test_only_given_data_needs_both_folders(tmp_path) -> None:
     with pytest.raises(BadInputError, match="window side"):
         _run(["--out", str(tmp_path / "c.xml"), "--recipe", str(recipe), "--only", "--positives", str(pos),
               "--negatives", str(pos), "--no-progress"])
+
+
+def test_held_out_frames_train_nothing_and_a_worse_cascade_is_not_offered(tmp_path, capsys) -> None:
+    """Own-robot training holds out every 5th labelled frame (its positives, negative image and
+    crops); a cascade that detects the robot on them worse than the shipped one is not written."""
+    from benchmarks.bench_training import make_label_folder
+    from sanav_replay.errors import CheckFailedError
+    from sanav_replay.tracking.training_data import (
+        HELDOUT_EVERY,
+        frame_key,
+        heldout_frames,
+        load_positive_folder,
+    )
+
+    label = make_label_folder(tmp_path / "label", 4 * 30)  # 30 frames of the shipped robot
+    held = heldout_frames(label / "negatives", 0.8)
+    assert held is not None and len(held.frames) == 30 // HELDOUT_EVERY
+    assert held.keys == {f"f{k:06d}" for k in range(HELDOUT_EVERY - 1, 30, HELDOUT_EVERY)}
+    every = sorted(p for p in (label / "positives").iterdir())
+    kept = load_positive_folder(label / "positives", (24, 24), held.keys)
+    assert len(kept) == len([p for p in every if frame_key(p) not in held.keys]) == len(every) - 4 * len(held.keys)
+    recipe = tmp_path / "tiny.json"
+    recipe.write_text(json.dumps({**TINY, "boost": {**TINY["boost"], "num_stages": 2}}))
+    out = tmp_path / "mine.xml"
+    # trained to find off-centre windows (the negative crops as positives): it cannot find the robot
+    argv = ["--out", str(out), "--recipe", str(recipe), "--only", "--positives", str(label / "negative_crops"),
+            "--negatives", str(label / "negatives"), "--negative-crops", str(label / "negative_crops"),
+            "--no-progress"]
+    with pytest.raises(CheckFailedError, match="does worse than the shipped one .*not written, the shipped"):
+        _run(argv)
+    assert not out.exists()
+    printed = capsys.readouterr().out
+    assert f"on {len(held.frames)} held-out frames of this robot" in printed and "the shipped one 100.0 %" in printed
+    assert _run([*argv, "--keep-worse"]) == 0 and out.is_file()
+    assert "worse than the shipped one on the held-out frames" in capsys.readouterr().out
