@@ -6,16 +6,18 @@ Frame intervals are measured on the image topics (sensor_msgs CompressedImage / 
 foxglove.CompressedImage / RawImage) from the capture stamp: the message publish time in
 sanav logs, the header stamp (Foxglove: ``timestamp``) in other files, or the log time when
 a file has neither. Duplicated and out-of-order capture stamps are counted (in arrival order);
-the intervals are those of the sorted distinct stamps. Dropped frames are estimated against the nominal frame interval
-1 / fps (``camera.fps_nominal`` of ``sanav.config``, else the median interval): an interval
-of k nominal periods (rounded) means k - 1 frames were lost.
+the intervals are those of the sorted distinct stamps. Frames missing from the stamps are
+estimated against the nominal frame interval 1 / fps (``camera.fps_nominal`` of
+``sanav.config``, else the median interval) over the whole span, so a late frame (one long
+interval, one short) is not a lost one. What the recorder itself dropped is its own count
+(``sanav.recorder`` metadata), shown as such.
 """
 
 from __future__ import annotations
 
 import datetime as dt
 import os
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -54,6 +56,8 @@ class FrameStats:
     nominal_from: str
     """"metadata" (camera.fps_nominal) or "median" (of the intervals)."""
     dropped_frames_est: int
+    """Frames the stamps miss: round(span x nominal fps) + 1 - frames, at least 0 (jitter of
+    single intervals does not count; a frame stamped 1.5 periods late is not a lost frame)."""
     time_basis: str
     """"publish" (capture stamps of a sanav log), "header" (the messages' own stamps) or "log"."""
     encoding: str = ""
@@ -66,6 +70,8 @@ class FrameStats:
     """Frames whose capture stamp equals / precedes the one before (arrival order)."""
     announced_frames: int | None = None
     """Frames the file's index, metadata or container announced (None: it does not say)."""
+    recorder_dropped: int | None = None
+    """Messages of this topic the recorder dropped (its ``sanav.recorder`` metadata), if recorded."""
 
 
 @dataclass(frozen=True)
@@ -116,8 +122,9 @@ def summarize_reader(reader: LogReader) -> LogSummary:
         fps_meta = float(fps_text) if fps_text else None
     except ValueError:
         fps_meta = None
+    recorder = metadata.get(t.METADATA_RECORDER, {})
     frames = tuple(
-        _frame_stats(reader, info.name, fps_meta)
+        replace(_frame_stats(reader, info.name, fps_meta), recorder_dropped=_recorder_dropped(recorder, info.name))
         for info in reader.topics() if info.msgtype in IMAGE_TYPES and info.count
     )
     status = reader.status
@@ -178,8 +185,8 @@ def frame_stats(topic: str, stamps_ns: list[int] | np.ndarray, basis: str, fps_m
         nominal, source = (1.0 / median if median > 0 else None), "median"
     dropped = 0
     if nominal:
-        periods = np.rint(intervals_s * nominal)
-        dropped = int(np.clip(periods - 1, 0, None).sum())
+        span_periods = (times[-1] - times[0]) / 1e9 * nominal
+        dropped = max(0, int(np.rint(span_periods)) + 1 - len(times))
     return FrameStats(topic, len(arrival), float(intervals_s.mean()), float(intervals_s.min()),
                       float(intervals_s.max()), nominal, source, dropped, basis, **extra)
 
@@ -192,6 +199,25 @@ def stamp_line(f: FrameStats) -> str:
     if f.out_of_order_stamps:
         parts.append(f"{f.out_of_order_stamps} out of order")
     return f"{f.topic}: capture stamps {' and '.join(parts)} (import drops those frames)" if parts else ""
+
+
+def _recorder_dropped(recorder: dict[str, str], topic: str) -> int | None:
+    """The recorder's drop count of ``topic`` (0 when it recorded a total but none for the topic)."""
+    if "dropped_total" not in recorder:
+        return None
+    try:
+        return int(recorder.get(f"dropped.{topic}", "0"))
+    except ValueError:
+        return None
+
+
+def _drops_text(f: FrameStats) -> str:
+    """'0 dropped (recorder)', plus the stamps' count when they miss frames; '~N dropped (stamps)'
+    for a log without the recorder's count."""
+    if f.recorder_dropped is None:
+        return f"~{f.dropped_frames_est} dropped (from the stamps)"
+    source = f"; ~{f.dropped_frames_est} missing by the stamps" if f.dropped_frames_est else ""
+    return f"{f.recorder_dropped} dropped (recorder){source}"
 
 
 def _when(ns: int | None) -> str:
@@ -258,7 +284,7 @@ def format_summary(s: LogSummary) -> str:
         lines.append(
             f"frames {f.topic}: {f.frames} frames; interval mean {1e3 * f.mean_interval_s:.1f} ms "
             f"(min {1e3 * f.min_interval_s:.1f}, max {1e3 * f.max_interval_s:.1f}) on {f.time_basis} "
-            f"time; nominal {nominal}; ~{f.dropped_frames_est} dropped")
+            f"time; nominal {nominal}; {_drops_text(f)}")
         if f.encoding:
             lines.append(f"  encoding {f.encoding}" + (f": {f.encoding_note}" if f.encoding_note else ""))
         if stamp_line(f):
