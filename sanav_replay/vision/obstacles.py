@@ -10,13 +10,21 @@ enough to compare border (contour) points. Components whose bounding boxes are f
 apart than the distance are skipped; the others are tested with a KD-tree on one
 component's contour points and joined with union-find.
 
-Each cluster is one obstacle: an axis-aligned box and a ``cv2.minAreaRect`` in raw pixels
-(of pixel centres), and — with a calibration — a rotated rectangle in floor metres: the
-cluster's contour points go through ``calibration.floor_from_pixel`` and ``cv2.minAreaRect``
-runs in floor millimetres; each side then grows by one local pixel size because a white
-pixel covers half a pixel beyond its centre on either side.
+Obstacles are the shapes the camera sees, never grown over open floor: each connected
+component is its own obstacle, a ``cv2.minAreaRect`` in raw pixels (of pixel centres) and
+-- with a calibration -- a rotated rectangle in floor metres (the component's points go
+through ``calibration.floor_from_pixel`` and ``cv2.minAreaRect`` runs in floor millimetres;
+each side then grows by one local pixel size because a white pixel covers half a pixel
+beyond its centre on either side). A component that is not a rectangle (boxes that touch,
+an L) is cut into pieces whose rectangles cover less open floor: :func:`split_component`
+makes guillotine cuts across the component's rectangle while a cut removes more than
+:data:`SPLIT_MIN_GAIN` of its area (and more than the pixel rounding along its perimeter),
+at most :data:`SPLIT_MAX_DEPTH` times deep. The clusters only *group* obstacles
+(:attr:`DetectedObstacle.cluster`): obstacles of one cluster are closer than
+``cluster_distance_px``, so the gap rule closes the gaps between them (no body fits
+through 25 px: ~0.16 m at the shipped camera), while the open floor around them stays open.
 
-Ids are 1..K in the order of the clusters' bounding-box top-left corner (row y, then column x),
+Ids are 1..K in the order of the obstacles' bounding-box top-left corner (row y, then column x),
 so identical images give identical ids.
 """
 
@@ -36,9 +44,21 @@ from sanav_replay.errors import BadInputError
 from sanav_replay.world import Obstacle
 
 
+SPLIT_MIN_GAIN = 0.10
+"""A component is cut in two only when the pieces' rectangles cover at least this fraction of
+its rectangle's area less (the chapter's 10 % criterion: a rectangle is the shape it covers
+within 10 %)."""
+
+SPLIT_MAX_DEPTH = 4
+"""Cuts per component at most this deep (up to 16 pieces)."""
+
+CUT_EDGE_MIN_PX = 6.0
+"""Hull edges at least this long (px) give a direction to try cuts along."""
+
+
 @dataclass(frozen=True)
 class DetectedObstacle:
-    """One detected obstacle (a cluster of white pixels)."""
+    """One detected obstacle (a connected component of white pixels, or a piece of one)."""
 
     id: int
     """1..K, the same as its value in ``ObstacleDetection.labels``."""
@@ -50,6 +70,8 @@ class DetectedObstacle:
     """White pixels in the cluster."""
     floor: Obstacle | None
     """Rotated rectangle in floor metres (None without a calibration); angle in (-45, 45] deg."""
+    cluster: int = 0
+    """The smallest id among the obstacles of its cluster (components closer than ``cluster_distance_px``)."""
 
 
 @dataclass(frozen=True)
@@ -65,6 +87,13 @@ class ObstacleDetection:
     """uint8 (H, W), the threshold image after erosion."""
     labels: np.ndarray
     """int32 (H, W): 0 background, k = pixels of obstacle id k (on the mask that was clustered)."""
+
+    def clusters(self) -> dict[int, tuple[int, ...]]:
+        """Cluster (its smallest obstacle id) -> the ids of the obstacles it groups."""
+        groups: dict[int, list[int]] = {}
+        for o in self.obstacles:
+            groups.setdefault(o.cluster, []).append(o.id)
+        return {k: tuple(v) for k, v in groups.items()}
 
 
 def to_gray(image: np.ndarray) -> np.ndarray:
@@ -170,6 +199,84 @@ def _floor_obstacle(obstacle_id: int, points_px: np.ndarray, calibration: Calibr
     )
 
 
+def _covered_px(points: np.ndarray) -> float:
+    """Area (px^2) of the rectangle a set of pixel centres (m, 2) covers: minAreaRect grown by 1 px."""
+    (_, _), (w, h), _ = cv2.minAreaRect(points.astype(np.float32))
+    return (w + 1.0) * (h + 1.0)
+
+
+def _cut_angles(points: np.ndarray) -> list[float]:
+    """Directions (rad, modulo 90 deg) worth cutting along: the ``minAreaRect``'s and the hull's long edges."""
+    (_, _), _, angle_deg = cv2.minAreaRect(points.astype(np.float32))
+    hull = cv2.approxPolyDP(cv2.convexHull(points.astype(np.int32)), 2.0, True).reshape(-1, 2).astype(np.float64)
+    angles = [math.radians(angle_deg) % (math.pi / 2)]
+    edges = np.roll(hull, -1, axis=0) - hull
+    for (dx, dy) in edges[np.hypot(edges[:, 0], edges[:, 1]) >= CUT_EDGE_MIN_PX]:
+        a = math.atan2(dy, dx) % (math.pi / 2)
+        if all(min(abs(a - b), math.pi / 2 - abs(a - b)) > math.radians(3.0) for b in angles):
+            angles.append(a)
+    return angles
+
+
+def _best_cut(points: np.ndarray, min_piece: int) -> tuple[np.ndarray, float] | None:
+    """The guillotine cut that leaves the least covered area, along the directions of :func:`_cut_angles`.
+
+    Each piece is measured by its extent in the cut's frame (an upper bound of its own
+    rectangle). Returns (mask of the first piece, covered area of both) or None when no cut
+    leaves two pieces of ``min_piece`` pixels.
+    """
+    best: tuple[np.ndarray, float] | None = None
+    n = len(points)
+    lo, hi = max(min_piece, 1), n - max(min_piece, 1)
+    if lo > hi:
+        return None
+    for a in _cut_angles(points):
+        axes = np.array([[math.cos(a), math.sin(a)], [-math.sin(a), math.cos(a)]])
+        proj = points.astype(np.float64) @ axes.T
+        for k in (0, 1):
+            order = np.argsort(proj[:, k], kind="stable")
+            along, across = proj[order, k], proj[order, 1 - k]
+            lo_min, lo_max = np.minimum.accumulate(across), np.maximum.accumulate(across)
+            hi_min = np.minimum.accumulate(across[::-1])[::-1]
+            hi_max = np.maximum.accumulate(across[::-1])[::-1]
+            # cut after index i (pieces [0, i], [i + 1, n)); only between distinct projections
+            i = np.arange(lo - 1, hi)
+            distinct = along[i + 1] - along[i] > 1e-9
+            if not distinct.any():
+                continue
+            i = i[distinct]
+            first = (along[i] - along[0] + 1.0) * (lo_max[i] - lo_min[i] + 1.0)
+            second = (along[-1] - along[i + 1] + 1.0) * (hi_max[i + 1] - hi_min[i + 1] + 1.0)
+            j = int(np.argmin(first + second))
+            total = float(first[j] + second[j])
+            if best is None or total < best[1]:
+                mask = np.zeros(n, dtype=bool)
+                mask[order[: i[j] + 1]] = True
+                best = (mask, total)
+    return best
+
+
+def split_component(points: np.ndarray, min_piece: int, depth: int = SPLIT_MAX_DEPTH) -> list[np.ndarray]:
+    """Pixel centres (m, 2) of one component -> pieces whose rectangles do not cover open floor.
+
+    A piece is cut again while the best cut (:func:`_best_cut`) covers at least
+    :data:`SPLIT_MIN_GAIN` of the piece's rectangle less, and more than one pixel along its
+    perimeter (the rounding of a rasterised rectangle's edges, which no cut should chase).
+    """
+    if depth <= 0 or len(points) < 2 * max(min_piece, 1):
+        return [points]
+    whole = _covered_px(points)
+    (_, _), (w, h), _ = cv2.minAreaRect(points.astype(np.float32))
+    cut = _best_cut(points, min_piece)
+    if cut is None:
+        return [points]
+    mask, _ = cut
+    pieces_area = _covered_px(points[mask]) + _covered_px(points[~mask])
+    if whole - pieces_area < max(SPLIT_MIN_GAIN * whole, 2.0 * (w + h + 2.0)):
+        return [points]
+    return split_component(points[mask], min_piece, depth - 1) + split_component(points[~mask], min_piece, depth - 1)
+
+
 def detect_obstacles(
     image: np.ndarray, params: DetectionParams, calibration: Calibration | None = None
 ) -> ObstacleDetection:
@@ -184,27 +291,35 @@ def detect_obstacles(
     mask = cv2.dilate(eroded, kernel) if (params.restore_eroded and k > 1) else eroded
     cc, cluster, border, boxes = cluster_components(mask, float(params.cluster_distance_px))
 
-    # gather the clusters: components, pixel mask inside their box, area, border points
-    members: dict[int, list[int]] = {}
-    for comp in range(1, len(cluster)):
-        members.setdefault(int(cluster[comp]), []).append(comp)
+    # every component large enough is an obstacle (or several pieces of one); sorted by top-left
     found = []
-    for comps in members.values():
-        x0, y0 = boxes[comps, :2].min(axis=0)
-        x1, y1 = boxes[comps, 2:].max(axis=0)
-        sub = cc[y0 : y1 + 1, x0 : x1 + 1]
-        inside = sub == comps[0] if len(comps) == 1 else np.isin(sub, comps)
+    for comp in range(1, len(cluster)):
+        x0, y0 = boxes[comp, :2]
+        x1, y1 = boxes[comp, 2:]
+        inside = cc[y0 : y1 + 1, x0 : x1 + 1] == comp
         area = int(np.count_nonzero(inside))
         if area < params.min_area_px:
             continue
-        pts = np.concatenate([border[c] for c in comps])
-        bbox = (int(x0), int(y0), int(x1 - x0 + 1), int(y1 - y0 + 1))
-        found.append(((int(y0), int(x0)), inside, area, pts, bbox))
+        whole_box = (int(x0), int(y0), int(x1 - x0 + 1), int(y1 - y0 + 1))
+        ys, xs = np.nonzero(inside)
+        pixels = np.column_stack((xs + x0, ys + y0)).astype(np.int32)
+        pieces = split_component(pixels, max(int(params.min_area_px), 1))
+        if len(pieces) == 1:  # the component's own contour: as measured before pieces existed
+            found.append(((int(y0), int(x0), 0), int(cluster[comp]), inside, whole_box, area, border[comp]))
+            continue
+        for p, piece in enumerate(pieces):
+            px0, py0 = piece.min(axis=0)
+            px1, py1 = piece.max(axis=0)
+            sub = np.zeros((int(py1 - py0 + 1), int(px1 - px0 + 1)), dtype=bool)
+            sub[piece[:, 1] - py0, piece[:, 0] - px0] = True
+            box = (int(px0), int(py0), sub.shape[1], sub.shape[0])
+            found.append(((int(py0), int(px0), p + 1), int(cluster[comp]), sub, box, len(piece), piece))
     found.sort(key=lambda item: item[0])
 
     labels = np.zeros(mask.shape, dtype=np.int32)
+    first_of_cluster: dict[int, int] = {}
     obstacles = []
-    for oid, (_, inside, area, pts, bbox) in enumerate(found, start=1):
+    for oid, (_, group, inside, bbox, area, pts) in enumerate(found, start=1):
         x, y, w, h = bbox
         labels[y : y + h, x : x + w][inside] = oid
         (rcx, rcy), (rw, rh), rang = cv2.minAreaRect(pts.astype(np.float32))
@@ -215,6 +330,7 @@ def detect_obstacles(
                 rotated_px=((float(rcx), float(rcy)), (float(rw), float(rh)), float(rang)),
                 area_px=area,
                 floor=_floor_obstacle(oid, pts, calibration) if calibration is not None else None,
+                cluster=first_of_cluster.setdefault(group, oid),
             )
         )
     return ObstacleDetection(obstacles=tuple(obstacles), gray=gray, threshold=thresh, eroded=eroded, labels=labels)

@@ -96,16 +96,58 @@ def _two_boxes(dx: int, dy: int) -> np.ndarray:
     (17, 17, True),    # 24.04 px apart: Euclidean, closer than 25
     (18, 18, False),   # 25.46 px: within 25 on each axis, but not Euclidean
 ])
-def test_clusters_merge_closer_than_25_px(dx: int, dy: int, merged: bool) -> None:
+def test_clusters_closer_than_25_px_group_obstacles_but_keep_their_shapes(dx: int, dy: int, merged: bool) -> None:
     det = detect_obstacles(_two_boxes(dx, dy), PARAMS)
-    assert len(det.obstacles) == (1 if merged else 2)
-    if merged:
-        assert det.obstacles[0].area_px == 2 * 40 * 40
-        assert det.obstacles[0].bbox_px == (40, 40, 79 + dx, 79 + dy)
+    # each box is its own rectangle: nothing covers the floor between them
+    assert [o.bbox_px for o in det.obstacles] == [(40, 40, 40, 40), (79 + dx, 79 + dy, 40, 40)]
+    assert [o.area_px for o in det.obstacles] == [1600, 1600]
+    assert [o.cluster for o in det.obstacles] == ([1, 1] if merged else [1, 2])
+    assert det.clusters() == ({1: (1, 2)} if merged else {1: (1,), 2: (2,)})
 
 
 def test_cluster_distance_is_a_parameter() -> None:
-    assert len(detect_obstacles(_two_boxes(30, 0), replace(PARAMS, cluster_distance_px=31.0)).obstacles) == 1
+    det = detect_obstacles(_two_boxes(30, 0), replace(PARAMS, cluster_distance_px=31.0))
+    assert len(det.obstacles) == 2 and {o.cluster for o in det.obstacles} == {1}
+
+
+def _covered_floor(det_rects: list[tuple[tuple[float, float], tuple[float, float], float]], mask: np.ndarray) -> int:
+    """Background pixels of ``mask`` inside any of the rectangles (grown by half a pixel)."""
+    cover = np.zeros(mask.shape, np.uint8)
+    for (cx, cy), (w, h), ang in det_rects:
+        pts = cv2.boxPoints(((cx, cy), (w + 1.0, h + 1.0), ang))
+        cv2.fillConvexPoly(cover, np.round(pts).astype(np.int32), 1)
+    return int(np.count_nonzero(cover.astype(bool) & (mask == 0)))
+
+
+@pytest.mark.parametrize("angle", [0.0, 17.0, 45.0, 71.0])
+def test_touching_boxes_are_cut_into_their_own_rectangles(angle: float) -> None:
+    """An L of two touching boxes is one component; its pieces are rectangles that cover no open floor."""
+    img = np.full((300, 300), 60, np.uint8)
+    bar = cv2.boxPoints(((150, 150), (120, 30), angle))
+    c, s = np.cos(np.radians(angle)), np.sin(np.radians(angle))
+    stem_centre = (150 + 45 * c - 45 * s, 150 + 45 * s + 45 * c)  # a 30 x 60 stem on the bar's end
+    stem = cv2.boxPoints((stem_centre, (30, 60), angle))
+    cv2.fillConvexPoly(img, np.round(bar).astype(np.int32), 240)
+    cv2.fillConvexPoly(img, np.round(stem).astype(np.int32), 240)
+    det = detect_obstacles(img, PARAMS)
+    assert len(det.obstacles) == 2 and len(det.clusters()) == 1
+    # two rectangles (the bar and the stem, or the L cut the other way: the same floor), every pixel in one
+    assert sum(o.area_px for o in det.obstacles) == int(np.count_nonzero(det.labels))
+    assert np.count_nonzero(det.labels) >= 0.99 * np.count_nonzero(img > PARAMS.threshold)  # the opening's corners
+    assert set(np.unique(det.labels)) == {0, 1, 2}
+    mask = (img > PARAMS.threshold).astype(np.uint8)
+    # the whole component's rectangle would cover ~1/3 of its area of floor; the pieces almost none
+    whole = cv2.minAreaRect(np.column_stack(np.nonzero(mask)[::-1]).astype(np.float32))
+    assert _covered_floor([whole], mask) > 1500
+    assert _covered_floor([o.rotated_px for o in det.obstacles], mask) < 0.10 * int(mask.sum())
+
+
+def test_a_single_rotated_box_is_never_cut() -> None:
+    for angle in range(0, 90, 7):
+        for size in ((16, 16), (40, 18), (90, 60)):
+            img = np.full((200, 200), 60, np.uint8)
+            cv2.fillConvexPoly(img, np.round(cv2.boxPoints(((100, 100), size, angle))).astype(np.int32), 240)
+            assert len(detect_obstacles(img, PARAMS).obstacles) == 1, (angle, size)
 
 
 def test_specks_and_small_clusters_are_rejected() -> None:

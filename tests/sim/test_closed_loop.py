@@ -1,0 +1,65 @@
+"""Closed-loop simulated runs (the pipeline of `sanav simulate`) judged on ground truth with shapely."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from shapely.geometry import Polygon
+
+from benchmarks.groundtruth import executed_clearance
+from benchmarks.mapgen import generate_map
+from recorder.runs import simulate_trial
+from sanav_replay.config import PipelineConfig
+from sanav_replay.log import topics as t
+from sanav_replay.log.reader import LogReader
+from sanav_replay.sim.camera import OverheadCamera
+from sanav_replay.vision.obstacles import detect_obstacles
+from sanav_replay.world import Obstacle, Pose2D, Scenario
+
+CONFIG = PipelineConfig()
+
+
+def _run(scenario: Scenario, out: Path, seed: int, fps: float = 10.0) -> tuple[str, list[Pose2D]]:
+    summary = simulate_trial(scenario, out, trial=1, seed=seed, config=CONFIG, fps=fps)
+    with LogReader(out) as reader:
+        poses = [Pose2D(m.msg.x_m, m.msg.y_m, m.msg.theta_rad) for m in reader.messages([t.GROUND_TRUTH_POSE])]
+    return summary.state, poses
+
+
+def test_merged_looking_boxes_keep_the_way_open(tmp_path: Path) -> None:
+    """Generated map 6: boxes a few cm apart that one rectangle per cluster would join over the way."""
+    m = generate_map(6)
+    scenario = Scenario(name="gen6", map_size_m=m.map_size_m, obstacles=m.obstacles, start=m.start,
+                        goal_xy_m=m.goal_xy_m, duration_s=60.0)
+    camera = OverheadCamera(scenario, seed=6)
+    det = detect_obstacles(camera.render(scenario.start, 0.0), CONFIG.detection, camera.true_calibration())
+    # the camera sees boxes grouped in clusters, yet every obstacle rectangle stays on its boxes
+    assert any(len(ids) > 1 for ids in det.clusters().values())
+    truth = [Polygon(o.corners_m()) for o in m.obstacles]
+    for found in det.obstacles:
+        assert found.floor is not None
+        shape = Polygon(found.floor.corners_m())
+        on_boxes = sum(shape.intersection(p).area for p in truth)
+        assert on_boxes >= 0.85 * shape.area, (found.id, on_boxes / shape.area)
+    state, poses = _run(scenario, tmp_path / "gen6.mcap", seed=6)
+    assert state == "done"
+    goal = m.goal_xy_m
+    assert (poses[-1].x_m - goal[0]) ** 2 + (poses[-1].y_m - goal[1]) ** 2 <= CONFIG.controller.goal_tolerance_m ** 2 * 1.5
+    clearance = executed_clearance(poses, m.obstacles, m.map_size_m, CONFIG.robot)
+    assert clearance.clearance_m > 0.0, clearance
+
+
+def test_executed_clearance_counts_the_swept_body() -> None:
+    """The measure itself: a straight pass and a turn in place next to a box."""
+    ob = Obstacle(1, (1.5, 1.0), (0.2, 0.2))
+    straight = [Pose2D(0.5 + 0.01 * k, 0.6, 0.0) for k in range(200)]
+    got = executed_clearance(straight, [ob], (3.0, 2.0), CONFIG.robot)
+    # the body's top edge runs at y = 0.75, the box's bottom is at 0.9 (the bottom wall is 0.45 away)
+    assert got.clearance_m == pytest.approx(0.15, abs=1e-9) and got.closest == "obstacle 1"
+    # a quarter turn in place below the box: a corner passes straight up, on the 0.212 m circle
+    turn = [Pose2D(1.5, 0.5, k * 0.05) for k in range(32)]
+    got = executed_clearance(turn, [ob], (3.0, 2.0), CONFIG.robot)
+    assert got.clearance_m == pytest.approx(0.9 - 0.5 - CONFIG.robot.circumradius_m, abs=5e-4)
+    # leaving the map is touching the wall
+    assert executed_clearance([Pose2D(0.1, 1.0, 0.0)], [], (3.0, 2.0), CONFIG.robot).clearance_m == 0.0
