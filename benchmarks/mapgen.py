@@ -212,8 +212,8 @@ def generate_closed_loop_map(seed: int) -> PlanningMap:
         tries += 1
         centre = (float(rng.uniform(1.0, u - 1.0)), float(rng.uniform(0.35, v - 0.35)))
         group = (_rotated_touching if kind == "touching" else _merged_looking)(rng, centre, len(obstacles) + 1)
-        if all(_box_clear_of(o, ends, END_CLEARANCE_M) and 0.02 < o.bounds_m()[0] and o.bounds_m()[2] < u - 0.02
-               and 0.02 < o.bounds_m()[1] and o.bounds_m()[3] < v - 0.02 for o in group) \
+        if all(_box_clear_of(o, ends, END_CLEARANCE_M) and o.bounds_m()[0] > 0.02 and o.bounds_m()[2] < u - 0.02
+               and o.bounds_m()[1] > 0.02 and o.bounds_m()[3] < v - 0.02 for o in group) \
                 and not any(_overlaps(o, obstacles, 0.45) for o in group):
             obstacles += group
             clusters += 1

@@ -43,7 +43,6 @@ from sanav_replay.config import DetectionParams
 from sanav_replay.errors import BadInputError
 from sanav_replay.world import Obstacle
 
-
 SPLIT_MIN_GAIN = 0.10
 """A component is cut in two only when the pieces' rectangles cover at least this fraction of
 its rectangle's area less (the chapter's 10 % criterion: a rectangle is the shape it covers
