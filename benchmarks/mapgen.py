@@ -96,11 +96,11 @@ def generate_map(seed: int) -> PlanningMap:
 CLOSED_LOOP_KINDS = ("narrow_gap", "corridor", "touching", "merged_looking")
 """What a closed-loop map stresses, by ``seed % 4``:
 
-* ``narrow_gap``: a barrier across the map at a random x with one gap 0.005-0.05 m wider than
-  the rule's limit ``M + margin`` (0.35 m) at a random height;
+* ``narrow_gap``: a barrier across the map at a random x with one gap :data:`GAP_ROOM_M`
+  wider than the rule's limit ``M + margin`` (0.35 m) at a random height;
 * ``corridor``: an offset barrier pair: two walls at random x, each open at a different
   random height (the way bends round two corners), one opening 0.40-0.55 m, the other a gap just
-  above the rule's limit;
+  above the rule's limit (:data:`GAP_ROOM_M`);
 * ``touching``: rotated boxes that touch each other (an L and a T: one camera component each);
 * ``merged_looking``: pairs of boxes 0.04-0.12 m apart (closer than the detector's 25 px
   clustering distance, ~0.16 m) staggered so that one rectangle round each pair would cover the
@@ -109,6 +109,12 @@ CLOSED_LOOP_KINDS = ("narrow_gap", "corridor", "touching", "merged_looking")
 Every map adds 3-7 random rotated boxes; every other map (odd ``seed // 4``) places the start
 0.27-0.32 m from a wall or a corner facing it (the turning circle, 0.237 m, just fits).
 """
+
+
+GAP_ROOM_M = (0.015, 0.06)
+"""How much wider than ``M + margin`` the designed narrow gaps are (metres): a body through the
+middle of one has half of this beyond margin/2 on each side, 7.5-30 mm (the executed runs'
+tracking + following error is a few mm, see docs/clearance.md)."""
 
 
 def _wall_with_openings(x: float, thick: float, openings: list[tuple[float, float]], v: float,
@@ -187,7 +193,7 @@ def generate_closed_loop_map(seed: int) -> PlanningMap:
     obstacles: list[Obstacle] = []
     gaps: list[float] = []
     if kind == "narrow_gap":
-        w = limit + float(rng.uniform(0.005, 0.05))
+        w = limit + float(rng.uniform(GAP_ROOM_M[0], GAP_ROOM_M[1]))
         x = float(rng.uniform(1.2, 2.4))
         obstacles += _wall_with_openings(x, float(rng.uniform(0.08, 0.25)), [(float(rng.uniform(0.4, v - 0.4)), w)],
                                          v, 1)
@@ -195,7 +201,7 @@ def generate_closed_loop_map(seed: int) -> PlanningMap:
     elif kind == "corridor":
         x1 = float(rng.uniform(1.1, 1.6))
         x2 = x1 + float(rng.uniform(0.55, 0.9))
-        wa, wb = float(rng.uniform(0.40, 0.55)), limit + float(rng.uniform(0.01, 0.05))
+        wa, wb = float(rng.uniform(0.40, 0.55)), limit + float(rng.uniform(GAP_ROOM_M[0], GAP_ROOM_M[1]))
         ya = float(rng.uniform(0.4, v / 2 - 0.2))
         yb = float(rng.uniform(v / 2 + 0.2, v - 0.4))
         if rng.random() < 0.5:

@@ -114,6 +114,10 @@ class PlannerParams:
     """Re-plan with the robot's shape when the plain plan is infeasible for the body."""
     gap_report_max_m: float = param(1.0, unit="m", ge=0)
     """Gaps (obstacle-obstacle or obstacle-wall) up to this width, metres, are listed in plans."""
+    tolerance_m: float = param(0.03, unit="m", ge=0, le=0.5)
+    """Execution tolerance the plan keeps beyond margin/2 wherever the passage allows (tracking + following error)."""
+    clearance_weight: float = param(1.5, unit="m/m", ge=0)
+    """Cost of passing close: metres of path length per metre of clearance short of margin/2 + tolerance_m."""
 
 
 @dataclass(frozen=True)
@@ -140,6 +144,8 @@ class ControllerParams:
     """Heading errors larger than this are removed by turning in place first."""
     turn_align_deg: float = param(3.0, unit="deg", gt=0, le=180)
     """A turn in place (at a sharp path corner or above turn_in_place_deg) ends within this heading error."""
+    corner_slowdown_m: float = param(0.05, unit="m", ge=0)
+    """Speed at a corner: drive speed / (1 + this x the largest |curvature| within lookahead_m ahead)."""
 
 
 @dataclass(frozen=True)

@@ -12,7 +12,10 @@ lateral error decay critically damped over a distance ``lambda`` travelled
 (``e_y'' + (2/lambda) e_y' + e_y / lambda^2 = 0`` per metre, to first order). Unlike pure
 pursuit it does not cut the inside of corners, which matters in gaps that leave the body
 only a few centimetres. The robot drives at the chapter's constant speed
-``v = kinematics.drive_speed_m_s`` with ``omega = v kappa_cmd``; the wheel rates
+``v = kinematics.drive_speed_m_s`` on straight pieces and slows down into corners,
+``v = v_drive / (1 + corner_slowdown_m * max |kappa_ref|)`` over the ``lookahead_m`` ahead (a
+slower corner leaves the held command of one frame less distance to drift off the spline), with
+``omega = v kappa_cmd``; the wheel rates
 ``kinematics.wheels_from_body(v, omega)`` are then scaled down together (the curvature is
 kept) so that neither wheel exceeds the constant drive rate (300 Dynamixel units), and the
 Dynamixel values saturate at the motor limit.
@@ -79,6 +82,7 @@ class PathFollower:
         self._xy = np.asarray(path.xy_m, dtype=np.float64)
         self._heading = np.asarray(path.heading_rad, dtype=np.float64)
         self._curv = np.where(np.isfinite(path.curvature_1_m), path.curvature_1_m, 0.0)
+        self._abs_curv = np.abs(self._curv)
         self._tip = np.asarray(path.turn_in_place, dtype=bool)
         seg = np.diff(self._xy, axis=0)
         self._seg_len = np.hypot(seg[:, 0], seg[:, 1])
@@ -220,4 +224,7 @@ class PathFollower:
 
         lam = self._lambda
         kappa_cmd = kappa_ref + (2.0 / lam) * e_theta - e_y / (lam * lam)
-        return self._wheels(self._v, self._v * kappa_cmd, False, "follow")
+        v = self._v
+        if self.params.corner_slowdown_m > 0:
+            v /= 1.0 + self.params.corner_slowdown_m * float(self._abs_curv[seg:k + 1].max(initial=0.0))
+        return self._wheels(v, v * kappa_cmd, False, "follow")

@@ -124,6 +124,7 @@ class Pipeline:
             config.robot,
             detector if detector is not None else RobotDetector.from_params(config.tracker),
             initial_pose=None,
+            initial_heading_rad=task.start_heading_rad,
             keep_history=keep_filter_history,
         )
         self._frame_index = 0
@@ -207,9 +208,10 @@ class Pipeline:
         )
         self._follower = PathFollower(smoothed, self.config.robot, self.config.controller)
         self._plan_state = "following"
+        room = f"; {plan.clearance_text()}" if plan.clearance_text() else ""
         if plan.replanned:
-            events.append(Event("replan", plan.reason))
+            events.append(Event("replan", plan.reason + room))
         else:
-            events.append(Event("plan", plan.reason or "plain A* path is feasible for the robot"))
+            events.append(Event("plan", (plan.reason or "plain A* path is feasible for the robot") + room))
         return PlanOutcome(plan, smoothed)
 

@@ -85,6 +85,8 @@ def result_dict(plan: PlanResult, smoothed: SmoothedPath, scenario: str, cell: f
         "shape_aware": {
             "length_m": round(plan.shape_aware_length_m, 4), "rotations": plan.shape_aware_rotations,
             "rotation_deg": round(plan.shape_aware_rotation_deg, 3), "expansions": plan.shape_aware_expansions,
+            "clearance_m": round(plan.clearance_m, 4), "room_m": round(plan.room_m, 4),
+            "tolerance_m": plan.tolerance_m,
             **(_path_summary(plan.shape_aware_xy_m, plan.start.theta_rad) or {})},
         "smoothed": {"samples": len(smoothed.xy_m), "length_m": round(smoothed.length_m, 4),
                      "sharp_corners": smoothed.fallback_corners,
@@ -94,6 +96,7 @@ def result_dict(plan: PlanResult, smoothed: SmoothedPath, scenario: str, cell: f
 
 
 def _print_text(data: dict[str, Any]) -> None:
+    from sanav_replay.planning.shape_aware import clearance_summary
     from sanav_replay.text_table import fit_text
 
     lines: list[str] = []
@@ -110,6 +113,8 @@ def _print_text(data: dict[str, Any]) -> None:
         lines.append(f"{title}: {p['length_m']:.3f} m, {len(p['nodes_xy_m'])} nodes, "
                      f"{p['rotations']} rotations, {p['rotation_deg']:.0f} deg total")
     lines.append(f"{'re-planned' if data['replanned'] else 'not re-planned'}: {data['reason']}")
+    sa = data["shape_aware"]
+    lines.append(clearance_summary(sa["clearance_m"], 2.0 * (sa["clearance_m"] - sa["room_m"]), sa["tolerance_m"]))
     s = data["smoothed"]
     lines.append(f"smoothed: {s['length_m']:.3f} m, {s['samples']} samples, {s['sharp_corners']} sharp corners")
     plan = data["shape_aware"]

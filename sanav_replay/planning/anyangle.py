@@ -39,10 +39,14 @@ a gap and narrower than the turning circle are passed along their sampled lines 
 When this roadmap finds no path, :func:`sanav_replay.planning.shape_aware.plan_paths`
 falls back to the heading lattice refined down to ``REFINE_MIN_CELL_M``.
 
-Path quality: the shortest roadmap path (plus the start turn's cost), then :func:`relax`
-moves and drops its turning points while length + :data:`RELAX_TURN_WEIGHT_M_PER_RAD` x
-rotation falls; a local optimum, not the continuous one (measured against OMPL in
-``benchmarks/bench_planning.py``).
+Path quality: the cheapest roadmap path (length, the start turn's cost and the clearance
+term), then :func:`relax` moves and drops its turning points while length +
+:data:`RELAX_TURN_WEIGHT_M_PER_RAD` x rotation + the clearance term falls; a local optimum, not
+the continuous one (measured against OMPL in ``benchmarks/bench_planning.py``). The clearance
+term (:data:`DEFICIT_CURVATURE`, ``planner.tolerance_m`` and ``planner.clearance_weight``)
+prices what a move's swept body or a turning circle lacks of margin/2 + tolerance, so the path
+keeps the tolerance where that costs little length (with a second ring of corner nodes that
+far further out) and takes the middle of a passage that is only just wide enough.
 
 Edges are at most :data:`EDGE_MAX_M` long (every pair on the chapter's maps; on large maps
 a path is a chain of such edges between roadmap nodes). Memory: O(nodes) for the roadmap
@@ -234,6 +238,37 @@ def _segment_clear(ax: float, ay: float, bx: float, by: float, length: float, br
                         grid_f, grid_i)
 
 
+@kernel()
+def _shape_clearance(shape: np.ndarray, cap: float, polys: np.ndarray, nverts: np.ndarray, offsets: np.ndarray,
+                     items: np.ndarray, grid_f: np.ndarray, grid_i: np.ndarray) -> float:
+    """min(cap, distance from a convex shape to the nearest polygon)."""
+    best = cap
+    sx0, sy0, sx1, sy1 = _bounds(shape, shape.shape[0])
+    c0, c1, r0, r1 = _bucket_range(sx0 - cap, sy0 - cap, sx1 + cap, sy1 + cap, grid_f, grid_i)
+    nbx = grid_i[0]
+    for r in range(r0, r1 + 1):
+        for c in range(c0, c1 + 1):
+            b = r * nbx + c
+            for slot in range(offsets[b], offsets[b + 1]):
+                k = items[slot]
+                px0, py0, px1, py1 = _bounds(polys[k], nverts[k])
+                gx = max(0.0, max(px0 - sx1, sx0 - px1))
+                gy = max(0.0, max(py0 - sy1, sy0 - py1))
+                if gx * gx + gy * gy >= best * best:
+                    continue
+                best = min(best, _convex_distance(shape, shape.shape[0], polys[k], nverts[k]))
+    return best
+
+
+@kernel("float64(float64, float64, float64, float64, float64, float64, float64, float64[:, :, ::1], int64[::1], int64[::1], int64[::1], float64[::1], int64[::1])")
+def _segment_clearance(ax: float, ay: float, bx: float, by: float, length: float, breadth: float, cap: float,
+                       polys: np.ndarray, nverts: np.ndarray, offsets: np.ndarray, items: np.ndarray,
+                       grid_f: np.ndarray, grid_i: np.ndarray) -> float:
+    """min(cap, clearance of the body driven straight from a to b)."""
+    return _shape_clearance(_swept(ax, ay, bx, by, length, breadth), cap, polys, nverts, offsets, items,
+                            grid_f, grid_i)
+
+
 @kernel("boolean(float64, float64, float64, float64[:, :, ::1], int64[::1], int64[::1], int64[::1], float64[::1], int64[::1])")
 def _point_clear(px: float, py: float, radius: float, polys: np.ndarray, nverts: np.ndarray, offsets: np.ndarray,
                  items: np.ndarray, grid_f: np.ndarray, grid_i: np.ndarray) -> bool:
@@ -272,6 +307,13 @@ def turn_clear(p: Sequence[float] | np.ndarray, *, radius_m: float, polygons: Po
     return bool(compiled(_point_clear)(float(p[0]), float(p[1]), float(radius_m), *_arrays(polygons)))
 
 
+def segment_clearance(a: Sequence[float] | np.ndarray, b: Sequence[float] | np.ndarray, *, length_m: float,
+                      breadth_m: float, cap_m: float, polygons: PolygonSet) -> float:
+    """Clearance (metres, at most ``cap_m``) of the body driven straight from a to b, heading along ab."""
+    return float(compiled(_segment_clearance)(float(a[0]), float(a[1]), float(b[0]), float(b[1]), float(length_m),
+                                              float(breadth_m), float(cap_m), *_arrays(polygons)))
+
+
 # --------------------------------------------------------------------------- the search
 
 
@@ -294,14 +336,18 @@ def _buckets(nodes: np.ndarray, size: float) -> tuple[np.ndarray, np.ndarray, in
     return offsets, order, nbx, nby, x0, y0
 
 
-@kernel("Tuple((int64[::1], float64, int64, int64, int64))(float64[:, ::1], boolean, float64, float64, float64, float64, float64, float64[:, :, ::1], int64[::1], int64[::1], int64[::1], float64[::1], int64[::1], float64)")
+@kernel("Tuple((int64[::1], float64, int64, int64, int64))(float64[:, ::1], boolean, float64, float64, float64, float64, float64, float64[:, :, ::1], int64[::1], int64[::1], int64[::1], float64[::1], int64[::1], float64, float64, float64)")
 def _lazy_astar(nodes: np.ndarray, start_can_turn: bool, start_heading: float, turn_cost_m_per_rad: float,
                 length: float, breadth: float, clearance: float, polys: np.ndarray, nverts: np.ndarray,
                 offsets_p: np.ndarray, items_p: np.ndarray, grid_f: np.ndarray, grid_i: np.ndarray,
-                radius: float) -> tuple[np.ndarray, float, int, int, int]:
+                radius: float, target: float, weight: float) -> tuple[np.ndarray, float, int, int, int]:
     """Lazy A* from node 0 to node 1 over edges up to ``radius`` long; edges are checked when popped.
 
-    Returns (node ids, cost, closed nodes, edge checks, peak open-list size).
+    An edge costs its length plus ``weight * max(0, target - its clearance)`` (the clearance
+    term, known once the edge is checked): an edge popped with only its length is checked and,
+    when it passes closer than ``target``, pushed again with its penalty (lazy weighted A*; the
+    Euclidean heuristic stays admissible). Returns (node ids, cost, closed nodes, edge checks,
+    peak open-list size).
     """
     n = nodes.shape[0]
     offsets, order, nbx, nby, bx0, by0 = _buckets(nodes, radius)
@@ -314,8 +360,10 @@ def _lazy_astar(nodes: np.ndarray, start_can_turn: bool, start_heading: float, t
     hg = np.empty(cap)
     hv = np.empty(cap, dtype=np.int64)
     hp = np.empty(cap, dtype=np.int64)
+    he = np.zeros(cap, dtype=np.bool_)
     size = 0
-    # heap push of (f, g, v, p)
+    penalised = weight > 0.0 and target > clearance
+    # heap push of (f, g, v, p, checked)
     hf[0] = math.hypot(nodes[0, 0] - gx, nodes[0, 1] - gy)
     hg[0] = 0.0
     hv[0] = 0
@@ -326,10 +374,10 @@ def _lazy_astar(nodes: np.ndarray, start_can_turn: bool, start_heading: float, t
     peak = 1
     found = False
     while size > 0:
-        g, v, p = hg[0], hv[0], hp[0]
+        f0, g, v, p, was_checked = hf[0], hg[0], hv[0], hp[0], he[0]
         size -= 1
         if size > 0:
-            lf, lg, lv, lp = hf[size], hg[size], hv[size], hp[size]
+            lf, lg, lv, lp, le = hf[size], hg[size], hv[size], hp[size], he[size]
             i = 0
             while True:
                 ch = 2 * i + 1
@@ -338,17 +386,51 @@ def _lazy_astar(nodes: np.ndarray, start_can_turn: bool, start_heading: float, t
                 if ch + 1 < size and hf[ch + 1] < hf[ch]:
                     ch += 1
                 if hf[ch] < lf:
-                    hf[i], hg[i], hv[i], hp[i] = hf[ch], hg[ch], hv[ch], hp[ch]
+                    hf[i], hg[i], hv[i], hp[i], he[i] = hf[ch], hg[ch], hv[ch], hp[ch], he[ch]
                     i = ch
                 else:
                     break
-            hf[i], hg[i], hv[i], hp[i] = lf, lg, lv, lp
+            hf[i], hg[i], hv[i], hp[i], he[i] = lf, lg, lv, lp, le
         if closed[v]:
             continue
-        if p >= 0:
+        if p >= 0 and not was_checked:
             checks += 1
-            if not _segment_clear(nodes[p, 0], nodes[p, 1], nodes[v, 0], nodes[v, 1], length, breadth,
-                                  clearance, polys, nverts, offsets_p, items_p, grid_f, grid_i):
+            if penalised:
+                d = _segment_clearance(nodes[p, 0], nodes[p, 1], nodes[v, 0], nodes[v, 1], length, breadth, target,
+                                       polys, nverts, offsets_p, items_p, grid_f, grid_i)
+                if d < clearance - 1e-9:
+                    continue
+                pen = _deficit_cost(target - d, target - clearance, weight)
+                if pen > 1e-12:
+                    # back on the heap with its penalty
+                    if size >= hf.shape[0]:
+                        m = hf.shape[0]
+                        hf2 = np.empty(2 * m)
+                        hg2 = np.empty(2 * m)
+                        hv2 = np.empty(2 * m, dtype=np.int64)
+                        hp2 = np.empty(2 * m, dtype=np.int64)
+                        he2 = np.zeros(2 * m, dtype=np.bool_)
+                        hf2[:m] = hf
+                        hg2[:m] = hg
+                        hv2[:m] = hv
+                        hp2[:m] = hp
+                        he2[:m] = he
+                        hf, hg, hv, hp, he = hf2, hg2, hv2, hp2, he2
+                    nf = f0 + pen
+                    i = size
+                    size += 1
+                    while i > 0:
+                        par = (i - 1) >> 1
+                        if nf < hf[par]:
+                            hf[i], hg[i], hv[i], hp[i], he[i] = hf[par], hg[par], hv[par], hp[par], he[par]
+                            i = par
+                        else:
+                            break
+                    hf[i], hg[i], hv[i], hp[i], he[i] = nf, g + pen, v, p, True
+                    peak = max(peak, size)
+                    continue
+            elif not _segment_clear(nodes[p, 0], nodes[p, 1], nodes[v, 0], nodes[v, 1], length, breadth,
+                                    clearance, polys, nverts, offsets_p, items_p, grid_f, grid_i):
                 continue
         closed[v] = True
         parent[v] = p
@@ -388,22 +470,24 @@ def _lazy_astar(nodes: np.ndarray, start_can_turn: bool, start_heading: float, t
                     hg2 = np.empty(2 * m)
                     hv2 = np.empty(2 * m, dtype=np.int64)
                     hp2 = np.empty(2 * m, dtype=np.int64)
+                    he2 = np.zeros(2 * m, dtype=np.bool_)
                     hf2[:m] = hf
                     hg2[:m] = hg
                     hv2[:m] = hv
                     hp2[:m] = hp
-                    hf, hg, hv, hp = hf2, hg2, hv2, hp2
+                    he2[:m] = he
+                    hf, hg, hv, hp, he = hf2, hg2, hv2, hp2, he2
                 nf = ng + math.hypot(nodes[w, 0] - gx, nodes[w, 1] - gy)
                 i = size
                 size += 1
                 while i > 0:
                     par = (i - 1) >> 1
                     if nf < hf[par]:
-                        hf[i], hg[i], hv[i], hp[i] = hf[par], hg[par], hv[par], hp[par]
+                        hf[i], hg[i], hv[i], hp[i], he[i] = hf[par], hg[par], hv[par], hp[par], he[par]
                         i = par
                     else:
                         break
-                hf[i], hg[i], hv[i], hp[i] = nf, ng, w, v
+                hf[i], hg[i], hv[i], hp[i], he[i] = nf, ng, w, v, False
                 peak = max(peak, size)
     if not found:
         return np.empty(0, dtype=np.int64), np.inf, expansions, checks, peak
@@ -526,12 +610,14 @@ def ray_nodes(origin: np.ndarray, angles: Sequence[float], radius: float, polygo
 def build_roadmap(start_xy_m: Sequence[float], start_heading_rad: float, goal_xy_m: Sequence[float],
                   polygons: Sequence[np.ndarray], corner_polygons: Sequence[np.ndarray],
                   map_size_m: tuple[float, float], narrow_gaps: Sequence[tuple[np.ndarray, np.ndarray]], *,
-                  turn_radius_m: float) -> Roadmap:
+                  turn_radius_m: float, tolerance_m: float = 0.0) -> Roadmap:
     """Start, goal and the turning points of :mod:`module docs <sanav_replay.planning.anyangle>`.
 
     ``polygons``: everything the body must clear (obstacles, bridges, walls);
     ``corner_polygons``: those whose corners get nodes (obstacles and bridges);
-    ``narrow_gaps``: closest-point pairs of open gaps that get passage nodes.
+    ``narrow_gaps``: closest-point pairs of open gaps that get passage nodes. With
+    ``tolerance_m`` > 0 every corner gets a second ring of nodes that far further out (where
+    a path keeps the execution tolerance round the corner).
     """
     packed = polygon_set(polygons, map_size_m)
     start = np.asarray(start_xy_m, dtype=np.float64)
@@ -546,6 +632,8 @@ def build_roadmap(start_xy_m: Sequence[float], start_heading_rad: float, goal_xy
     filler = np.stack(np.meshgrid(xs, ys), axis=-1).reshape(-1, 2)
     parts = [corner_nodes(corner_polygons, turn_radius_m), map_corners, filler,
              gap_nodes(narrow_gaps, turn_radius_m, packed)]
+    if tolerance_m > 0.0:
+        parts.append(corner_nodes(corner_polygons, turn_radius_m + tolerance_m))
     start_can_turn = turn_clear(start, radius_m=turn_radius_m, polygons=packed)
     if not start_can_turn:
         parts.append(ray_nodes(start, [start_heading_rad], turn_radius_m, packed))
@@ -561,18 +649,25 @@ def build_roadmap(start_xy_m: Sequence[float], start_heading_rad: float, goal_xy
 
 
 def anyangle_search(roadmap: Roadmap, start_heading_rad: float, *, length_m: float, breadth_m: float,
-                    clearance_m: float, turn_cost_m_per_rad: float) -> AnyAngleResult | None:
-    """Shortest roadmap path (length plus the start turn's cost), then :func:`relax`-ed; None when none."""
+                    clearance_m: float, turn_cost_m_per_rad: float, target_clearance_m: float = 0.0,
+                    clearance_weight: float = 0.0) -> AnyAngleResult | None:
+    """Cheapest roadmap path (length, the start turn's cost and the clearance term), then :func:`relax`-ed.
+
+    The clearance term (``clearance_weight`` metres of length per metre) counts what each move's
+    swept body lacks of ``target_clearance_m``; with weight 0 the path is the shortest. None when
+    the roadmap has no path.
+    """
     ps = roadmap.polygons
     ids, cost, expansions, checks, peak = compiled(_lazy_astar)(
         roadmap.nodes_xy_m, roadmap.start_can_turn, float(start_heading_rad), float(turn_cost_m_per_rad),
         float(length_m), float(breadth_m), float(clearance_m), ps.polys, ps.nverts, ps.offsets, ps.items, ps.grid_f,
-        ps.grid_i, EDGE_MAX_M)
+        ps.grid_i, EDGE_MAX_M, float(max(target_clearance_m, clearance_m)), float(clearance_weight))
     if len(ids) == 0:
         return None
     path = relax(roadmap.nodes_xy_m[ids], start_heading_rad=start_heading_rad, start_can_turn=roadmap.start_can_turn,
                  length_m=length_m, breadth_m=breadth_m, clearance_m=clearance_m,
-                 turn_radius_m=roadmap.turn_radius_m, polygons=roadmap.polygons)
+                 turn_radius_m=roadmap.turn_radius_m, polygons=roadmap.polygons,
+                 target_clearance_m=target_clearance_m, clearance_weight=clearance_weight)
     d = np.diff(path, axis=0)
     return AnyAngleResult(path_xy_m=path, length_m=float(np.hypot(d[:, 0], d[:, 1]).sum()),
                           expansions=int(expansions), edge_checks=int(checks), nodes=len(roadmap.nodes_xy_m),
@@ -600,28 +695,87 @@ def _path_cost(pts: np.ndarray, count: int, start_heading: float, w: float) -> f
     return total
 
 
-@kernel("float64[:, ::1](float64[:, ::1], float64, boolean, float64, float64, float64, float64, float64, float64[::1], float64[:, :, ::1], int64[::1], int64[::1], int64[::1], float64[::1], int64[::1])")
+DEFICIT_CURVATURE = 3.0
+"""How much steeper the clearance term gets towards margin/2: at a deficit ``e`` of the
+tolerance ``t`` it costs ``weight * e * (1 + DEFICIT_CURVATURE * e / t)`` (Nav2's inflation
+cost rises the same way towards the inscribed radius), so where a passage is only just wide
+enough its last millimetres are worth a longer way through its middle."""
+
+
+@kernel()
+def _deficit_cost(deficit: float, tolerance: float, weight: float) -> float:
+    """The clearance term of one move or turning point (metres of length); see DEFICIT_CURVATURE."""
+    if deficit <= 0.0:
+        return 0.0
+    return weight * deficit * (1.0 + DEFICIT_CURVATURE * deficit / max(tolerance, 1e-9))
+
+
+@kernel()
+def _seg_penalty(ax: float, ay: float, bx: float, by: float, length: float, breadth: float, clearance: float,
+                 target: float, weight: float, polys: np.ndarray, nverts: np.ndarray, offsets: np.ndarray,
+                 items: np.ndarray, grid_f: np.ndarray, grid_i: np.ndarray) -> float:
+    """The clearance term of a straight move, or -1 when it breaks the rule."""
+    if weight <= 0.0 or target <= clearance:
+        ok = _segment_clear(ax, ay, bx, by, length, breadth, clearance, polys, nverts, offsets, items, grid_f, grid_i)
+        return 0.0 if ok else -1.0
+    d = _segment_clearance(ax, ay, bx, by, length, breadth, target, polys, nverts, offsets, items, grid_f, grid_i)
+    if d < clearance - 1e-9:
+        return -1.0
+    return _deficit_cost(target - d, target - clearance, weight)
+
+
+@kernel()
+def _node_penalty(px: float, py: float, radius: float, target_radius: float, weight: float, polys: np.ndarray,
+                  nverts: np.ndarray, offsets: np.ndarray, items: np.ndarray, grid_f: np.ndarray,
+                  grid_i: np.ndarray) -> float:
+    """The clearance term of a turning point (its turning circle), or -1 when the circle breaks the rule."""
+    if weight <= 0.0 or target_radius <= radius:
+        return 0.0 if _point_clear(px, py, radius, polys, nverts, offsets, items, grid_f, grid_i) else -1.0
+    d = _distance_capped(px, py, target_radius, polys, nverts, offsets, items, grid_f, grid_i)
+    if d < radius - 1e-9:
+        return -1.0
+    return _deficit_cost(target_radius - d, target_radius - radius, weight)
+
+
+@kernel("float64[:, ::1](float64[:, ::1], float64, boolean, float64, float64, float64, float64, float64, float64[::1], float64[:, :, ::1], int64[::1], int64[::1], int64[::1], float64[::1], int64[::1], float64, float64)")
 def _relax(path: np.ndarray, start_heading: float, start_can_turn: bool, w: float, length: float, breadth: float,
            clearance: float, radius: float, steps: np.ndarray, polys: np.ndarray, nverts: np.ndarray,
-           offsets: np.ndarray, items: np.ndarray, grid_f: np.ndarray, grid_i: np.ndarray) -> np.ndarray:
+           offsets: np.ndarray, items: np.ndarray, grid_f: np.ndarray, grid_i: np.ndarray, target: float,
+           weight: float) -> np.ndarray:
     pts = path.copy()
     count = pts.shape[0]
+    extra = target - clearance
+    # clearance terms: seg_pen[i] of the move i -> i + 1, node_pen[i] of the turning point i
+    seg_pen = np.zeros(count)
+    node_pen = np.zeros(count)
+    for i in range(count - 1):
+        seg_pen[i] = max(_seg_penalty(pts[i, 0], pts[i, 1], pts[i + 1, 0], pts[i + 1, 1], length, breadth, clearance,
+                                      target, weight, polys, nverts, offsets, items, grid_f, grid_i), 0.0)
+    for i in range(1, count - 1):
+        node_pen[i] = max(_node_penalty(pts[i, 0], pts[i, 1], radius, radius + extra, weight, polys, nverts, offsets,
+                                        items, grid_f, grid_i), 0.0)
     for _ in range(50):
         improved = False
         # drop turning points whose neighbours see each other
         i = 1
         while i < count - 1:
-            if (i > 1 or start_can_turn) and _segment_clear(pts[i - 1, 0], pts[i - 1, 1], pts[i + 1, 0], pts[i + 1, 1],
-                                                            length, breadth, clearance, polys, nverts, offsets,
-                                                            items, grid_f, grid_i):
-                trial = np.empty_like(pts[:count - 1])
-                trial[:i] = pts[:i]
-                trial[i:] = pts[i + 1:count]
-                if _path_cost(trial, count - 1, start_heading, w) < _path_cost(pts, count, start_heading, w) - 1e-12:
-                    pts[:count - 1] = trial
-                    count -= 1
-                    improved = True
-                    continue
+            if i > 1 or start_can_turn:
+                pen = _seg_penalty(pts[i - 1, 0], pts[i - 1, 1], pts[i + 1, 0], pts[i + 1, 1], length, breadth,
+                                   clearance, target, weight, polys, nverts, offsets, items, grid_f, grid_i)
+                if pen >= 0.0:
+                    trial = np.empty_like(pts[:count - 1])
+                    trial[:i] = pts[:i]
+                    trial[i:] = pts[i + 1:count]
+                    old = _path_cost(pts, count, start_heading, w) + seg_pen[i - 1] + seg_pen[i] + node_pen[i]
+                    new = _path_cost(trial, count - 1, start_heading, w) + pen
+                    if new < old - 1e-12:
+                        pts[:count - 1] = trial
+                        seg_pen[i - 1] = pen
+                        seg_pen[i:count - 2] = seg_pen[i + 1:count - 1].copy()
+                        node_pen[i:count - 1] = node_pen[i + 1:count].copy()
+                        count -= 1
+                        improved = True
+                        continue
             i += 1
         # move each turning point down the cost in small steps, keeping every check
         for i in range(1, count - 1):
@@ -631,22 +785,35 @@ def _relax(path: np.ndarray, start_heading: float, start_can_turn: bool, w: floa
                 moved = True
                 while moved:
                     moved = False
-                    base = _path_cost(pts, count, start_heading, w)
+                    base = _path_cost(pts, count, start_heading, w) + seg_pen[i - 1] + seg_pen[i] + node_pen[i]
                     ox, oy = pts[i, 0], pts[i, 1]
                     for k in range(8):
                         nx = ox + step * math.cos(k * math.pi / 4.0)
                         ny = oy + step * math.sin(k * math.pi / 4.0)
                         pts[i, 0], pts[i, 1] = nx, ny
-                        if (_path_cost(pts, count, start_heading, w) < base - 1e-12
-                                and _point_clear(nx, ny, radius, polys, nverts, offsets, items, grid_f, grid_i)
-                                and _segment_clear(pts[i - 1, 0], pts[i - 1, 1], nx, ny, length, breadth, clearance,
-                                                   polys, nverts, offsets, items, grid_f, grid_i)
-                                and _segment_clear(nx, ny, pts[i + 1, 0], pts[i + 1, 1], length, breadth, clearance,
-                                                   polys, nverts, offsets, items, grid_f, grid_i)):
-                            moved = True
-                            improved = True
-                            break
-                        pts[i, 0], pts[i, 1] = ox, oy
+                        geometric = _path_cost(pts, count, start_heading, w)
+                        if weight <= 0.0 and geometric >= base - 1e-12:
+                            pts[i, 0], pts[i, 1] = ox, oy
+                            continue
+                        np_ = _node_penalty(nx, ny, radius, radius + extra, weight, polys, nverts, offsets, items,
+                                            grid_f, grid_i)
+                        if np_ < 0.0 or geometric + np_ >= base - 1e-12:
+                            pts[i, 0], pts[i, 1] = ox, oy
+                            continue
+                        p0 = _seg_penalty(pts[i - 1, 0], pts[i - 1, 1], nx, ny, length, breadth, clearance, target,
+                                          weight, polys, nverts, offsets, items, grid_f, grid_i)
+                        if p0 < 0.0 or geometric + np_ + p0 >= base - 1e-12:
+                            pts[i, 0], pts[i, 1] = ox, oy
+                            continue
+                        p1 = _seg_penalty(nx, ny, pts[i + 1, 0], pts[i + 1, 1], length, breadth, clearance, target,
+                                          weight, polys, nverts, offsets, items, grid_f, grid_i)
+                        if p1 < 0.0 or geometric + np_ + p0 + p1 >= base - 1e-12:
+                            pts[i, 0], pts[i, 1] = ox, oy
+                            continue
+                        seg_pen[i - 1], seg_pen[i], node_pen[i] = p0, p1, np_
+                        moved = True
+                        improved = True
+                        break
         if not improved:
             break
     return pts[:count].copy()
@@ -654,20 +821,26 @@ def _relax(path: np.ndarray, start_heading: float, start_can_turn: bool, w: floa
 
 def relax(path_xy_m: np.ndarray, *, start_heading_rad: float, start_can_turn: bool, length_m: float,
           breadth_m: float, clearance_m: float, turn_radius_m: float, polygons: PolygonSet,
-          turn_weight_m_per_rad: float = RELAX_TURN_WEIGHT_M_PER_RAD) -> np.ndarray:
-    """Locally improve a feasible polyline: length + weight x rotation, every move re-checked exactly.
+          turn_weight_m_per_rad: float = RELAX_TURN_WEIGHT_M_PER_RAD, target_clearance_m: float = 0.0,
+          clearance_weight: float = 0.0) -> np.ndarray:
+    """Locally improve a feasible polyline: length + weight x rotation + the clearance term.
 
     Turning points are dropped where their neighbours see each other and moved in steps of
     :data:`RELAX_STEPS_M` (8 directions) while the cost falls and the turning circle and both
     swept segments stay clear; the start and the goal stay where they are. The result is
-    feasible whenever the input is.
+    feasible whenever the input is. The clearance term (with ``clearance_weight`` > 0 and
+    ``target_clearance_m`` > ``clearance_m``) is ``clearance_weight`` x the clearance each move's
+    swept body and each turning circle lacks of ``target_clearance_m`` (metres of length per
+    metre of clearance), so a turning point moves away from a corner while that costs less length.
     """
     pts = np.ascontiguousarray(path_xy_m, dtype=np.float64).reshape(-1, 2)
     if len(pts) <= 2:
         return pts.copy()
     return np.asarray(compiled(_relax)(pts, float(start_heading_rad), bool(start_can_turn), float(turn_weight_m_per_rad),
                              float(length_m), float(breadth_m), float(clearance_m), float(turn_radius_m),
-                             np.array(RELAX_STEPS_M), *_arrays(polygons)))
+                             np.array(RELAX_STEPS_M), polygons.polys, polygons.nverts, polygons.offsets,
+                             polygons.items, polygons.grid_f, polygons.grid_i, float(target_clearance_m),
+                             float(clearance_weight)))
 
 
 def shortcut(path_xy_m: np.ndarray, *, can_turn: np.ndarray, start_heading_rad: float, length_m: float,

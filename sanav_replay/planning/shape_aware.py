@@ -49,7 +49,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -63,7 +63,9 @@ from sanav_replay.planning.anyangle import (
     build_roadmap,
     points_clear,
     polygon_set,
+    relax,
     segment_clear,
+    segment_clearance,
     shortcut,
     turn_clear,
 )
@@ -471,6 +473,31 @@ class PlanResult:
     bridges: tuple[Bridge, ...] = field(default=(), repr=False)
     method: str = "plain A*"
     """Which search made the followed plan: 'plain A*', 'any-angle' or 'lattice <cell> m' (the fallback)."""
+    clearance_m: float = math.nan
+    """Least clearance of the followed plan: the swept body of every straight move to the nearest
+    obstacle, closed-gap bridge or wall, metres (the rule keeps >= margin/2)."""
+    tolerance_m: float = 0.0
+    """The execution tolerance the plan was asked to keep beyond margin/2 (``planner.tolerance_m``)."""
+    margin_m: float = 0.0
+    """``planner.margin_m`` the plan was made with."""
+
+    @property
+    def room_m(self) -> float:
+        """What the plan leaves beyond margin/2 where it passes closest, metres."""
+        return self.clearance_m - self.margin_m / 2.0
+
+    def clearance_text(self) -> str:
+        """See :func:`clearance_summary`."""
+        return clearance_summary(self.clearance_m, self.margin_m, self.tolerance_m)
+
+
+def clearance_summary(clearance_m: float, margin_m: float, tolerance_m: float) -> str:
+    """'least clearance 0.056 m = margin/2 + 0.031 m (tolerance 0.030 m kept)', or 'not kept there'."""
+    if not math.isfinite(clearance_m):
+        return ""
+    room = clearance_m - margin_m / 2.0
+    kept = "kept" if room >= tolerance_m - 1e-4 else "not kept there"
+    return f"least clearance {clearance_m:.3f} m = margin/2 + {room:.3f} m (tolerance {tolerance_m:.3f} m {kept})"
 
 
 def _names(labels: Sequence[str], index: int) -> str:
@@ -615,7 +642,16 @@ def _plain_taut(plain_rc: np.ndarray, layers: BodyLayers, grid: Grid, start: Pos
     can_turn = points_clear(pts, radius_m=radius, polygons=polygons)
     taut = shortcut(pts, can_turn=can_turn, start_heading_rad=start.theta_rad, length_m=robot.length_m,
                     breadth_m=robot.breadth_m, clearance_m=planner.margin_m / 2.0, polygons=polygons)
-    return taut if path_feasible(taut, start.theta_rad, robot, planner, polygons) else None
+    if not path_feasible(taut, start.theta_rad, robot, planner, polygons):
+        return None
+    if planner.tolerance_m > 0 and planner.clearance_weight > 0 and len(taut) > 2:
+        # the clearance term moves the turning points off the corners (relax keeps the rule)
+        taut = relax(taut, start_heading_rad=start.theta_rad, start_can_turn=bool(can_turn[0]),
+                     length_m=robot.length_m, breadth_m=robot.breadth_m, clearance_m=planner.margin_m / 2.0,
+                     turn_radius_m=radius, polygons=polygons, turn_weight_m_per_rad=0.0,
+                     target_clearance_m=planner.margin_m / 2.0 + planner.tolerance_m,
+                     clearance_weight=planner.clearance_weight)
+    return taut
 
 
 def path_feasible(nodes_xy_m: np.ndarray, start_heading_rad: float, robot: RobotParams, planner: PlannerParams,
@@ -647,12 +683,15 @@ def _anyangle_plan(polys: Sequence[np.ndarray], n_corner_polys: int, gaps: Seque
     radius = robot.circumradius_m + clearance
     narrow = [(np.array(g.points_m[0]), np.array(g.points_m[1])) for g in gaps
               if g.passable and g.width_m < 2.0 * radius + GAP_NODE_SLACK_M]
+    weighted = planner.tolerance_m > 0 and planner.clearance_weight > 0
     roadmap = build_roadmap(start.xy_m, start.theta_rad, goal_xy_m, polys, polys[:n_corner_polys], map_size_m,
-                            narrow, turn_radius_m=radius)
+                            narrow, turn_radius_m=radius, tolerance_m=planner.tolerance_m if weighted else 0.0)
     # turn cost: turn_cost_per_45deg cell lengths per 45 degrees, as in the lattice search
     per_rad = planner.turn_cost_per_45deg * planner.cell_size_m / (math.pi / 4.0)
     return anyangle_search(roadmap, start.theta_rad, length_m=robot.length_m, breadth_m=robot.breadth_m,
-                           clearance_m=clearance, turn_cost_m_per_rad=per_rad)
+                           clearance_m=clearance, turn_cost_m_per_rad=per_rad,
+                           target_clearance_m=clearance + planner.tolerance_m if weighted else 0.0,
+                           clearance_weight=planner.clearance_weight if weighted else 0.0)
 
 
 def _unjoinable_reason(layers: BodyLayers, start: Pose2D, robot: RobotParams, planner: PlannerParams,
@@ -709,6 +748,17 @@ def _lattice_plan(obstacles: Sequence[Obstacle], bridges: Sequence[Bridge], gaps
         layers = body_layers(grid, obstacles, bridges, robot, planner)
 
 
+def plan_clearance_m(nodes_xy_m: np.ndarray, robot: RobotParams, polygons: PolygonSet, cap_m: float = 1.0) -> float:
+    """Least clearance (metres, at most ``cap_m``) of the swept body along a polyline's straight moves."""
+    pts = np.asarray(nodes_xy_m, dtype=np.float64).reshape(-1, 2)
+    best = cap_m
+    for a, b in zip(pts[:-1], pts[1:], strict=True):
+        if float(np.hypot(*(b - a))) > GEOM_EPS_M:
+            best = min(best, segment_clearance(a, b, length_m=robot.length_m, breadth_m=robot.breadth_m, cap_m=cap_m,
+                                               polygons=polygons))
+    return best
+
+
 def plan_paths(obstacles: Sequence[Obstacle], map_size_m: tuple[float, float], start: Pose2D,
                goal_xy_m: tuple[float, float], robot: RobotParams, planner: PlannerParams) -> PlanResult:
     """Plain A*, the body check, and the shape-aware re-plan when the body cannot follow.
@@ -722,7 +772,20 @@ def plan_paths(obstacles: Sequence[Obstacle], map_size_m: tuple[float, float], s
     :class:`NoPathError`) naming the reason and carrying its certificate when the robot
     cannot reach the goal (start or goal outside the map or inside an obstacle, goal
     enclosed by gaps narrower than ``M + margin``, no room for the body).
+
+    The result carries the plan's least clearance (``clearance_m``, ``room_m``): with
+    ``planner.tolerance_m`` and ``planner.clearance_weight`` > 0 the plan keeps margin/2 +
+    tolerance wherever that costs little length (see docs/clearance.md).
     """
+    result = _plan_paths(obstacles, map_size_m, start, goal_xy_m, robot, planner)
+    polys, _ = body_polygons(tuple(obstacles), result.bridges, result.grid.map_size_m)
+    clearance = plan_clearance_m(result.shape_aware_xy_m, robot, polygon_set(polys, result.grid.map_size_m))
+    return replace(result, clearance_m=clearance, tolerance_m=planner.tolerance_m, margin_m=planner.margin_m)
+
+
+def _plan_paths(obstacles: Sequence[Obstacle], map_size_m: tuple[float, float], start: Pose2D,
+                goal_xy_m: tuple[float, float], robot: RobotParams, planner: PlannerParams) -> PlanResult:
+    """The plan itself; :func:`plan_paths` adds its least clearance."""
     obstacles = tuple(obstacles)
     grid = grid_from_obstacles(obstacles, map_size_m, planner.cell_size_m)
     goal_xy_m = (float(goal_xy_m[0]), float(goal_xy_m[1]))

@@ -12,8 +12,10 @@ Heading is atan2 of B'(t) = 2 (1-t)(P1 - P0) + 2 t (P2 - P1); curvature is
 ``kappa = (B' x B'') / |B'|^3`` with B'' = 2 (P2 - 2 P1 + P0) (1/m, CCW positive).
 
 Every spline is checked before it is used: the oriented footprint (L x B along the local
-heading) at dense check poses must keep ``margin / 2 + e`` from every obstacle, closed-gap
-bridge and wall, where ``e`` bounds how far any body point moves between two check
+heading) at dense check poses must keep ``k + e`` from every obstacle, closed-gap
+bridge and wall, where ``k`` is what the plan keeps at that corner: ``margin / 2 +
+planner.tolerance_m``, or the two adjacent moves' own clearance where that is less (never
+below ``margin / 2``), so a spline never cuts into the room the plan left for execution; and ``e`` bounds how far any body point moves between two check
 poses: ``e = (arc + R |dtheta|) / 2`` with R the circumscribed radius (the swept area
 between poses lies within e of one of them). Straight pieces are parts of the planner's
 moves, whose swept rectangles the planner checked. Where a spline would collide the corner cut is halved (twice), and
@@ -137,15 +139,20 @@ def _spline_clear(p0: np.ndarray, p1: np.ndarray, p2: np.ndarray, robot: RobotPa
     return bool(np.all(footprint_clearances_m(pts, heading, robot, packed) >= need - GEOM_EPS_M))
 
 
+def _segment_clearance(a: np.ndarray, b: np.ndarray, robot: RobotParams, packed: tuple[np.ndarray, np.ndarray]) -> float:
+    """Exact clearance of a straight move: the swept rectangle (|ab| + L) x B along ab (inf when a == b)."""
+    length = float(np.hypot(*(b - a)))
+    if length <= GEOM_EPS_M:
+        return math.inf
+    heading = math.atan2(b[1] - a[1], b[0] - a[0])
+    rect = rectangle_corners((a + b) / 2.0, heading, length + robot.length_m, robot.breadth_m)
+    return float(clearance_m(rect, *packed)[0])
+
+
 def _segment_clear(a: np.ndarray, b: np.ndarray, robot: RobotParams, packed: tuple[np.ndarray, np.ndarray],
                    clearance: float) -> bool:
     """Exact check of a straight move: the swept rectangle (|ab| + L) x B along ab."""
-    length = float(np.hypot(*(b - a)))
-    if length <= GEOM_EPS_M:
-        return True
-    heading = math.atan2(b[1] - a[1], b[0] - a[0])
-    rect = rectangle_corners((a + b) / 2.0, heading, length + robot.length_m, robot.breadth_m)
-    return clearance_m(rect, *packed)[0] >= clearance - GEOM_EPS_M
+    return _segment_clearance(a, b, robot, packed) >= clearance - GEOM_EPS_M
 
 
 def smooth_path(nodes_xy_m: np.ndarray, obstacles: Sequence[Obstacle], map_size_m: tuple[float, float],
@@ -186,14 +193,18 @@ def smooth_path(nodes_xy_m: np.ndarray, obstacles: Sequence[Obstacle], map_size_
     # corner pieces: (start point, end point, bezier control points or None for sharp)
     pieces: list[tuple[np.ndarray, np.ndarray, tuple[np.ndarray, np.ndarray, np.ndarray] | None]] = []
     fallbacks = 0
+    # a spline keeps what the plan keeps there: margin/2 + tolerance, or the two moves' own clearance if less
+    target = clearance + planner.tolerance_m
+    move_clearance = [_segment_clearance(pts[i], pts[i + 1], robot, packed) for i in range(len(pts) - 1)]
     for i in range(1, len(pts) - 1):
         v = pts[i]
         cut = min(smoothing.corner_cut_m, seg_len[i - 1] / 2.0, seg_len[i] / 2.0)
+        need = max(clearance, min(target, move_clearance[i - 1], move_clearance[i]))
         chosen = None
         for k in range(CUT_TRIES):
             c = cut / (2 ** k)
             p0, p2 = v - c * unit[i - 1], v + c * unit[i]
-            if c > GEOM_EPS_M and _spline_clear(p0, v, p2, robot, packed, clearance):
+            if c > GEOM_EPS_M and _spline_clear(p0, v, p2, robot, packed, need):
                 chosen = (p0, v, p2)
                 break
         if chosen is None:

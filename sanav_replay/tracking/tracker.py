@@ -76,7 +76,11 @@ class RobotTracker:
 
     def __init__(self, params: TrackerParams, calibration: Calibration, robot: RobotParams,
                  detector: RobotDetector, initial_pose: Pose2D | None = None, *,
-                 keep_history: bool = True) -> None:
+                 keep_history: bool = True, initial_heading_rad: float | None = None) -> None:
+        """``initial_heading_rad``: the heading the robot is placed at when its position is not
+        known in advance (the task's start heading; the marker is rotation-symmetric, so the camera
+        cannot see it): the filters start there at the first fix with
+        ``kalman_initial_heading_sigma_rad`` instead of 0 +- pi."""
         self.params = params
         self.calibration = calibration
         self.robot = robot
@@ -87,6 +91,7 @@ class RobotTracker:
         self._cv: CvKalman | None = None
         self._ekf: UnicycleEkf | None = None
         self._heading_known = initial_pose is not None
+        self._initial_heading = initial_heading_rad
         if initial_pose is not None:
             self._start_filters(np.array(initial_pose.xy_m), initial_pose.theta_rad,
                                 params.kalman_initial_heading_sigma_rad)
@@ -193,7 +198,10 @@ class RobotTracker:
         if meas_px is not None:
             assert z_m is not None
             if self._cv is None or self._ekf is None:
-                self._start_filters(z_m, 0.0, math.pi)
+                if self._initial_heading is not None:
+                    self._start_filters(z_m, self._initial_heading, p.kalman_initial_heading_sigma_rad)
+                else:
+                    self._start_filters(z_m, 0.0, math.pi)
             else:
                 # KLT is precise frame to frame (-> velocity of the 'cv' filter), a detection is
                 # an absolute position with its own error (see kalman.py)

@@ -20,7 +20,10 @@ def test_plan_prints_both_plans_and_the_reason(capsys: pytest.CaptureFixture[str
     sc = load_scenario("case2")
     plan = plan_paths(sc.obstacles, sc.map_size_m, sc.start, sc.goal_xy_m, RobotParams(), PlannerParams())
     assert "plain A*: 2.909 m" in out and f"shape-aware: {plan.shape_aware_length_m:.3f} m" in out
-    assert 3.6 < plan.shape_aware_length_m < 3.75  # round obstacle 2 through the 0.48 m gap, from the true start
+    assert 3.6 < plan.shape_aware_length_m < 3.8  # round obstacle 2 through the 0.48 m gap, from the true start
+    # the 0.48 m gap leaves room for margin/2 + the tolerance, and the plan keeps it
+    assert plan.clearance_m >= PlannerParams().margin_m / 2 + PlannerParams().tolerance_m - 1e-4
+    assert f"least clearance {plan.clearance_m:.3f} m = margin/2 + {plan.room_m:.3f} m (tolerance 0.030 m kept)" in out
     assert "re-planned: plain A* path passes the 0.32 m gap between obstacles 1 and 2" in out
     assert re.search(r"^ +1 +0\.40 +0\.50 +\d+ CCW$", out, re.MULTILINE)  # the turn from the start heading
 

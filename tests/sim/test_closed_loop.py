@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import pytest
@@ -15,7 +16,7 @@ from sanav_replay.log import topics as t
 from sanav_replay.log.reader import LogReader
 from sanav_replay.sim.camera import OverheadCamera
 from sanav_replay.vision.obstacles import detect_obstacles
-from sanav_replay.world import Obstacle, Pose2D, Scenario
+from sanav_replay.world import Obstacle, Pose2D, Scenario, load_scenario
 
 CONFIG = PipelineConfig()
 
@@ -63,3 +64,28 @@ def test_executed_clearance_counts_the_swept_body() -> None:
     assert got.clearance_m == pytest.approx(0.9 - 0.5 - CONFIG.robot.circumradius_m, abs=5e-4)
     # leaving the map is touching the wall
     assert executed_clearance([Pose2D(0.1, 1.0, 0.0)], [], (3.0, 2.0), CONFIG.robot).clearance_m == 0.0
+
+
+def test_turns_in_place_at_a_start_facing_a_wall(tmp_path: Path) -> None:
+    """Placed 0.27 m from the left wall facing it, the robot turns on the spot before it drives."""
+    start = Pose2D(0.27, 1.2, math.pi - 0.1)
+    scenario = Scenario(name="wall", map_size_m=(3.6, 2.4), obstacles=(Obstacle(1, (1.8, 1.6), (0.3, 0.3)),),
+                        start=start, goal_xy_m=(3.0, 1.0), duration_s=60.0)
+    state, poses = _run(scenario, tmp_path / "wall.mcap", seed=3)
+    assert state == "done"
+    # until the heading has come round to the goal's side, the centre stays where it was placed
+    turned = next(k for k, p in enumerate(poses) if abs(math.remainder(p.theta_rad, 2 * math.pi)) < math.radians(30))
+    assert turned > 5
+    assert max(math.hypot(p.x_m - start.x_m, p.y_m - start.y_m) for p in poses[:turned]) < 0.005
+    clearance = executed_clearance(poses, scenario.obstacles, scenario.map_size_m, CONFIG.robot)
+    assert clearance.clearance_m >= CONFIG.planner.margin_m / 2, clearance
+
+
+@pytest.mark.parametrize("name", ["case1", "case2"])
+def test_shipped_scenarios_keep_half_the_margin_on_ground_truth(name: str, tmp_path: Path) -> None:
+    """The shipped maps at 10 fps (coarser control than their 30 fps): the body keeps margin/2 all the way."""
+    scenario = load_scenario(name)
+    state, poses = _run(scenario, tmp_path / f"{name}.mcap", seed=1000)
+    assert state == "done"
+    clearance = executed_clearance(poses, scenario.obstacles, scenario.map_size_m, CONFIG.robot)
+    assert clearance.clearance_m >= CONFIG.planner.margin_m / 2, clearance
