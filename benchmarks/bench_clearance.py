@@ -1,6 +1,6 @@
 """Closed-loop clearance benchmark: simulated runs on generated maps, judged on ground truth.
 
-    python -m benchmarks.bench_clearance [--maps 10] [--seeds report|select] [--fps 10]
+    python -m benchmarks.bench_clearance [--maps 16] [--seeds report|select] [--fps 10]
         [--baseline 68cda52] [--no-baseline] [--set NAME=VALUE ...]
 
 Maps alternate between :func:`benchmarks.mapgen.generate_map` (the planning benchmark's maps:
@@ -190,6 +190,9 @@ def summarize(rows: list[Row], margin_half: float) -> None:
     print(f"executed clearance >= margin/2 ({margin_half:.3f} m): {int((clear >= margin_half).sum())}/{len(runs)} = "
           f"{(clear >= margin_half).mean():.1%}; min {clear.min():.4f}, p5 {np.percentile(clear, 5):.4f}, "
           f"p50 {np.median(clear):.4f} m")
+    loss = np.array([r.plan_room_m + margin_half - r.clearance_m for r in runs])
+    print(f"execution loss (plan clearance on the true boxes - executed clearance): median {np.median(loss) * 1e3:.1f} mm, "
+          f"max {loss.max() * 1e3:.1f} mm")
     if len(ratio):
         print(f"plan length vs baseline: median x{np.median(ratio):.3f}, max x{ratio.max():.3f} ({len(ratio)} maps)")
     print(f"planning (warm, true obstacles): median {np.median(ms):.1f} ms, max {ms.max():.1f} ms"
@@ -198,7 +201,7 @@ def summarize(rows: list[Row], margin_half: float) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--maps", type=int, default=10, help="number of maps (default 10, a couple of minutes)")
+    parser.add_argument("--maps", type=int, default=16, help="number of maps (default 16, a few minutes)")
     parser.add_argument("--seeds", choices=("report", "select"), default="report",
                         help="report: held-out seeds 1000+ (default); select: seeds 0+ where settings were chosen")
     parser.add_argument("--fps", type=float, default=10.0, help="camera frame rate of the runs (default 10)")

@@ -45,8 +45,9 @@ term), then :func:`relax` moves and drops its turning points while length +
 the continuous one (measured against OMPL in ``benchmarks/bench_planning.py``). The clearance
 term (:data:`DEFICIT_CURVATURE`, ``planner.tolerance_m`` and ``planner.clearance_weight``)
 prices what a move's swept body or a turning circle lacks of margin/2 + tolerance, so the path
-keeps the tolerance where that costs little length (with a second ring of corner nodes that
-far further out) and takes the middle of a passage that is only just wide enough.
+keeps the tolerance where that costs little length (with a second pair of nodes on each narrow
+gap's passage lines, where the turning circle fits with the tolerance) and takes the middle of
+a passage that is only just wide enough.
 
 Edges are at most :data:`EDGE_MAX_M` long (every pair on the chapter's maps; on large maps
 a path is a chain of such edges between roadmap nodes). Memory: O(nodes) for the roadmap
@@ -616,8 +617,9 @@ def build_roadmap(start_xy_m: Sequence[float], start_heading_rad: float, goal_xy
     ``polygons``: everything the body must clear (obstacles, bridges, walls);
     ``corner_polygons``: those whose corners get nodes (obstacles and bridges);
     ``narrow_gaps``: closest-point pairs of open gaps that get passage nodes. With
-    ``tolerance_m`` > 0 every corner gets a second ring of nodes that far further out (where
-    a path keeps the execution tolerance round the corner).
+    ``tolerance_m`` > 0 every passage line gets a second pair of nodes where the turning circle
+    first fits with that much more room (so a path can cross the gap on its central line and
+    turn where it keeps the tolerance; round corners :func:`relax` moves the turning points out).
     """
     packed = polygon_set(polygons, map_size_m)
     start = np.asarray(start_xy_m, dtype=np.float64)
@@ -632,8 +634,9 @@ def build_roadmap(start_xy_m: Sequence[float], start_heading_rad: float, goal_xy
     filler = np.stack(np.meshgrid(xs, ys), axis=-1).reshape(-1, 2)
     parts = [corner_nodes(corner_polygons, turn_radius_m), map_corners, filler,
              gap_nodes(narrow_gaps, turn_radius_m, packed)]
-    if tolerance_m > 0.0:
-        parts.append(corner_nodes(corner_polygons, turn_radius_m + tolerance_m))
+    if tolerance_m > 0.0 and narrow_gaps:
+        # where a narrow gap's passage line first leaves room to turn with the tolerance kept
+        parts.append(gap_nodes(narrow_gaps, turn_radius_m + tolerance_m, packed))
     start_can_turn = turn_clear(start, radius_m=turn_radius_m, polygons=packed)
     if not start_can_turn:
         parts.append(ray_nodes(start, [start_heading_rad], turn_radius_m, packed))
