@@ -51,6 +51,22 @@ def _box_clear_of(ob: Obstacle, points: list[tuple[float, float]], distance: flo
     return True
 
 
+def _add_random_boxes(rng: np.random.Generator, obstacles: list[Obstacle], n_boxes: int,
+                      ends: list[tuple[float, float]], *, max_side: float, apart_m: float | None = None) -> None:
+    """Append up to ``n_boxes`` rotated boxes clear of the ends (and ``apart_m`` from the others)."""
+    u, v = MAP_SIZE_M
+    tries = 0
+    while n_boxes > 0 and tries < 1000:
+        tries += 1
+        ob = Obstacle(len(obstacles) + 1, (float(rng.uniform(0.8, u - 0.8)), float(rng.uniform(0.1, v - 0.1))),
+                      (float(rng.uniform(0.1, max_side)), float(rng.uniform(0.1, max_side))),
+                      float(rng.uniform(0.0, math.pi / 2)))
+        if not _box_clear_of(ob, ends, END_CLEARANCE_M) or (apart_m is not None and _overlaps(ob, obstacles, apart_m)):
+            continue
+        obstacles.append(ob)
+        n_boxes -= 1
+
+
 def generate_map(seed: int) -> PlanningMap:
     """The map of one seed (see the module docs)."""
     rng = np.random.default_rng(seed)
@@ -78,16 +94,7 @@ def generate_map(seed: int) -> PlanningMap:
         obstacles.append(Obstacle(len(obstacles) + 1, (x, (y0 + v) / 2), (thick, v - y0)))
         gaps = [float(w) for w in widths]
     n_boxes = int(rng.integers(6, 15)) - (len(obstacles) if obstacles else 0)
-    tries = 0
-    while n_boxes > 0 and tries < 1000:
-        tries += 1
-        ob = Obstacle(len(obstacles) + 1, (float(rng.uniform(0.8, u - 0.8)), float(rng.uniform(0.1, v - 0.1))),
-                      (float(rng.uniform(0.1, 0.4)), float(rng.uniform(0.1, 0.4))),
-                      float(rng.uniform(0.0, math.pi / 2)))
-        if not _box_clear_of(ob, ends, END_CLEARANCE_M):
-            continue
-        obstacles.append(ob)
-        n_boxes -= 1
+    _add_random_boxes(rng, obstacles, n_boxes, ends, max_side=0.4)
     return PlanningMap(seed, tuple(obstacles), start, goal, tuple(gaps))
 
 
@@ -223,17 +230,7 @@ def generate_closed_loop_map(seed: int) -> PlanningMap:
                 and not any(_overlaps(o, obstacles, 0.45) for o in group):
             obstacles += group
             clusters += 1
-    n_boxes = int(rng.integers(3, 8))
-    tries = 0
-    while n_boxes > 0 and tries < 1000:
-        tries += 1
-        ob = Obstacle(len(obstacles) + 1, (float(rng.uniform(0.8, u - 0.8)), float(rng.uniform(0.1, v - 0.1))),
-                      (float(rng.uniform(0.1, 0.35)), float(rng.uniform(0.1, 0.35))),
-                      float(rng.uniform(0.0, math.pi / 2)))
-        # apart from the designed structures by more than the clustering distance, so they stay as designed
-        if not _box_clear_of(ob, ends, END_CLEARANCE_M) or _overlaps(ob, obstacles, 0.2):
-            continue
-        obstacles.append(ob)
-        n_boxes -= 1
+    # apart from the designed structures by more than the clustering distance, so they stay as designed
+    _add_random_boxes(rng, obstacles, int(rng.integers(3, 8)), ends, max_side=0.35, apart_m=0.2)
     return PlanningMap(seed, tuple(obstacles), start, goal, tuple(gaps))
 

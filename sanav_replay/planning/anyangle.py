@@ -212,23 +212,8 @@ def polygon_set(polygons: Sequence[np.ndarray], map_size_m: tuple[float, float])
 @kernel()
 def _shape_clear(shape: np.ndarray, clearance: float, polys: np.ndarray, nverts: np.ndarray, offsets: np.ndarray,
                  items: np.ndarray, grid_f: np.ndarray, grid_i: np.ndarray) -> bool:
-    sx0, sy0, sx1, sy1 = _bounds(shape, shape.shape[0])
-    c0, c1, r0, r1 = _bucket_range(sx0 - clearance, sy0 - clearance, sx1 + clearance, sy1 + clearance,
-                                   grid_f, grid_i)
-    nbx = grid_i[0]
-    for r in range(r0, r1 + 1):
-        for c in range(c0, c1 + 1):
-            b = r * nbx + c
-            for slot in range(offsets[b], offsets[b + 1]):
-                k = items[slot]
-                px0, py0, px1, py1 = _bounds(polys[k], nverts[k])
-                gx = max(0.0, max(px0 - sx1, sx0 - px1))
-                gy = max(0.0, max(py0 - sy1, sy0 - py1))
-                if gx * gx + gy * gy >= clearance * clearance:
-                    continue
-                if _convex_distance(shape, shape.shape[0], polys[k], nverts[k]) < clearance - 1e-9:
-                    return False
-    return True
+    limit = clearance - 1e-9
+    return _shape_clearance(shape, clearance, limit, polys, nverts, offsets, items, grid_f, grid_i) >= limit
 
 
 @kernel("boolean(float64, float64, float64, float64, float64, float64, float64, float64[:, :, ::1], int64[::1], int64[::1], int64[::1], float64[::1], int64[::1])")
@@ -240,9 +225,9 @@ def _segment_clear(ax: float, ay: float, bx: float, by: float, length: float, br
 
 
 @kernel()
-def _shape_clearance(shape: np.ndarray, cap: float, polys: np.ndarray, nverts: np.ndarray, offsets: np.ndarray,
-                     items: np.ndarray, grid_f: np.ndarray, grid_i: np.ndarray) -> float:
-    """min(cap, distance from a convex shape to the nearest polygon)."""
+def _shape_clearance(shape: np.ndarray, cap: float, stop: float, polys: np.ndarray, nverts: np.ndarray,
+                     offsets: np.ndarray, items: np.ndarray, grid_f: np.ndarray, grid_i: np.ndarray) -> float:
+    """min(cap, distance from a convex shape to the nearest polygon); returns early once below ``stop``."""
     best = cap
     sx0, sy0, sx1, sy1 = _bounds(shape, shape.shape[0])
     c0, c1, r0, r1 = _bucket_range(sx0 - cap, sy0 - cap, sx1 + cap, sy1 + cap, grid_f, grid_i)
@@ -258,6 +243,8 @@ def _shape_clearance(shape: np.ndarray, cap: float, polys: np.ndarray, nverts: n
                 if gx * gx + gy * gy >= best * best:
                     continue
                 best = min(best, _convex_distance(shape, shape.shape[0], polys[k], nverts[k]))
+                if best < stop:
+                    return best
     return best
 
 
@@ -266,7 +253,7 @@ def _segment_clearance(ax: float, ay: float, bx: float, by: float, length: float
                        polys: np.ndarray, nverts: np.ndarray, offsets: np.ndarray, items: np.ndarray,
                        grid_f: np.ndarray, grid_i: np.ndarray) -> float:
     """min(cap, clearance of the body driven straight from a to b)."""
-    return _shape_clearance(_swept(ax, ay, bx, by, length, breadth), cap, polys, nverts, offsets, items,
+    return _shape_clearance(_swept(ax, ay, bx, by, length, breadth), cap, -1.0, polys, nverts, offsets, items,
                             grid_f, grid_i)
 
 
@@ -337,6 +324,36 @@ def _buckets(nodes: np.ndarray, size: float) -> tuple[np.ndarray, np.ndarray, in
     return offsets, order, nbx, nby, x0, y0
 
 
+@kernel()
+def _open_push(hf: np.ndarray, hg: np.ndarray, hv: np.ndarray, hp: np.ndarray, he: np.ndarray, size: int, f: float,
+               g: float, v: int, p: int, checked: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                                                             np.ndarray, int]:
+    """Push (f, g, node, parent, checked) on the lazy A*'s binary heap (arrays doubled when full)."""
+    if size >= hf.shape[0]:
+        m = hf.shape[0]
+        hf2 = np.empty(2 * m)
+        hg2 = np.empty(2 * m)
+        hv2 = np.empty(2 * m, dtype=np.int64)
+        hp2 = np.empty(2 * m, dtype=np.int64)
+        he2 = np.zeros(2 * m, dtype=np.bool_)
+        hf2[:m] = hf
+        hg2[:m] = hg
+        hv2[:m] = hv
+        hp2[:m] = hp
+        he2[:m] = he
+        hf, hg, hv, hp, he = hf2, hg2, hv2, hp2, he2
+    i = size
+    while i > 0:
+        par = (i - 1) >> 1
+        if f < hf[par]:
+            hf[i], hg[i], hv[i], hp[i], he[i] = hf[par], hg[par], hv[par], hp[par], he[par]
+            i = par
+        else:
+            break
+    hf[i], hg[i], hv[i], hp[i], he[i] = f, g, v, p, checked
+    return hf, hg, hv, hp, he, size + 1
+
+
 @kernel("Tuple((int64[::1], float64, int64, int64, int64))(float64[:, ::1], boolean, float64, float64, float64, float64, float64, float64[:, :, ::1], int64[::1], int64[::1], int64[::1], float64[::1], int64[::1], float64, float64, float64)")
 def _lazy_astar(nodes: np.ndarray, start_can_turn: bool, start_heading: float, turn_cost_m_per_rad: float,
                 length: float, breadth: float, clearance: float, polys: np.ndarray, nverts: np.ndarray,
@@ -402,32 +419,8 @@ def _lazy_astar(nodes: np.ndarray, start_can_turn: bool, start_heading: float, t
                 if d < clearance - 1e-9:
                     continue
                 pen = _deficit_cost(target - d, target - clearance, weight)
-                if pen > 1e-12:
-                    # back on the heap with its penalty
-                    if size >= hf.shape[0]:
-                        m = hf.shape[0]
-                        hf2 = np.empty(2 * m)
-                        hg2 = np.empty(2 * m)
-                        hv2 = np.empty(2 * m, dtype=np.int64)
-                        hp2 = np.empty(2 * m, dtype=np.int64)
-                        he2 = np.zeros(2 * m, dtype=np.bool_)
-                        hf2[:m] = hf
-                        hg2[:m] = hg
-                        hv2[:m] = hv
-                        hp2[:m] = hp
-                        he2[:m] = he
-                        hf, hg, hv, hp, he = hf2, hg2, hv2, hp2, he2
-                    nf = f0 + pen
-                    i = size
-                    size += 1
-                    while i > 0:
-                        par = (i - 1) >> 1
-                        if nf < hf[par]:
-                            hf[i], hg[i], hv[i], hp[i], he[i] = hf[par], hg[par], hv[par], hp[par], he[par]
-                            i = par
-                        else:
-                            break
-                    hf[i], hg[i], hv[i], hp[i], he[i] = nf, g + pen, v, p, True
+                if pen > 1e-12:  # back on the heap with its penalty
+                    hf, hg, hv, hp, he, size = _open_push(hf, hg, hv, hp, he, size, f0 + pen, g + pen, v, p, True)
                     peak = max(peak, size)
                     continue
             elif not _segment_clear(nodes[p, 0], nodes[p, 1], nodes[v, 0], nodes[v, 1], length, breadth,
@@ -465,30 +458,8 @@ def _lazy_astar(nodes: np.ndarray, start_can_turn: bool, start_heading: float, t
                         continue
                     step += turn_cost_m_per_rad * turn
                 ng = g + step
-                if size >= hf.shape[0]:
-                    m = hf.shape[0]
-                    hf2 = np.empty(2 * m)
-                    hg2 = np.empty(2 * m)
-                    hv2 = np.empty(2 * m, dtype=np.int64)
-                    hp2 = np.empty(2 * m, dtype=np.int64)
-                    he2 = np.zeros(2 * m, dtype=np.bool_)
-                    hf2[:m] = hf
-                    hg2[:m] = hg
-                    hv2[:m] = hv
-                    hp2[:m] = hp
-                    he2[:m] = he
-                    hf, hg, hv, hp, he = hf2, hg2, hv2, hp2, he2
                 nf = ng + math.hypot(nodes[w, 0] - gx, nodes[w, 1] - gy)
-                i = size
-                size += 1
-                while i > 0:
-                    par = (i - 1) >> 1
-                    if nf < hf[par]:
-                        hf[i], hg[i], hv[i], hp[i], he[i] = hf[par], hg[par], hv[par], hp[par], he[par]
-                        i = par
-                    else:
-                        break
-                hf[i], hg[i], hv[i], hp[i], he[i] = nf, ng, w, v, False
+                hf, hg, hv, hp, he, size = _open_push(hf, hg, hv, hp, he, size, nf, ng, w, v, False)
                 peak = max(peak, size)
     if not found:
         return np.empty(0, dtype=np.int64), np.inf, expansions, checks, peak
