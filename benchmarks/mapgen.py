@@ -113,7 +113,8 @@ CLOSED_LOOP_KINDS = ("narrow_gap", "corridor", "touching", "merged_looking")
   clustering distance, ~0.16 m) staggered so that one rectangle round each pair would cover the
   open floor the way runs through.
 
-Every map adds 3-7 random rotated boxes; every other map (odd ``seed // 4``) places the start
+Every map adds 3-7 random rotated boxes (their bounding boxes 0.4 m or more from the designed
+structures' and each other's); every other map (odd ``seed // 4``) places the start
 0.27-0.32 m from a wall or a corner facing it (the turning circle, 0.237 m, just fits).
 """
 
@@ -230,7 +231,7 @@ def generate_closed_loop_map(seed: int) -> PlanningMap:
                 and not any(_overlaps(o, obstacles, 0.45) for o in group):
             obstacles += group
             clusters += 1
-    # apart from the designed structures by more than the clustering distance, so they stay as designed
-    _add_random_boxes(rng, obstacles, int(rng.integers(3, 8)), ends, max_side=0.35, apart_m=0.2)
+    # farther from the designed structures than M + margin: clutter never closes a designed passage
+    _add_random_boxes(rng, obstacles, int(rng.integers(3, 8)), ends, max_side=0.35, apart_m=0.4)
     return PlanningMap(seed, tuple(obstacles), start, goal, tuple(gaps))
 

@@ -255,6 +255,20 @@ def _best_cut(points: np.ndarray, min_piece: int) -> tuple[np.ndarray, float] | 
     return best
 
 
+def _cut_threshold_px(points: np.ndarray) -> tuple[float, float]:
+    """(covered area of the points' rectangle, the least gain a cut must make), px^2."""
+    (_, _), (w, h), _ = cv2.minAreaRect(points.astype(np.float32))
+    whole = (w + 1.0) * (h + 1.0)
+    return whole, max(SPLIT_MIN_GAIN * whole, 2.0 * (w + h + 2.0))
+
+
+def _may_split(border_px: np.ndarray, area_px: int) -> bool:
+    """Can any cut gain enough? Pieces cover at least their pixels, so not unless the rectangle
+    round the component's contour covers that much more than its pixels (the cheap test first)."""
+    whole, need = _cut_threshold_px(border_px)
+    return whole - area_px >= need
+
+
 def split_component(points: np.ndarray, min_piece: int, depth: int = SPLIT_MAX_DEPTH) -> list[np.ndarray]:
     """Pixel centres (m, 2) of one component -> pieces whose rectangles do not cover open floor.
 
@@ -264,14 +278,15 @@ def split_component(points: np.ndarray, min_piece: int, depth: int = SPLIT_MAX_D
     """
     if depth <= 0 or len(points) < 2 * max(min_piece, 1):
         return [points]
-    whole = _covered_px(points)
-    (_, _), (w, h), _ = cv2.minAreaRect(points.astype(np.float32))
+    whole, need = _cut_threshold_px(points)
+    if whole - len(points) < need:
+        return [points]
     cut = _best_cut(points, min_piece)
     if cut is None:
         return [points]
     mask, _ = cut
     pieces_area = _covered_px(points[mask]) + _covered_px(points[~mask])
-    if whole - pieces_area < max(SPLIT_MIN_GAIN * whole, 2.0 * (w + h + 2.0)):
+    if whole - pieces_area < need:
         return [points]
     return split_component(points[mask], min_piece, depth - 1) + split_component(points[~mask], min_piece, depth - 1)
 
@@ -300,10 +315,12 @@ def detect_obstacles(
         if area < params.min_area_px:
             continue
         whole_box = (int(x0), int(y0), int(x1 - x0 + 1), int(y1 - y0 + 1))
-        ys, xs = np.nonzero(inside)
-        pixels = np.column_stack((xs + x0, ys + y0)).astype(np.int32)
-        pieces = split_component(pixels, max(int(params.min_area_px), 1))
-        if len(pieces) == 1:  # the component's own contour: as measured before pieces existed
+        pieces: list[np.ndarray] = []
+        if _may_split(border[comp], area):
+            ys, xs = np.nonzero(inside)
+            pixels = np.column_stack((xs + x0, ys + y0)).astype(np.int32)
+            pieces = split_component(pixels, max(int(params.min_area_px), 1))
+        if len(pieces) <= 1:  # the component's own contour: as measured before pieces existed
             found.append(((int(y0), int(x0), 0), int(cluster[comp]), inside, whole_box, area, border[comp]))
             continue
         for p, piece in enumerate(pieces):
