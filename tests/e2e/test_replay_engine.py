@@ -92,7 +92,7 @@ def test_rrd_rows_per_entity_are_exact_and_log_time_is_the_logs_clock(case1_log:
         frame_log_times = [item.log_time_ns for item in reader.messages(topics=[t.CAMERA_IMAGE])]
         recorded_events = sum(1 for _ in reader.messages(topics=[t.EVENTS]))
     n = report.frames
-    assert n == len(frame_log_times) == 246
+    assert n == len(frame_log_times) == 243  # sample_logs/case1_trial1.mcap
     per_frame = ["/camera/image", "/world/ground_truth",
                  *(f"/replayed/camera/{e}" for e in ("detection", "klt_points")),
                  *(f"/{side}/world/track/kf" for side in ("replayed", "recorded")),
