@@ -246,9 +246,10 @@ def fig_clearance_along_path(frames: pd.DataFrame, runs: pd.DataFrame, out_path:
     top = 8 * max(required) if required else None  # the close range is what matters; open floor is cut
     ax.set_ylim(0.0, top)
     ax.grid(True, alpha=0.3)
-    ax.legend(loc="upper right", fontsize=8, ncols=2)
-    ax.set_title("least distance of the L x B body to any obstacle or the map boundary (axis cut at "
-                 "8 x margin/2); v: the run's closest approach", fontsize=9)
+    handles, labels = ax.get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", fontsize=8, ncols=4, frameon=False)  # off the lines
+    ax.set_title("least distance of the L x B body to any obstacle or the map boundary\n(axis cut at "
+                 "8 x margin/2; v: the run's closest approach)", fontsize=9)
     fig.suptitle(f"{scenario}: executed clearance along the path", fontsize=12)
     return _save(fig, out_path)
 

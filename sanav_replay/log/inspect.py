@@ -56,8 +56,9 @@ class FrameStats:
     nominal_from: str
     """"metadata" (camera.fps_nominal) or "median" (of the intervals)."""
     dropped_frames_est: int
-    """Frames the stamps miss: round(span x nominal fps) + 1 - frames, at least 0 (jitter of
-    single intervals does not count; a frame stamped 1.5 periods late is not a lost frame)."""
+    """Frames the stamps miss: the lesser of round(span x nominal fps) + 1 - frames and the
+    frames the long intervals leave room for (round(interval x fps) - 1 each), at least 0: a frame
+    stamped 1.5 periods late is not a lost frame, nor is a nominal rate a little off."""
     time_basis: str
     """"publish" (capture stamps of a sanav log), "header" (the messages' own stamps) or "log"."""
     encoding: str = ""
@@ -185,8 +186,13 @@ def frame_stats(topic: str, stamps_ns: list[int] | np.ndarray, basis: str, fps_m
         nominal, source = (1.0 / median if median > 0 else None), "median"
     dropped = 0
     if nominal:
+        # a frame counts as missing only where an interval leaves room for it AND the whole span
+        # lacks it: one late frame (a long interval, then a short one) and a nominal rate a little
+        # off over many jittered intervals are not lost frames
         span_periods = (times[-1] - times[0]) / 1e9 * nominal
-        dropped = max(0, int(np.rint(span_periods)) + 1 - len(times))
+        by_span = max(0, int(np.rint(span_periods)) + 1 - len(times))
+        by_interval = int(np.clip(np.rint(intervals_s * nominal) - 1, 0, None).sum())
+        dropped = min(by_span, by_interval)
     return FrameStats(topic, len(arrival), float(intervals_s.mean()), float(intervals_s.min()),
                       float(intervals_s.max()), nominal, source, dropped, basis, **extra)
 

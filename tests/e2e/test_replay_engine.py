@@ -94,7 +94,7 @@ def test_rrd_recorded_side_holds_what_the_log_recorded(case1_log: Path, tmp_path
         grid = next(i.msg for i in reader.messages(topics=[t.MAP_GRID]))
         blocked = next(i.msg for i in reader.messages(topics=[t.MAP_BLOCKED_GAPS]))
     boxes = _rrd_components(rrd, "/recorded/camera/detection")["Boxes2D:half_sizes"]
-    assert len(boxes) == len(det) == 246
+    assert len(boxes) == len(det) == json.loads(case1_log.with_name("case1_trial1.golden.json").read_text())["frames"]
     for got, msg in zip(boxes, det, strict=True):
         assert (len(got) if got else 0) == int(msg.found)  # no detection: the box is cleared
         if msg.found:

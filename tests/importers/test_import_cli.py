@@ -66,7 +66,7 @@ def test_import_then_replay_info_like_any_log(tmp_path: Path, native_run: Any, m
     info = sanav("info", out)
     assert info.returncode == 0
     fps = float(re.search(r"nominal ([0-9.]+) fps", info.stdout).group(1))  # type: ignore[union-attr]
-    assert 9.0 < fps < 11.0 and "~0 dropped" in info.stdout  # the bag's own (jittered 10 fps) frame rate
+    assert 9.0 < fps < 11.0 and re.search(r"(?<![0-9])0 dropped", info.stdout)  # the bag's own (jittered 10 fps) frame rate
     # never overwritten without --force
     one_line_error(sanav("import", mcap_bag, "--calib", native_run.calib, "--scenario", "case1", "--out", out),
                    2, "already exists", "--force")

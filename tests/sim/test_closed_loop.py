@@ -19,10 +19,12 @@ from sanav_replay.vision.obstacles import detect_obstacles
 from sanav_replay.world import Obstacle, Pose2D, Scenario, load_scenario
 
 CONFIG = PipelineConfig()
+NO_STOP = CONFIG.with_overrides(["controller.clearance_horizon_s=0"])
 
 
-def _run(scenario: Scenario, out: Path, seed: int, fps: float = 10.0) -> tuple[str, list[Pose2D]]:
-    summary = simulate_trial(scenario, out, trial=1, seed=seed, config=CONFIG, fps=fps)
+def _run(scenario: Scenario, out: Path, seed: int, fps: float = 10.0,
+         config: PipelineConfig = CONFIG) -> tuple[str, list[Pose2D]]:
+    summary = simulate_trial(scenario, out, trial=1, seed=seed, config=config, fps=fps)
     with LogReader(out) as reader:
         poses = [Pose2D(m.msg.x_m, m.msg.y_m, m.msg.theta_rad) for m in reader.messages([t.GROUND_TRUTH_POSE])]
     return summary.state, poses
@@ -43,7 +45,15 @@ def test_merged_looking_boxes_keep_the_way_open(tmp_path: Path) -> None:
         shape = Polygon(found.floor.corners_m())
         on_boxes = sum(shape.intersection(p).area for p in truth)
         assert on_boxes >= 0.85 * shape.area, (found.id, on_boxes / shape.area)
-    state, poses = _run(scenario, tmp_path / "gen6.mcap", seed=6)
+    # with the live clearance stop (the default) the run is safe whatever the follower does: it
+    # reaches the goal or stops before its body comes closer than margin/2 (on ground truth)
+    state, poses = _run(scenario, tmp_path / "gen6_stop.mcap", seed=6)
+    assert state in ("done", "stopped")
+    required = CONFIG.planner.margin_m / 2
+    assert executed_clearance(poses, m.obstacles, m.map_size_m, CONFIG.robot).clearance_m >= required
+    # the way the camera left open is driven to the goal (the stop off: this map's passage leaves
+    # 4 mm beyond margin/2, within the follower's error, so the stop may end the run above)
+    state, poses = _run(scenario, tmp_path / "gen6.mcap", seed=6, config=NO_STOP)
     assert state == "done"
     goal = m.goal_xy_m
     assert (poses[-1].x_m - goal[0]) ** 2 + (poses[-1].y_m - goal[1]) ** 2 <= CONFIG.controller.goal_tolerance_m ** 2 * 1.5
