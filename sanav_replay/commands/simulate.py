@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 from pathlib import Path
 
@@ -38,7 +39,7 @@ def run(args: argparse.Namespace) -> int:
     from recorder.runs import simulate_trial, trial_seed
     from sanav_replay import run_end
     from sanav_replay.config import PipelineConfig, describe_overrides
-    from sanav_replay.errors import UsageError
+    from sanav_replay.errors import EXIT_INTERRUPTED, UsageError
     from sanav_replay.log.output import claim_output, file_size_text, refuse_existing
     from sanav_replay.tracking.detector import RobotDetector
     from sanav_replay.world import load_scenario
@@ -59,6 +60,7 @@ def run(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     viewers = view_args.open_viewers(args.view, args.foxglove)
     trials = []
+    interrupted = False
     try:
         for trial, path in enumerate(paths, start=1):
             seed = trial_seed(args.seed, trial)
@@ -66,6 +68,7 @@ def run(args: argparse.Namespace) -> int:
                 summary = simulate_trial(scenario, claim.partial, trial=trial, seed=seed, config=config, fps=args.fps,
                                          duration_s=args.duration, progress=Progress(enabled=not args.quiet),
                                          viewer=viewers, detector=detector)
+            summary = dataclasses.replace(summary, path=path)  # where it is now, not the partial it was written to
             trials.append(summary)
             if not args.json:
                 print(f"{path}: {summary.frames} frames, {summary.duration_s:.1f} s simulated, "
@@ -76,10 +79,12 @@ def run(args: argparse.Namespace) -> int:
                       f"{summary.error or run_end.meaning(summary.stopped_by)}", file=sys.stderr)
             if summary.stopped_by == run_end.SIGNAL:
                 break  # Ctrl-C / SIGTERM ends the batch, not just this trial
+    except KeyboardInterrupt:  # between trials (a trial's own run ends by signal): the finished ones stay
+        interrupted = True
     finally:
         if viewers is not None:
             viewers.report()
-    code = run_end.batch_exit_code(s.exit_code for s in trials)
+    code = EXIT_INTERRUPTED if interrupted else run_end.batch_exit_code(s.exit_code for s in trials)
     if args.json:
         from sanav_replay.json_output import print_json
 

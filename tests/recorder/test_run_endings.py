@@ -153,7 +153,8 @@ def test_ctrl_c_ends_record_and_a_simulate_batch_with_130(tmp_path: Path) -> Non
     data = json.loads(sim_out)
     jsonschema.validate(data, schema("simulate"))
     assert data["exit_code"] == EXIT_INTERRUPTED and data["trials_asked"] == 3
-    assert data["trials"][-1]["stopped_by"] == "signal" and len(data["trials"]) < 3
+    assert len(data["trials"]) < 3  # the signal ended the trial it came in, or came between two
+    assert all(Path(trial["log"]).is_file() and not Path(trial["log"]).name.startswith(".") for trial in data["trials"])
     assert not (sim_dir / "case1_trial3.mcap").exists(), "the batch went on after Ctrl-C"
 
 
