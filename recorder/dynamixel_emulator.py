@@ -534,13 +534,23 @@ class BusEmulator:
             self._note_changes(time.monotonic_ns())
 
 
+_STDOUT_LOCK = threading.Lock()
+
+
+def _say(message: dict[str, object]) -> None:
+    """One JSON line on stdout, written whole: the bus thread's events and the command thread's
+    replies never interleave within a line (``print`` writes the text and its newline apart)."""
+    with _STDOUT_LOCK:
+        sys.stdout.write(json.dumps(message) + "\n")
+        sys.stdout.flush()
+
+
 class _PrintingBus(BusEmulator):
     def _on_event(self, what: str, servo: EmulatedServo) -> None:
         with contextlib.suppress(OSError, ValueError):  # stdout gone (a closed pipe): keep serving
-            print(json.dumps({"event": what, "id": servo.dxl_id, "mono_ns": time.monotonic_ns(),
-                              "torque": servo.torque_on, "goal": servo.goal_speed, "present": servo.present_speed,
-                              "watchdog_tripped": servo.watchdog_tripped_ns is not None,
-                              "responsive": servo.responsive}), flush=True)
+            _say({"event": what, "id": servo.dxl_id, "mono_ns": time.monotonic_ns(),
+                  "torque": servo.torque_on, "goal": servo.goal_speed, "present": servo.present_speed,
+                  "watchdog_tripped": servo.watchdog_tripped_ns is not None, "responsive": servo.responsive})
 
 
 class EmulatorProcess:
@@ -628,7 +638,7 @@ def main(argv: list[str] | None = None) -> int:
         signal.signal(signum, on_signal)
     bus = _PrintingBus(args.protocol, {int(i): model for i in args.ids.split(",")})
     bus.start()
-    print(json.dumps({"port": bus.port}), flush=True)
+    _say({"port": bus.port})
     commands = threading.Thread(target=_serve_commands, args=(bus,), name="emulator-stdin", daemon=True)
     commands.start()
     try:
@@ -646,10 +656,10 @@ def _serve_commands(bus: BusEmulator) -> None:
         for line in sys.stdin:
             word, _, arg = line.strip().partition(" ")
             if word == "snapshot":
-                print(json.dumps({"snapshot": bus.snapshot()}), flush=True)
+                _say({"snapshot": bus.snapshot()})
             elif word in ("mute", "unmute"):
                 bus.set_responsive(int(arg), word == "unmute")
-                print(json.dumps({"ok": word}), flush=True)
+                _say({"ok": word})
     except (OSError, ValueError):
         return
 
