@@ -13,9 +13,8 @@ from sanav_replay.kinematics import drive_wheel_rate_rad_s, dynamixel_from_rad_s
 from sanav_replay.planning.grid import clearances_m, footprint_corners, pack_polygons, wall_polygons
 from sanav_replay.planning.shape_aware import plan_paths
 from sanav_replay.planning.smoothing import smooth_path
+from sanav_replay.sim import robot as sim_robot
 from sanav_replay.world import Pose2D, load_scenario
-
-sim_robot = pytest.importorskip("sanav_replay.sim.robot")
 
 ROBOT = RobotParams()
 DT_S = 1.0 / 30.0

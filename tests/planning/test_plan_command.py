@@ -41,9 +41,9 @@ def test_no_path_exits_1_with_the_reason(capsys: pytest.CaptureFixture[str]) -> 
 
 
 def test_plan_from_an_image(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    camera_mod = pytest.importorskip("sanav_replay.sim.camera")
-    pytest.importorskip("sanav_replay.vision.obstacles")
-    cv2 = pytest.importorskip("cv2")
+    import cv2
+
+    from sanav_replay.sim import camera as camera_mod
     from sanav_replay.world import load_scenario
 
     camera = camera_mod.OverheadCamera(load_scenario("case2"), seed=0)
